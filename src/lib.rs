@@ -15,6 +15,7 @@
 #![forbid(unsafe_code)]
 
 pub mod error;
+pub mod fixture;
 pub mod material;
 pub mod report;
 pub mod sim;

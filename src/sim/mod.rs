@@ -1,1 +1,13 @@
-//! placeholder
+//! The simulation core: a rapier world of ball particles and kinematic fixtures, stepped with
+//! exact per-pair contact properties, rolling resistance, injection and a stability guard.
+pub mod guard;
+pub mod inject;
+pub mod rolling;
+pub mod settings;
+pub mod world;
+
+pub use guard::GuardSettings;
+pub use inject::{Injector, Region, Stop};
+pub use rapier3d::math::{Pose, Rotation, Vector};
+pub use settings::SimSettings;
+pub use world::{FixtureId, Grain, ParticleId, ParticleState, StepTimings, World};

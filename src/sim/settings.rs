@@ -1,0 +1,107 @@
+//! rapier settings derived from the particle size and the expected speed, in one place.
+//!
+//! rapier is tuned for metre-sized bodies; millimetre grains need its length-dependent tolerances
+//! rescaled and its contacts stiffened. The rules below come from measurements with rapier 0.36
+//! (see `shared/RAPIER-NOTES.md`) and are checked by `tests/sim_core.rs` (a settled column of
+//! 4000 balls overlaps by less than 5 % of the radius).
+use rapier3d::prelude::{IntegrationParameters, SpringCoefficients};
+
+/// Expected largest particle speed when nothing else is known, m/s (a fall of about 0.2 m).
+pub const DEFAULT_V_MAX: f64 = 2.0;
+
+/// Every rapier knob demcal sets, with the reason in the field docs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimSettings {
+    /// Time step, s. Travel per step at `v_max` stays below two smallest radii, so a contact is
+    /// found (within the prediction distance) before the balls pass through each other; capped
+    /// at 1/240 s, above which piles of 5 mm balls were seen to jitter.
+    pub dt: f64,
+    /// Solver substeps per step (rapier divides `dt` by it).
+    pub substeps: usize,
+    /// Internal PGS iterations per substep.
+    pub pgs_iterations: usize,
+    /// Contact natural frequency, Hz. Chosen so that `omega * dt_substep = 2`: stiff enough that
+    /// the load-dependent overlap `~ 2 n g / omega^2` stays a few percent of a radius under a
+    /// deep pile, soft enough not to jitter (1000 Hz at 1/960 s substeps jittered).
+    pub contact_hz: f32,
+    /// Contact damping ratio (rapier's default 10: heavily damped, piles settle).
+    pub contact_damping: f32,
+    /// rapier's `length_unit`, m: 40 smallest radii (0.1 for 2.5 mm balls). At 1 the 2 cm
+    /// prediction distance makes 50 contact pairs a ball; at 0.01 (4 radii) balls tunnel.
+    pub length_unit: f32,
+    /// Speculative-contact prediction distance, m: at least 0.8 radii and half the travel per
+    /// step at `v_max`.
+    pub prediction_distance: f32,
+    /// Speed cap, m/s (rapier scales its cap with `length_unit`; we set it well above `v_max`
+    /// so falling grains are not clamped).
+    pub max_velocity: f32,
+    /// Gravity, m/s^2, acting along -z.
+    pub gravity: f32,
+    /// Whether resting particles may sleep (saves time in settled piles).
+    pub sleeping: bool,
+}
+
+impl SimSettings {
+    /// Settings for particles with radii in `[r_min, r_max]` moving at up to `v_max` m/s.
+    pub fn for_particles(r_min: f64, _r_max: f64, v_max: f64) -> Self {
+        let v_max = v_max.max(0.1);
+        let dt = (2.0 * r_min / v_max).min(1.0 / 240.0);
+        Self::with_dt(r_min, v_max, dt, 4)
+    }
+
+    /// Settings for a given step and substep count (used by the trade-off study).
+    pub fn with_dt(r_min: f64, v_max: f64, dt: f64, substeps: usize) -> Self {
+        let substeps = substeps.max(1);
+        let dt_sub = dt / substeps as f64;
+        let length_unit = (40.0 * r_min) as f32;
+        Self {
+            dt,
+            substeps,
+            pgs_iterations: 1,
+            contact_hz: (2.0 / (std::f64::consts::TAU * dt_sub)) as f32,
+            contact_damping: 10.0,
+            length_unit,
+            prediction_distance: (0.8 * r_min).max(0.5 * v_max * dt) as f32,
+            max_velocity: (10.0 * v_max).max(20.0) as f32,
+            gravity: 9.81,
+            sleeping: true,
+        }
+    }
+
+    /// Writes these settings into rapier's integration parameters.
+    pub fn apply(&self, p: &mut IntegrationParameters) {
+        p.dt = self.dt as f32;
+        p.num_solver_iterations = self.substeps;
+        p.num_internal_pgs_iterations = self.pgs_iterations;
+        p.length_unit = self.length_unit;
+        let soft = SpringCoefficients::new(self.contact_hz, self.contact_damping);
+        p.contact_softness = soft;
+        // Fixtures are kinematic, but keep the static rule identical so walls and grains agree.
+        p.static_contact_softness = soft;
+        p.normalized_prediction_distance = self.prediction_distance / self.length_unit;
+        p.normalized_max_linear_velocity = self.max_velocity / self.length_unit;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn five_mm_balls_get_the_measured_sweet_spot() {
+        let s = SimSettings::for_particles(0.0025, 0.0025, 0.5);
+        assert!((s.length_unit - 0.1).abs() < 1e-6);
+        assert!((s.dt - 1.0 / 240.0).abs() < 1e-12);
+        // 4 substeps at 1/240 s: omega dt_sub = 2 gives about 305 Hz (300 Hz measured good).
+        assert!((s.contact_hz - 305.6).abs() < 1.0, "{}", s.contact_hz);
+    }
+
+    #[test]
+    fn fast_impacts_shorten_the_step() {
+        let slow = SimSettings::for_particles(0.0025, 0.0025, 1.0);
+        let fast = SimSettings::for_particles(0.0025, 0.0025, 10.0);
+        assert!(fast.dt < slow.dt);
+        assert!(fast.dt * 10.0 <= 2.0 * 0.0025 + 1e-12);
+        assert!(fast.prediction_distance as f64 >= 0.5 * 10.0 * fast.dt - 1e-6);
+    }
+}

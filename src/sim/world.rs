@@ -1,0 +1,668 @@
+//! The simulation world: owns the rapier sets, the particles, the fixtures and the injectors,
+//! and steps them with demcal's additions (exact pair properties, rolling resistance, guard).
+//!
+//! Callers see [`ParticleId`] and [`FixtureId`], never rapier handles.
+use super::guard::{self, EnergyWatch, GuardSettings};
+use super::inject::Injector;
+use super::rolling::{self, BodyVel, ContactState, EpsdParams, RollingContact, RollingModel};
+use super::settings::SimSettings;
+use crate::error::{Error, Result};
+use crate::fixture::{FixtureBuilder, Motion, Part, Surface};
+use crate::material::ParticleSpec;
+use rapier3d::prelude::*;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+const PARTICLE_TAG: u128 = 1 << 64;
+const FIXTURE_TAG: u128 = 2 << 64;
+
+/// Stable identifier of a particle in a [`World`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ParticleId(pub u32);
+
+/// Stable identifier of a fixture in a [`World`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct FixtureId(pub u32);
+
+/// Particle-particle contact properties and particle density.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grain {
+    /// Particle density, kg/m^3.
+    pub density: f32,
+    /// Particle-particle sliding friction.
+    pub friction: f32,
+    /// Particle-particle restitution.
+    pub restitution: f32,
+    /// Particle-particle rolling friction.
+    pub rolling_friction: f32,
+    /// Rolling resistance model.
+    pub rolling_model: RollingModel,
+}
+
+impl Grain {
+    /// The grain of a material spec.
+    pub fn from_spec(p: &ParticleSpec) -> Self {
+        Self {
+            density: p.density as f32,
+            friction: p.friction as f32,
+            restitution: p.restitution as f32,
+            rolling_friction: p.rolling_friction as f32,
+            rolling_model: p.rolling_model,
+        }
+    }
+}
+
+/// A snapshot of one particle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParticleState {
+    /// Identifier.
+    pub id: ParticleId,
+    /// Centre, m.
+    pub position: Vector,
+    /// Linear velocity, m/s.
+    pub velocity: Vector,
+    /// Angular velocity, rad/s.
+    pub angvel: Vector,
+    /// Radius, m.
+    pub radius: f32,
+    /// Mass, kg.
+    pub mass: f32,
+}
+
+#[derive(Clone, Debug)]
+struct Particle {
+    body: RigidBodyHandle,
+    radius: f32,
+    mass: f32,
+    inv_i: f32,
+}
+
+/// The other side of a contact with a particle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Other {
+    Particle(usize),
+    Fixture(usize),
+}
+
+/// A touching contact's rolling state and geometry, kept for the next step's warm start.
+#[derive(Clone, Copy, Debug)]
+struct StoredContact {
+    state: ContactState,
+    a: usize,
+    other: Other,
+    n: Vector,
+    impulse: f32,
+    stamp: u64,
+}
+
+#[derive(Clone, Debug)]
+struct Fixture {
+    name: String,
+    body: RigidBodyHandle,
+    base: Pose,
+    motion: Motion,
+    surface: Surface,
+}
+
+/// Where the wall-clock time of the steps went.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimings {
+    /// Time inside rapier's `step`.
+    pub rapier: Duration,
+    /// Time in demcal's own per-step work (fixtures, injection, rolling resistance, guard).
+    pub demcal: Duration,
+}
+
+/// The simulation world.
+pub struct World {
+    physics: PhysicsWorld,
+    settings: SimSettings,
+    guard: GuardSettings,
+    grain: Grain,
+    particles: Vec<Option<Particle>>,
+    live: usize,
+    min_radius: f32,
+    fixtures: Vec<Fixture>,
+    injectors: Vec<Injector>,
+    rolling: HashMap<(u32, u32), StoredContact>,
+    energy: EnergyWatch,
+    time: f64,
+    step: u64,
+    timings: StepTimings,
+    max_overlap: f32,
+    rolling_enabled: bool,
+    guard_enabled: bool,
+}
+
+impl World {
+    /// An empty world for particles of `grain`, stepped with `settings`.
+    pub fn new(grain: Grain, settings: SimSettings) -> Self {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = Vector::new(0.0, 0.0, -settings.gravity);
+        settings.apply(&mut physics.integration_parameters);
+        Self {
+            physics,
+            settings,
+            guard: GuardSettings::default(),
+            grain,
+            particles: Vec::new(),
+            live: 0,
+            min_radius: f32::INFINITY,
+            fixtures: Vec::new(),
+            injectors: Vec::new(),
+            rolling: HashMap::new(),
+            energy: EnergyWatch::default(),
+            time: 0.0,
+            step: 0,
+            timings: StepTimings::default(),
+            max_overlap: 0.0,
+            rolling_enabled: true,
+            guard_enabled: true,
+        }
+    }
+
+    /// The settings this world steps with.
+    pub fn settings(&self) -> &SimSettings {
+        &self.settings
+    }
+
+    /// The grain properties.
+    pub fn grain(&self) -> &Grain {
+        &self.grain
+    }
+
+    /// Replaces the guard thresholds.
+    pub fn set_guard(&mut self, guard: GuardSettings) {
+        self.guard = guard;
+    }
+
+    /// The guard thresholds.
+    pub fn guard(&self) -> &GuardSettings {
+        &self.guard
+    }
+
+    /// Switches rolling resistance on or off (off reproduces bare rapier, for comparisons).
+    pub fn set_rolling_resistance(&mut self, on: bool) {
+        self.rolling_enabled = on;
+    }
+
+    /// Switches the stability guard on or off (off only for benchmarks of bare stepping).
+    pub fn set_guard_enabled(&mut self, on: bool) {
+        self.guard_enabled = on;
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Time step, s.
+    pub fn dt(&self) -> f64 {
+        self.settings.dt
+    }
+
+    /// Wall-clock time spent so far, split between rapier and demcal.
+    pub fn timings(&self) -> StepTimings {
+        self.timings
+    }
+
+    /// Deepest overlap seen in the last step, m.
+    pub fn max_overlap(&self) -> f32 {
+        self.max_overlap
+    }
+
+    /// Number of particles in the world.
+    pub fn particle_count(&self) -> usize {
+        self.live
+    }
+
+    /// Adds a particle at rest at `position`.
+    pub fn add_particle(&mut self, position: Vector, radius: f32) -> ParticleId {
+        self.add_particle_with_velocity(position, radius, Vector::ZERO)
+    }
+
+    /// Adds a particle with an initial velocity.
+    pub fn add_particle_with_velocity(&mut self, position: Vector, radius: f32, velocity: Vector) -> ParticleId {
+        let id = self.particles.len() as u32;
+        let body = RigidBodyBuilder::dynamic()
+            .translation(position)
+            .linvel(velocity)
+            .can_sleep(self.settings.sleeping)
+            .build();
+        let collider = ColliderBuilder::ball(radius)
+            .density(self.grain.density)
+            .friction(self.grain.friction)
+            .friction_combine_rule(CoefficientCombineRule::Average)
+            .restitution(self.grain.restitution)
+            .restitution_combine_rule(CoefficientCombineRule::Average)
+            .user_data(PARTICLE_TAG | id as u128)
+            .build();
+        let (body, _) = self.physics.insert(body, collider);
+        let mass = self.grain.density * 4.0 / 3.0 * std::f32::consts::PI * radius.powi(3);
+        self.particles.push(Some(Particle { body, radius, mass, inv_i: 1.0 / (0.4 * mass * radius * radius) }));
+        self.live += 1;
+        self.min_radius = self.min_radius.min(radius);
+        self.energy.reset();
+        ParticleId(id)
+    }
+
+    /// Removes a particle (e.g. one scraped off a container); returns whether it existed.
+    pub fn remove_particle(&mut self, id: ParticleId) -> bool {
+        let Some(slot) = self.particles.get_mut(id.0 as usize) else { return false };
+        let Some(p) = slot.take() else { return false };
+        self.physics.remove_body(p.body);
+        self.live -= 1;
+        self.energy.reset();
+        true
+    }
+
+    /// Removes every particle matching `pred`; returns how many went.
+    pub fn remove_particles_where(&mut self, mut pred: impl FnMut(&ParticleState) -> bool) -> usize {
+        let doomed: Vec<ParticleId> = self.particles().filter(|p| pred(p)).map(|p| p.id).collect();
+        doomed.into_iter().filter(|&id| self.remove_particle(id)).count()
+    }
+
+    /// Snapshot of one particle.
+    pub fn particle(&self, id: ParticleId) -> Option<ParticleState> {
+        let p = self.particles.get(id.0 as usize)?.as_ref()?;
+        let b = &self.physics.bodies[p.body];
+        Some(ParticleState {
+            id,
+            position: b.translation(),
+            velocity: b.linvel(),
+            angvel: b.angvel(),
+            radius: p.radius,
+            mass: p.mass,
+        })
+    }
+
+    /// Snapshots of every particle, in id order.
+    pub fn particles(&self) -> impl Iterator<Item = ParticleState> + '_ {
+        (0..self.particles.len() as u32).filter_map(|i| self.particle(ParticleId(i)))
+    }
+
+    /// Sets a particle's velocities (e.g. to launch a ball in a test).
+    pub fn set_particle_velocity(&mut self, id: ParticleId, v: Vector, w: Vector) {
+        if let Some(Some(p)) = self.particles.get(id.0 as usize) {
+            let b = &mut self.physics.bodies[p.body];
+            b.set_linvel(v, true);
+            b.set_angvel(w, true);
+            // Energy fed in by hand: the no-input energy check starts afresh.
+            self.energy.reset();
+        }
+    }
+
+    /// Adds a kinematic fixture; its colliders carry its surface's exact contact properties.
+    pub fn add_fixture(&mut self, f: FixtureBuilder) -> Result<FixtureId> {
+        let id = self.fixtures.len() as u32;
+        let pose0 = f.motion.displacement_at(self.time) * f.pose;
+        let body = self.physics.insert_body(RigidBodyBuilder::kinematic_position_based().pose(pose0).build());
+        // Exact pair properties through rapier's combine rules, so contact recycling stays on:
+        // a particle collider holds the grain's value with the `Average` rule (grain-grain pairs
+        // average two equal values), a fixture holds `surface / grain` with `Multiply`, which
+        // outranks `Average`, so a grain-fixture pair gets `grain * surface / grain = surface`.
+        // A frictionless grain cannot be divided by: then the fixture uses `Max` with its own
+        // value, and `max(0, surface) = surface`.
+        let encode = |surface: f32, grain: f32| {
+            if grain > 0.0 {
+                (surface / grain, CoefficientCombineRule::Multiply)
+            } else {
+                (surface, CoefficientCombineRule::Max)
+            }
+        };
+        let (fr, fr_rule) = encode(f.surface.friction, self.grain.friction);
+        let (re, re_rule) = encode(f.surface.restitution, self.grain.restitution);
+        for part in &f.parts {
+            let builder = match part {
+                Part::Cuboid { half, pose } => ColliderBuilder::cuboid(half.x, half.y, half.z).position(*pose),
+                Part::Cylinder { half_height, radius, pose } => {
+                    // rapier's cylinders stand along y; ours along z.
+                    let to_z = Rotation::from_rotation_arc(Vector::Y, Vector::Z);
+                    ColliderBuilder::cylinder(*half_height, *radius).position(*pose * Pose::from_rotation(to_z))
+                }
+                Part::Cone { half_height, radius, pose } => {
+                    let to_z = Rotation::from_rotation_arc(Vector::Y, Vector::Z);
+                    ColliderBuilder::cone(*half_height, *radius).position(*pose * Pose::from_rotation(to_z))
+                }
+                Part::TriMesh { vertices, indices } => ColliderBuilder::trimesh(vertices.clone(), indices.clone())
+                    .map_err(|e| Error::Setup(format!("fixture '{}': bad triangle mesh: {e}", f.name)))?,
+            };
+            let collider = builder
+                .friction(fr)
+                .friction_combine_rule(fr_rule)
+                .restitution(re)
+                .restitution_combine_rule(re_rule)
+                .user_data(FIXTURE_TAG | id as u128)
+                .build();
+            self.physics.insert_collider(collider, Some(body));
+        }
+        self.fixtures.push(Fixture { name: f.name, body, base: f.pose, motion: f.motion, surface: f.surface });
+        Ok(FixtureId(id))
+    }
+
+    /// The current pose of a fixture.
+    pub fn fixture_pose(&self, id: FixtureId) -> Option<Pose> {
+        let f = self.fixtures.get(id.0 as usize)?;
+        Some(*self.physics.bodies[f.body].position())
+    }
+
+    /// The name of a fixture.
+    pub fn fixture_name(&self, id: FixtureId) -> Option<&str> {
+        self.fixtures.get(id.0 as usize).map(|f| f.name.as_str())
+    }
+
+    /// Replaces a fixture's motion from now on (e.g. start tipping once settled). The new curves
+    /// act on the fixture's base pose; pass curves that start at the current displacement.
+    pub fn set_fixture_motion(&mut self, id: FixtureId, motion: Motion) {
+        if let Some(f) = self.fixtures.get_mut(id.0 as usize) {
+            f.motion = motion;
+        }
+    }
+
+    /// Adds an injector.
+    pub fn add_injector(&mut self, injector: Injector) -> usize {
+        self.injectors.push(injector);
+        self.injectors.len() - 1
+    }
+
+    /// The injectors, in the order added.
+    pub fn injectors(&self) -> &[Injector] {
+        &self.injectors
+    }
+
+    /// Whether any injector is still releasing.
+    pub fn injecting(&self) -> bool {
+        self.injectors.iter().any(|i| !i.is_done())
+    }
+
+    /// Total kinetic energy of the particles, J.
+    pub fn kinetic_energy(&self) -> f64 {
+        self.particles()
+            .map(|p| {
+                let i = 0.4 * p.mass * p.radius * p.radius;
+                0.5 * (p.mass * p.velocity.length_squared() + i * p.angvel.length_squared()) as f64
+            })
+            .sum()
+    }
+
+    /// Largest particle speed, m/s.
+    pub fn max_speed(&self) -> f32 {
+        self.particles().map(|p| p.velocity.length()).fold(0.0, f32::max)
+    }
+
+    /// Total particle mass, kg.
+    pub fn total_mass(&self) -> f64 {
+        self.particles().map(|p| p.mass as f64).sum()
+    }
+
+    /// Advances one step: fixtures, injection, rapier, rolling resistance, guard.
+    pub fn step(&mut self) -> Result<()> {
+        let t0 = Instant::now();
+        let t_next = self.time + self.settings.dt;
+        self.drive_fixtures(t_next);
+        self.inject(t_next);
+        self.warm_start_rolling();
+        let t1 = Instant::now();
+        self.physics.step();
+        let t2 = Instant::now();
+        self.time = t_next;
+        self.step += 1;
+        self.contacts_pass();
+        let result = if self.guard_enabled { self.check_guard() } else { Ok(()) };
+        let t3 = Instant::now();
+        self.timings.rapier += t2 - t1;
+        self.timings.demcal += (t1 - t0) + (t3 - t2);
+        result
+    }
+
+    /// Steps until simulated time reaches `t` (no-op if already past it).
+    pub fn run_until(&mut self, t: f64) -> Result<()> {
+        while self.time + 0.5 * self.settings.dt < t {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// The friction and restitution rapier's solver uses for every touching pair, as
+    /// `(other side, friction, restitution)`: `None` for a particle-particle pair, the fixture
+    /// otherwise. A diagnostic: it reads the solver manifolds themselves.
+    pub fn contact_properties(&self) -> Vec<(Option<FixtureId>, f32, f32)> {
+        let mut out = Vec::new();
+        for pair in self.physics.narrow_phase.contact_pairs() {
+            let (Some(o1), Some(o2)) = (self.owner(pair.collider1), self.owner(pair.collider2)) else { continue };
+            let other = match (o1, o2) {
+                (Ok(_), Ok(_)) => None,
+                (Err(f), _) | (_, Err(f)) => Some(FixtureId(f as u32)),
+            };
+            for m in pair.solver_manifolds() {
+                if !m.data.solver_contacts.is_empty() {
+                    out.push((other, m.data.friction, m.data.restitution));
+                }
+            }
+        }
+        out
+    }
+
+    fn drive_fixtures(&mut self, t: f64) {
+        for f in &self.fixtures {
+            let pose = f.motion.displacement_at(t) * f.base;
+            self.physics.bodies[f.body].set_next_kinematic_position(pose);
+        }
+    }
+
+    fn inject(&mut self, t: f64) {
+        if !self.injecting() {
+            return;
+        }
+        // Candidates for overlap: particles near any injector region.
+        let regions: Vec<_> = self.injectors.iter().filter(|i| !i.is_done()).map(|i| (i.region, i.radius.1)).collect();
+        let near: Vec<(Vector, f32)> = self
+            .particles()
+            .filter(|p| {
+                regions.iter().any(|(reg, rmax)| {
+                    let d = (p.position - reg.center).abs() - reg.half - Vector::splat(p.radius + rmax);
+                    d.max_element() <= 0.0
+                })
+            })
+            .map(|p| (p.position, p.radius))
+            .collect();
+        let mut fresh = Vec::new();
+        for inj in self.injectors.iter_mut().filter(|i| !i.is_done()) {
+            let mut existing = near.clone();
+            existing.extend(fresh.iter().map(|n: &super::inject::NewParticle| (n.position, n.radius)));
+            fresh.extend(inj.release(t, &existing));
+        }
+        for n in fresh {
+            self.add_particle_with_velocity(n.position, n.radius, n.velocity);
+        }
+    }
+
+    /// Classifies a collider: `Ok(particle index)` or `Err(fixture index)`.
+    fn owner(&self, h: ColliderHandle) -> Option<std::result::Result<usize, usize>> {
+        let ud = self.physics.colliders.get(h)?.user_data;
+        let idx = (ud & 0xFFFF_FFFF) as usize;
+        match ud & !0xFFFF_FFFF_FFFF_FFFF {
+            PARTICLE_TAG => Some(Ok(idx)),
+            FIXTURE_TAG => Some(Err(idx)),
+            _ => None,
+        }
+    }
+
+    /// Builds the rolling view of a contact between particle `a` and `other`, with normal `n`
+    /// from `a` towards `other`.
+    fn rolling_contact(&self, a: &Particle, other: Other, n: Vector, impulse: f32) -> Option<(RollingContact, BodyVel, f32)> {
+        match other {
+            Other::Particle(b) => {
+                let pb = self.particles[b].as_ref()?;
+                let c = RollingContact {
+                    n,
+                    r1: a.radius,
+                    r2: pb.radius,
+                    v2_at_contact: None,
+                    mu_r: self.grain.rolling_friction,
+                    mu: self.grain.friction,
+                    normal_impulse: impulse,
+                };
+                let body = &self.physics.bodies[pb.body];
+                let bv = BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 1.0 / pb.mass, inv_i: pb.inv_i };
+                Some((c, bv, a.mass * pb.mass / (a.mass + pb.mass)))
+            }
+            Other::Fixture(f) => {
+                let fx = &self.fixtures[f];
+                let body = &self.physics.bodies[fx.body];
+                let point = self.physics.bodies[a.body].translation() + n * a.radius;
+                let c = RollingContact {
+                    n,
+                    r1: a.radius,
+                    r2: 0.0,
+                    v2_at_contact: Some(body.velocity_at_point(point)),
+                    mu_r: fx.surface.rolling_friction,
+                    mu: fx.surface.friction,
+                    normal_impulse: impulse,
+                };
+                Some((c, BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 0.0, inv_i: 0.0 }, a.mass))
+            }
+        }
+    }
+
+    fn epsd(&self, m_eff: f32) -> EpsdParams {
+        // Normal stiffness of rapier's soft contact: k_n = m_eff omega^2.
+        let omega = std::f32::consts::TAU * self.settings.contact_hz;
+        EpsdParams { normal_stiffness: m_eff * omega * omega, damping_ratio: 0.3 }
+    }
+
+    /// Runs `f` on the velocities of particle `a` and the other side of a stored contact, and
+    /// writes the particles' new velocities back.
+    fn with_pair(&mut self, a: usize, other: Other, n: Vector, impulse: f32, f: impl FnOnce(&Self, &RollingContact, &mut BodyVel, &mut BodyVel, f32)) {
+        let Some(pa) = self.particles[a].clone() else { return };
+        let Some((c, mut b2, m_eff)) = self.rolling_contact(&pa, other, n, impulse) else { return };
+        let body = &self.physics.bodies[pa.body];
+        let mut b1 = BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 1.0 / pa.mass, inv_i: pa.inv_i };
+        let (before1, before2) = (b1, b2);
+        f(self, &c, &mut b1, &mut b2, m_eff);
+        if b1 != before1 {
+            let body = &mut self.physics.bodies[pa.body];
+            body.set_linvel(b1.v, false);
+            body.set_angvel(b1.w, false);
+        }
+        if let (Other::Particle(b), true) = (other, b2 != before2) {
+            if let Some(pb) = &self.particles[b] {
+                let body = &mut self.physics.bodies[pb.body];
+                body.set_linvel(b2.v, false);
+                body.set_angvel(b2.w, false);
+            }
+        }
+    }
+
+    /// Before the step: re-applies each contact's rolling impulse from the last step.
+    fn warm_start_rolling(&mut self) {
+        if !self.rolling_enabled {
+            return;
+        }
+        let fraction = rolling::warm_start_fraction(self.settings.substeps);
+        let stored: Vec<((u32, u32), StoredContact)> = self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
+        for (key, sc) in stored {
+            let mut state = sc.state;
+            self.with_pair(sc.a, sc.other, sc.n, sc.impulse, |_, c, b1, b2, _| rolling::warm_start(c, b1, b2, &mut state, fraction));
+            if let Some(e) = self.rolling.get_mut(&key) {
+                e.state = state;
+            }
+        }
+    }
+
+    /// After the step: deepest overlap, then the rolling correction of every touching contact.
+    fn contacts_pass(&mut self) {
+        let dt = self.settings.dt as f32;
+        let mut max_overlap = 0.0f32;
+        let mut todo = Vec::new();
+        for pair in self.physics.narrow_phase.contact_pairs() {
+            let mut impulse = 0.0;
+            let mut normal = Vector::ZERO;
+            for m in pair.solver_manifolds() {
+                for pt in &m.points {
+                    max_overlap = max_overlap.max(-pt.dist);
+                    impulse += pt.data.impulse;
+                }
+                if normal == Vector::ZERO {
+                    normal = m.data.normal;
+                }
+            }
+            if impulse > 0.0 {
+                todo.push((pair.collider1, pair.collider2, impulse, normal));
+            }
+        }
+        self.max_overlap = max_overlap;
+        if !self.rolling_enabled {
+            return;
+        }
+        let stamp = self.step;
+        let fraction = rolling::warm_start_fraction(self.settings.substeps);
+        for (c1, c2, impulse, normal) in todo {
+            let (Some(o1), Some(o2)) = (self.owner(c1), self.owner(c2)) else { continue };
+            // Body 1 is always a particle; the normal points from body 1 to body 2.
+            let (a, other, mut n) = match (o1, o2) {
+                (Ok(a), Ok(b)) => (a, Other::Particle(b), normal),
+                (Ok(a), Err(f)) => (a, Other::Fixture(f), normal),
+                (Err(f), Ok(a)) => (a, Other::Fixture(f), -normal),
+                (Err(_), Err(_)) => continue,
+            };
+            if let Other::Particle(b) = other {
+                // Between two balls the line of centres is the exact normal.
+                if let (Some(pa), Some(pb)) = (&self.particles[a], &self.particles[b]) {
+                    let d = self.physics.bodies[pb.body].translation() - self.physics.bodies[pa.body].translation();
+                    n = d.normalize_or_zero();
+                }
+            }
+            let key = (c1.into_raw_parts().0, c2.into_raw_parts().0);
+            let mut state = self.rolling.get(&key).map(|s| s.state).unwrap_or_default();
+            let model = self.grain.rolling_model;
+            self.with_pair(a, other, n, impulse, |w, c, b1, b2, m_eff| {
+                rolling::correct(model, w.epsd(m_eff), c, b1, b2, &mut state, dt, fraction);
+            });
+            self.rolling.insert(key, StoredContact { state, a, other, n, impulse, stamp });
+        }
+        self.rolling.retain(|_, s| s.stamp == stamp);
+    }
+
+    fn check_guard(&mut self) -> Result<()> {
+        let (time, step) = (self.time, self.step);
+        let g = self.settings.gravity as f64;
+        let mut energy = 0.0f64;
+        let mut mass = 0.0f64;
+        let mut rsum = 0.0f64;
+        for (i, slot) in self.particles.iter().enumerate() {
+            let Some(p) = slot else { continue };
+            let b = &self.physics.bodies[p.body];
+            let (x, v, w) = (b.translation(), b.linvel(), b.angvel());
+            if !(x.is_finite() && v.is_finite() && w.is_finite()) {
+                return Err(guard::non_finite(i, time, step));
+            }
+            if let Some((lo, hi)) = self.guard.bounds {
+                if (0..3).any(|k| x[k] < lo[k] || x[k] > hi[k]) {
+                    return Err(guard::escaped(i, x.to_array(), time, step));
+                }
+            }
+            let m = p.mass as f64;
+            let inertia = 0.4 * m * (p.radius as f64).powi(2);
+            energy += 0.5 * (m * v.length_squared() as f64 + inertia * w.length_squared() as f64) + m * g * x.z as f64;
+            mass += m;
+            rsum += p.radius as f64;
+        }
+        if self.live > 0 && self.max_overlap > self.guard.max_overlap_fraction * self.min_radius {
+            return Err(guard::overlap(self.max_overlap, self.min_radius, self.guard.max_overlap_fraction, time, step));
+        }
+        let input = self.injecting() || self.fixtures.iter().any(|f| f.motion.is_moving_at(time));
+        if input || self.live == 0 {
+            self.energy.reset();
+            return Ok(());
+        }
+        let tol = self.guard.energy_rise_radii * mass * g * rsum / self.live as f64;
+        self.energy.check(energy, tol, time, step)
+    }
+}
+

@@ -1,0 +1,90 @@
+//! Rolling resistance against analytic results (DESIGN.md section 3).
+//!
+//! - A sphere on an incline stays at rest while tan(theta) < mu_r and rolls when tan(theta) > mu_r,
+//!   then accelerating at (5/7) g (sin(theta) - mu_r cos(theta)).
+//! - A ball rolling on a flat floor decelerates at (5/7) mu_r g.
+use demcal::fixture::{shapes, FixtureBuilder, Surface};
+use demcal::material::RollingModel;
+use demcal::sim::{Grain, Pose, Rotation, SimSettings, Vector, World};
+
+const R: f32 = 0.005;
+const G: f32 = 9.81;
+
+fn world(mu_r: f32, model: RollingModel, incline: f32) -> (World, demcal::sim::ParticleId) {
+    let grain = Grain { density: 2500.0, friction: 1.0, restitution: 0.0, rolling_friction: mu_r, rolling_model: model };
+    // No sleeping: a ball that rests must rest because of the rolling resistance.
+    let settings = SimSettings { sleeping: false, ..SimSettings::for_particles(R as f64, R as f64, 0.5) };
+    let mut w = World::new(grain, settings);
+    let tilt = Rotation::from_axis_angle(Vector::Y, incline);
+    let floor = FixtureBuilder::new("incline", Surface::new(1.0, mu_r, 0.0))
+        .parts(shapes::plate(2.0, 0.2, 0.01))
+        .pose(Pose::from_rotation(tilt));
+    w.add_fixture(floor).expect("fixture");
+    let id = w.add_particle(tilt * Vector::new(0.0, 0.0, R), R);
+    (w, id)
+}
+
+/// Distance travelled down the slope after `t` seconds.
+fn travel(mu_r: f32, model: RollingModel, theta: f32, t: f64) -> f32 {
+    let (mut w, id) = world(mu_r, model, theta);
+    let start = w.particle(id).expect("particle").position;
+    w.run_until(t).expect("stable");
+    let end = w.particle(id).expect("particle").position;
+    let downhill = Rotation::from_axis_angle(Vector::Y, theta) * Vector::X;
+    (end - start).dot(downhill)
+}
+
+#[test]
+fn sphere_on_incline_rests_below_and_rolls_above_tan_theta_equals_mu_r() {
+    for model in [RollingModel::Constant, RollingModel::Epsd] {
+        for mu_r in [0.1f32, 0.3] {
+            let below = (0.8 * mu_r).atan();
+            let above = (1.25 * mu_r).atan();
+            let t = 1.0;
+            let d_below = travel(mu_r, model, below, t);
+            let d_above = travel(mu_r, model, above, t);
+            // At rest: less than 2 % of a radius in a second (the bare ball rolls 10 radii).
+            assert!(d_below.abs() < 0.02 * R, "{model:?} mu_r {mu_r}: crept {d_below} m below the threshold");
+            // Rolling: s = a t^2 / 2 with a = (5/7) g (sin - mu_r cos).
+            let a = 5.0 / 7.0 * G * (above.sin() - mu_r * above.cos());
+            let expected = 0.5 * a * (t as f32).powi(2);
+            assert!(
+                (d_above - expected).abs() < 0.1 * expected,
+                "{model:?} mu_r {mu_r}: rolled {d_above} m, analytic {expected} m"
+            );
+        }
+    }
+}
+
+#[test]
+fn rolling_ball_decelerates_at_five_sevenths_mu_r_g() {
+    for model in [RollingModel::Constant, RollingModel::Epsd] {
+        let mu_r = 0.1;
+        let (mut w, id) = world(mu_r, model, 0.0);
+        w.run_until(0.05).expect("stable");
+        let v0 = 0.5;
+        w.set_particle_velocity(id, Vector::new(v0, 0.0, 0.0), Vector::new(0.0, v0 / R, 0.0));
+        let t0 = w.time();
+        w.run_until(t0 + 0.1).expect("stable");
+        let (ta, va) = (w.time(), w.particle(id).expect("p").velocity.x);
+        w.run_until(t0 + 0.5).expect("stable");
+        let (tb, vb) = (w.time(), w.particle(id).expect("p").velocity.x);
+        let decel = (va - vb) / (tb - ta) as f32;
+        let expected = 5.0 / 7.0 * mu_r * G;
+        assert!(
+            (decel - expected).abs() < 0.05 * expected,
+            "{model:?}: deceleration {decel} m/s^2, analytic {expected} m/s^2"
+        );
+    }
+}
+
+#[test]
+fn without_rolling_resistance_a_ball_rolls_on_forever() {
+    // The control: rapier alone has no rolling resistance.
+    let (mut w, id) = world(0.0, RollingModel::Constant, 0.0);
+    w.run_until(0.05).expect("stable");
+    w.set_particle_velocity(id, Vector::new(0.5, 0.0, 0.0), Vector::new(0.0, 0.5 / R, 0.0));
+    w.run_until(1.0).expect("stable");
+    let v = w.particle(id).expect("p").velocity.x;
+    assert!(v > 0.45, "a free ball lost speed: {v}");
+}
