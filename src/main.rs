@@ -1,1 +1,234 @@
-fn main() {}
+//! The `demcal` command line: check material specs, report time steps, run and calibrate tests.
+//!
+//! Exit codes: 0 success, 1 runtime failure, 2 invalid input (bad arguments, spec or file).
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use demcal::material::{MaterialSpec, RollingModel};
+use demcal::timestep::{self, CriticalTimesteps, TimestepInputs};
+
+/// Calibrate granular materials (DEM parameters) for the rapier3d physics engine.
+#[derive(Debug, Parser)]
+#[command(name = "demcal", version, about)]
+struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The subcommands, one function each.
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Load and validate a material spec, and print a summary.
+    Check(CheckArgs),
+    /// Print the classic DEM critical time steps of a material and the chosen step.
+    Timestep(TimestepArgs),
+}
+
+/// Arguments of `demcal check`.
+#[derive(Debug, clap::Args)]
+struct CheckArgs {
+    /// Material spec (TOML).
+    file: PathBuf,
+    /// Override a spec value, e.g. `--set particle.friction=0.4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+}
+
+/// Arguments of `demcal timestep`.
+#[derive(Debug, clap::Args)]
+struct TimestepArgs {
+    /// Material spec (TOML).
+    file: PathBuf,
+    /// Maximum expected impact speed for the Hertz estimate (m/s).
+    #[arg(long, value_name = "M_PER_S", default_value_t = timestep::DEFAULT_V_MAX, allow_negative_numbers = true)]
+    v_max: f64,
+    /// LS-DYNA NORMK penalty scale for the Cundall estimate (typically 0.001-0.1).
+    #[arg(long, value_name = "K", default_value_t = timestep::DEFAULT_NORMK, allow_negative_numbers = true)]
+    normk: f64,
+    /// Override a spec value, e.g. `--set particle.radius=0.002` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Print exactly one JSON object on stdout instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Marks an error as caused by the user's input (exit code 2).
+#[derive(Debug)]
+struct InvalidInput(anyhow::Error);
+
+impl std::fmt::Display for InvalidInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Only the top-level message: the errors wrapped here already include their causes.
+        write!(f, "{}", self.0)
+    }
+}
+
+impl std::error::Error for InvalidInput {}
+
+/// Wraps an error so `main` exits with code 2.
+fn invalid_input(err: impl Into<anyhow::Error>) -> anyhow::Error {
+    anyhow::Error::new(InvalidInput(err.into()))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Check(args) => check(&args),
+        Command::Timestep(args) => timestep_cmd(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::from(exit_code(&err))
+        }
+    }
+}
+
+/// 2 for invalid input (a marked error, or a spec that does not parse or validate), else 1.
+fn exit_code(err: &anyhow::Error) -> u8 {
+    let input = err.chain().any(|e| {
+        e.is::<InvalidInput>()
+            || matches!(
+                e.downcast_ref::<demcal::Error>(),
+                Some(demcal::Error::Parse { .. } | demcal::Error::Invalid { .. })
+            )
+    });
+    if input {
+        2
+    } else {
+        1
+    }
+}
+
+/// Loads a spec; every failure (unreadable file, parse, validation) is invalid input.
+fn load_spec(path: &Path, overrides: &[String]) -> anyhow::Result<MaterialSpec> {
+    MaterialSpec::from_path(path, overrides).map_err(|e| match e {
+        // Parse and Io errors already name the file; Invalid names only the field.
+        demcal::Error::Invalid { .. } => invalid_input(anyhow::anyhow!("{}: {e}", path.display())),
+        other => invalid_input(other),
+    })
+}
+
+/// `demcal check FILE`: validate and summarise.
+fn check(args: &CheckArgs) -> anyhow::Result<()> {
+    let spec = load_spec(&args.file, &args.set)?;
+    let p = &spec.particle;
+    println!("ok: {}", args.file.display());
+    println!("  name              {}", spec.name);
+    let (lo, hi) = p.radius_range();
+    if p.radius.is_some() {
+        println!("  radius            {} m (monodisperse)", lo);
+    } else {
+        println!("  radius            {} - {} m (uniform in radius)", lo, hi);
+    }
+    println!("  density           {} kg/m^3", p.density);
+    println!("  youngs_modulus    {:e} Pa", p.youngs_modulus);
+    println!("  poisson_ratio     {}", p.poisson_ratio);
+    println!("  restitution       {}", p.restitution);
+    println!("  friction          {}", p.friction);
+    println!(
+        "  rolling_friction  {} ({} model)",
+        p.rolling_friction,
+        match p.rolling_model {
+            RollingModel::Epsd => "epsd",
+            RollingModel::Constant => "constant",
+        }
+    );
+    if spec.surfaces.is_empty() {
+        println!("  surfaces          (none)");
+    }
+    for (name, s) in &spec.surfaces {
+        println!(
+            "  surface {name:<9} friction {}, rolling_friction {}, restitution {}",
+            s.friction,
+            s.rolling_friction,
+            s.restitution_or(p.restitution)
+        );
+    }
+    let t = &spec.targets;
+    let mut targets = Vec::new();
+    if let Some(b) = t.bulk_density {
+        targets.push(format!("bulk_density {b} kg/m^3"));
+    }
+    if let Some(a) = t.angle_of_repose {
+        targets.push(format!("angle_of_repose {a} deg"));
+    }
+    for (name, a) in &t.slide_angle {
+        targets.push(format!("slide_angle.{name} {a} deg"));
+    }
+    if let Some(a) = t.dynamic_angle {
+        targets.push(format!("dynamic_angle {a} deg"));
+    }
+    if let Some(a) = t.internal_friction_angle {
+        targets.push(format!("internal_friction_angle {a} deg"));
+    }
+    if targets.is_empty() {
+        println!("  targets           (none)");
+    }
+    for line in targets {
+        println!("  target            {line}");
+    }
+    Ok(())
+}
+
+/// `demcal timestep FILE`: the three critical steps and the chosen one.
+fn timestep_cmd(args: &TimestepArgs) -> anyhow::Result<()> {
+    for (flag, v) in [("--v-max", args.v_max), ("--normk", args.normk)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(invalid_input(anyhow::anyhow!(
+                "{flag} = {v}: must be a finite number > 0"
+            )));
+        }
+    }
+    let spec = load_spec(&args.file, &args.set)?;
+    let inputs = TimestepInputs::from_material(&spec, args.v_max, args.normk);
+    inputs.validate().map_err(invalid_input)?;
+    let t = timestep::critical_timesteps(&inputs);
+    if args.json {
+        let text = serde_json::to_string(&t).context("serialising the time steps as JSON")?;
+        println!("{text}");
+    } else {
+        print_table(&spec, &t);
+    }
+    Ok(())
+}
+
+fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
+    let i = &t.inputs;
+    println!("{}: critical time steps", spec.name);
+    println!(
+        "  r = {} m (smallest), rho = {} kg/m^3, E = {:e} Pa, nu = {}, v_max = {} m/s, NORMK = {}",
+        i.radius, i.density, i.youngs_modulus, i.poisson_ratio, i.v_max, i.normk
+    );
+    let limiting = t.limiting();
+    println!("  {:<10} {:>12} {:>12}", "estimate", "s", "us");
+    for (name, v) in [
+        ("Rayleigh", t.rayleigh_s),
+        ("Hertz", t.hertz_s),
+        ("Cundall", t.cundall_s),
+    ] {
+        let mark = if name == limiting {
+            "  <- limiting"
+        } else {
+            ""
+        };
+        println!("  {name:<10} {v:>12.4e} {:>12.3}{mark}", v * 1e6);
+    }
+    println!(
+        "  {:<10} {:>12.4e} {:>12.3}  = {} x {limiting}",
+        "dt",
+        t.dt_s,
+        t.dt_s * 1e6,
+        timestep::SAFETY_FACTOR
+    );
+    println!(
+        "note: rapier is an impulse solver with soft contacts; these are the classic DEM \
+         (penalty-spring) limits, reported for reference. The step demcal uses comes from the \
+         sim settings."
+    );
+}

@@ -1,1 +1,709 @@
-//! placeholder
+//! The material spec: what a user knows about a granular material, read from TOML.
+//!
+//! A spec has three parts: the particle (size, density, stiffness, restitution, friction), the
+//! surfaces the material touches in the user's scene (particle-surface friction), and the measured
+//! bulk properties that calibration aims at (`[targets]`). See `fixtures/materials/` for examples.
+//!
+//! Loading is strict: unknown keys and wrong types are parse errors that name the key and the
+//! line, and every value is range-checked by [`MaterialSpec::validate`]. Command-line overrides
+//! (`--set particle.friction=0.4`) are applied to the TOML tree before deserialising, so they are
+//! checked exactly like the file.
+//!
+//! All quantities are SI (m, kg, s, Pa); angles in `[targets]` are in degrees, as measured.
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Largest allowed ratio `radius_max / radius_min` of a size distribution.
+pub const MAX_RADIUS_RATIO: f64 = 10.0;
+
+/// A granular material: particle properties, contact surfaces and measured bulk targets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    /// Human-readable name, e.g. "glass beads 5 mm".
+    pub name: String,
+    /// Properties of a single grain and of grain-grain contacts.
+    pub particle: ParticleSpec,
+    /// Every surface the material touches in the user's scene, by name (`[a-z0-9_-]+`).
+    #[serde(default)]
+    pub surfaces: BTreeMap<String, SurfaceSpec>,
+    /// Measured bulk properties used by calibration; every field optional.
+    #[serde(default)]
+    pub targets: Targets,
+}
+
+/// Properties of one grain and of grain-grain contacts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleSpec {
+    /// Radius of a monodisperse material (m); exclusive with `radius_min`/`radius_max`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// Smallest radius of a size distribution, uniform in radius (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_min: Option<f64>,
+    /// Largest radius of a size distribution, uniform in radius (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_max: Option<f64>,
+    /// Grain (solid) density (kg/m^3), not the bulk density.
+    pub density: f64,
+    /// Young's modulus (Pa); DEM practice softens it to 5e6-5e7 Pa.
+    pub youngs_modulus: f64,
+    /// Poisson ratio, in [0, 0.5).
+    pub poisson_ratio: f64,
+    /// Coefficient of restitution of grain-grain impacts, in [0, 1].
+    pub restitution: f64,
+    /// Grain-grain sliding friction coefficient.
+    pub friction: f64,
+    /// Grain-grain rolling friction, dimensionless (lever arm `mu_r * R`).
+    pub rolling_friction: f64,
+    /// Rolling resistance model; defaults to [`RollingModel::Epsd`].
+    #[serde(default)]
+    pub rolling_model: RollingModel,
+}
+
+/// Rolling resistance model (Ai, Chen, Rotter & Ooi 2011 classification).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RollingModel {
+    /// Elastic-plastic spring-dashpot (type C): a rotational spring capped at the rolling limit.
+    #[default]
+    Epsd,
+    /// Constant directional torque (type A), clamped so it never reverses the rotation.
+    Constant,
+}
+
+/// Contact properties between the grains and one named surface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceSpec {
+    /// Grain-surface sliding friction coefficient.
+    pub friction: f64,
+    /// Grain-surface rolling friction, dimensionless.
+    pub rolling_friction: f64,
+    /// Grain-surface restitution; `None` uses the particle restitution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restitution: Option<f64>,
+}
+
+/// Measured bulk properties (calibration targets); angles in degrees.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Targets {
+    /// Poured (loose) bulk density (kg/m^3), from the volume test.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bulk_density: Option<f64>,
+    /// Poured angle of repose (deg), from the internal friction (cone) test.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_of_repose: Option<f64>,
+    /// Angle to induce flow on each surface (deg), from the surface friction (tipping) test.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub slide_angle: BTreeMap<String, f64>,
+    /// Dynamic angle of repose in a rotating drum (deg); optional extension.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamic_angle: Option<f64>,
+    /// Internal friction angle from a Jenike shear cell (deg); optional extension.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub internal_friction_angle: Option<f64>,
+}
+
+impl ParticleSpec {
+    /// `(min, max)` radius in m; a single radius gives `(r, r)` (NaN if no radius is given).
+    pub fn radius_range(&self) -> (f64, f64) {
+        match (self.radius, self.radius_min, self.radius_max) {
+            (Some(r), _, _) => (r, r),
+            (None, Some(a), Some(b)) => (a, b),
+            (None, Some(a), None) => (a, a),
+            (None, None, Some(b)) => (b, b),
+            (None, None, None) => (f64::NAN, f64::NAN),
+        }
+    }
+
+    /// Smallest particle radius (m); this one sets the critical time step.
+    pub fn min_radius(&self) -> f64 {
+        self.radius_range().0
+    }
+
+    /// Largest particle radius (m); this one sets fixture sizing rules.
+    pub fn max_radius(&self) -> f64 {
+        self.radius_range().1
+    }
+
+    /// Mean radius (m) of the distribution, uniform in radius: the midpoint of the range.
+    pub fn mean_radius(&self) -> f64 {
+        let (a, b) = self.radius_range();
+        0.5 * (a + b)
+    }
+}
+
+impl SurfaceSpec {
+    /// This surface's restitution, or `particle` (the particle restitution) if not given.
+    pub fn restitution_or(&self, particle: f64) -> f64 {
+        self.restitution.unwrap_or(particle)
+    }
+}
+
+impl MaterialSpec {
+    /// Reads a spec file, applies `--set key=value` overrides, parses and validates it.
+    pub fn from_path(path: &Path, overrides: &[String]) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string(), overrides)
+    }
+
+    /// Parses spec text (`origin` names it in errors), applies overrides, and validates.
+    pub fn from_toml_str(text: &str, origin: &str, overrides: &[String]) -> Result<Self> {
+        let parse_err = |origin: &str, e: toml::de::Error| Error::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        };
+        let spec: MaterialSpec = if overrides.is_empty() {
+            toml::from_str(text).map_err(|e| parse_err(origin, e))?
+        } else {
+            let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_err(origin, e))?;
+            for ov in overrides {
+                apply_override(&mut table, ov)?;
+            }
+            // Re-serialise so the strict deserialiser reports unknown keys and bad types with
+            // the key and a snippet of the (overridden) text.
+            let merged = toml::to_string(&table).map_err(|e| Error::Parse {
+                origin: origin.to_string(),
+                message: e.to_string(),
+            })?;
+            let origin = format!("{origin} (with --set overrides)");
+            toml::from_str(&merged).map_err(|e| parse_err(&origin, e))?
+        };
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// Checks every value against its allowed range; the first failure is returned.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.trim().is_empty() {
+            return Err(invalid("name", "\"\"", "the name must not be empty"));
+        }
+        self.particle.validate()?;
+        for (name, s) in &self.surfaces {
+            s.validate(name)?;
+        }
+        self.targets.validate(&self.surfaces)
+    }
+
+    /// Serialises the spec as TOML; parsing the result gives an equal spec.
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string_pretty(self).map_err(|e| Error::Parse {
+            origin: format!("material `{}` (serialising)", self.name),
+            message: e.to_string(),
+        })
+    }
+
+    /// Writes the spec as TOML to `path`.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let text = self.to_toml_string()?;
+        std::fs::write(path, text).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// The named surface, or an [`Error::Invalid`] listing the surfaces this spec defines.
+    pub fn surface(&self, name: &str) -> Result<&SurfaceSpec> {
+        self.surfaces.get(name).ok_or_else(|| {
+            invalid(
+                "surfaces",
+                name,
+                &format!(
+                    "unknown surface; this material defines {}",
+                    list_names(&self.surfaces)
+                ),
+            )
+        })
+    }
+}
+
+impl ParticleSpec {
+    fn validate(&self) -> Result<()> {
+        let present = |o: Option<f64>| o.map_or("absent".to_string(), fmt);
+        match (self.radius, self.radius_min, self.radius_max) {
+            (Some(r), None, None) => positive("particle.radius", r)?,
+            (None, Some(a), Some(b)) => {
+                positive("particle.radius_min", a)?;
+                positive("particle.radius_max", b)?;
+                if a > b {
+                    return Err(invalid(
+                        "particle.radius_min",
+                        &fmt(a),
+                        &format!("radius_min must not exceed radius_max ({})", fmt(b)),
+                    ));
+                }
+                if b / a > MAX_RADIUS_RATIO {
+                    return Err(invalid(
+                        "particle.radius_max",
+                        &fmt(b),
+                        &format!(
+                            "radius_max / radius_min must be at most {MAX_RADIUS_RATIO} \
+                             (radius_min = {}, ratio {:.3})",
+                            fmt(a),
+                            b / a
+                        ),
+                    ));
+                }
+            }
+            (Some(r), _, _) => {
+                return Err(invalid(
+                    "particle.radius",
+                    &fmt(r),
+                    &format!(
+                        "give either `radius` or both `radius_min` and `radius_max`, not both \
+                         (radius_min = {}, radius_max = {})",
+                        present(self.radius_min),
+                        present(self.radius_max)
+                    ),
+                ))
+            }
+            (None, None, None) => {
+                return Err(invalid(
+                    "particle.radius",
+                    "absent",
+                    "give either `radius` (m) or both `radius_min` and `radius_max` (m)",
+                ))
+            }
+            (None, a, b) => {
+                return Err(invalid(
+                    if a.is_some() {
+                        "particle.radius_max"
+                    } else {
+                        "particle.radius_min"
+                    },
+                    "absent",
+                    &format!(
+                        "a size distribution needs both `radius_min` and `radius_max` \
+                         (radius_min = {}, radius_max = {})",
+                        present(a),
+                        present(b)
+                    ),
+                ))
+            }
+        }
+        positive("particle.density", self.density)?;
+        positive("particle.youngs_modulus", self.youngs_modulus)?;
+        let nu = self.poisson_ratio;
+        if !(0.0..0.5).contains(&nu) {
+            return Err(invalid(
+                "particle.poisson_ratio",
+                &fmt(nu),
+                "Poisson ratio must be in [0, 0.5)",
+            ));
+        }
+        unit_interval("particle.restitution", self.restitution)?;
+        non_negative("particle.friction", self.friction)?;
+        non_negative("particle.rolling_friction", self.rolling_friction)
+    }
+}
+
+impl SurfaceSpec {
+    fn validate(&self, name: &str) -> Result<()> {
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-')
+        {
+            return Err(invalid(
+                "surfaces",
+                &format!("{name:?}"),
+                "surface names must be non-empty and use only a-z, 0-9, '_' and '-'",
+            ));
+        }
+        non_negative(&format!("surfaces.{name}.friction"), self.friction)?;
+        non_negative(
+            &format!("surfaces.{name}.rolling_friction"),
+            self.rolling_friction,
+        )?;
+        if let Some(e) = self.restitution {
+            unit_interval(&format!("surfaces.{name}.restitution"), e)?;
+        }
+        Ok(())
+    }
+}
+
+impl Targets {
+    fn validate(&self, surfaces: &BTreeMap<String, SurfaceSpec>) -> Result<()> {
+        if let Some(b) = self.bulk_density {
+            // Calibration changes the particle density, so a bulk density above the current
+            // grain density is not an error here.
+            positive("targets.bulk_density", b)?;
+        }
+        if let Some(a) = self.angle_of_repose {
+            angle("targets.angle_of_repose", a)?;
+        }
+        for (name, &a) in &self.slide_angle {
+            if !surfaces.contains_key(name) {
+                return Err(invalid(
+                    &format!("targets.slide_angle.{name}"),
+                    &fmt(a),
+                    &format!(
+                        "`{name}` is not a defined surface; add [surfaces.{name}] or use one of {}",
+                        list_names(surfaces)
+                    ),
+                ));
+            }
+            angle(&format!("targets.slide_angle.{name}"), a)?;
+        }
+        if let Some(a) = self.dynamic_angle {
+            angle("targets.dynamic_angle", a)?;
+        }
+        if let Some(a) = self.internal_friction_angle {
+            angle("targets.internal_friction_angle", a)?;
+        }
+        Ok(())
+    }
+}
+
+/// Applies one `key=value` override (dotted key) to a parsed TOML table.
+fn apply_override(table: &mut toml::Table, ov: &str) -> Result<()> {
+    let bad = |why: &str| {
+        invalid(
+            "--set",
+            &format!("{ov:?}"),
+            &format!("{why}; expected key=value with a dotted key, e.g. particle.friction=0.4"),
+        )
+    };
+    let (key, raw) = ov.split_once('=').ok_or_else(|| bad("missing `=`"))?;
+    let path: Vec<&str> = key.trim().split('.').map(str::trim).collect();
+    if path.iter().any(|p| p.is_empty()) {
+        return Err(bad("empty key or key segment"));
+    }
+    let value = parse_value(raw.trim());
+    let (last, parents) = path.split_last().ok_or_else(|| bad("empty key"))?;
+    let mut cur = table;
+    for (i, seg) in parents.iter().enumerate() {
+        let entry = cur
+            .entry(seg.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(bad(&format!("`{}` is not a table", path[..=i].join(".")))),
+        };
+    }
+    // radius and radius_min/radius_max are exclusive: setting one form removes the other.
+    if parents == ["particle"] {
+        match *last {
+            "radius" => {
+                cur.remove("radius_min");
+                cur.remove("radius_max");
+            }
+            "radius_min" | "radius_max" => {
+                cur.remove("radius");
+            }
+            _ => {}
+        }
+    }
+    cur.insert(last.to_string(), value);
+    Ok(())
+}
+
+/// Parses an override value as a TOML value (number, bool, string, array, inline table),
+/// falling back to the raw text as a string.
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) if t.len() == 1 => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        _ => toml::Value::String(raw.to_string()),
+    }
+}
+
+fn invalid(field: &str, value: &str, allowed: &str) -> Error {
+    Error::Invalid {
+        field: field.to_string(),
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    }
+}
+
+/// Formats a number as the user would have written it (shortest round-trip form).
+fn fmt(v: f64) -> String {
+    format!("{v}")
+}
+
+fn list_names(surfaces: &BTreeMap<String, SurfaceSpec>) -> String {
+    if surfaces.is_empty() {
+        "no surfaces (none defined)".to_string()
+    } else {
+        surfaces
+            .keys()
+            .map(|k| format!("`{k}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, &fmt(v), "must be a finite number > 0"))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, &fmt(v), "must be a finite number >= 0"))
+    }
+}
+
+fn unit_interval(field: &str, v: f64) -> Result<()> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(field, &fmt(v), "restitution must be in [0, 1]"))
+    }
+}
+
+fn angle(field: &str, v: f64) -> Result<()> {
+    if v > 0.0 && v < 90.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            &fmt(v),
+            "an angle in degrees, strictly between 0 and 90",
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const GLASS: &str = r#"
+name = "glass beads 5 mm"
+[particle]
+radius = 0.0025
+density = 2500.0
+youngs_modulus = 5.0e6
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+rolling_friction = 0.1
+[surfaces.steel]
+friction = 0.3
+rolling_friction = 0.3
+[targets]
+bulk_density = 1500.0
+angle_of_repose = 25.0
+slide_angle = { steel = 20.0 }
+"#;
+
+    fn parse(ovs: &[&str]) -> Result<MaterialSpec> {
+        let ovs: Vec<String> = ovs.iter().map(|s| s.to_string()).collect();
+        MaterialSpec::from_toml_str(GLASS, "<test>", &ovs)
+    }
+
+    fn field_of(e: Error) -> String {
+        match e {
+            Error::Invalid { field, .. } => field,
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn parses_and_defaults() {
+        let s = parse(&[]).expect("valid");
+        assert_eq!(s.particle.rolling_model, RollingModel::Epsd);
+        assert_eq!(s.particle.radius_range(), (0.0025, 0.0025));
+        assert_eq!(s.surface("steel").expect("steel").restitution_or(0.5), 0.5);
+        assert_eq!(s.targets.slide_angle["steel"], 20.0);
+    }
+
+    #[test]
+    fn overrides_apply_and_switch_radius_form() {
+        let s = parse(&[
+            "particle.friction=0.4",
+            "surfaces.steel.friction = 0.25",
+            "targets.slide_angle.steel=21",
+            "name=\"x\"",
+            "particle.rolling_model=constant",
+        ])
+        .expect("valid");
+        assert_eq!(s.particle.friction, 0.4);
+        assert_eq!(s.surfaces["steel"].friction, 0.25);
+        assert_eq!(s.targets.slide_angle["steel"], 21.0);
+        assert_eq!(s.name, "x");
+        assert_eq!(s.particle.rolling_model, RollingModel::Constant);
+
+        let poly =
+            parse(&["particle.radius_min=0.001", "particle.radius_max=0.002"]).expect("poly");
+        assert_eq!(poly.particle.radius, None);
+        assert_eq!(poly.particle.radius_range(), (0.001, 0.002));
+        assert!((poly.particle.mean_radius() - 0.0015).abs() < 1e-15);
+        let text = poly.to_toml_string().expect("ser");
+        let mono =
+            MaterialSpec::from_toml_str(&text, "<t>", &["particle.radius=0.003".to_string()])
+                .expect("mono");
+        assert_eq!(mono.particle.radius_range(), (0.003, 0.003));
+        assert_eq!(mono.particle.radius_min, None);
+    }
+
+    #[test]
+    fn bad_overrides_are_invalid() {
+        for ov in [
+            "particle.friction",
+            "=1",
+            "particle..friction=1",
+            "name.x=1",
+        ] {
+            assert_eq!(field_of(parse(&[ov]).expect_err(ov)), "--set", "{ov}");
+        }
+        // unknown key via override is still rejected by deny_unknown_fields
+        assert!(matches!(
+            parse(&["particle.frction=0.3"]),
+            Err(Error::Parse { .. })
+        ));
+        // wrong type via override
+        assert!(matches!(
+            parse(&["particle.density=heavy"]),
+            Err(Error::Parse { .. })
+        ));
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let cases: &[(&str, &str)] = &[
+            ("particle.poisson_ratio=0.5", "particle.poisson_ratio"),
+            ("particle.poisson_ratio=-0.1", "particle.poisson_ratio"),
+            ("particle.density=-1.0", "particle.density"),
+            ("particle.youngs_modulus=0", "particle.youngs_modulus"),
+            ("particle.radius=0", "particle.radius"),
+            ("particle.radius=nan", "particle.radius"),
+            ("particle.restitution=1.5", "particle.restitution"),
+            ("particle.friction=-0.1", "particle.friction"),
+            ("particle.rolling_friction=inf", "particle.rolling_friction"),
+            ("surfaces.steel.friction=-0.1", "surfaces.steel.friction"),
+            ("surfaces.steel.restitution=2", "surfaces.steel.restitution"),
+            ("targets.angle_of_repose=0", "targets.angle_of_repose"),
+            ("targets.angle_of_repose=90", "targets.angle_of_repose"),
+            ("targets.slide_angle.pvc=10", "targets.slide_angle.pvc"),
+            ("targets.bulk_density=0", "targets.bulk_density"),
+            ("targets.dynamic_angle=95", "targets.dynamic_angle"),
+            ("name=\" \"", "name"),
+            ("surfaces.Steel.friction=0.1", "surfaces"),
+        ];
+        for (ov, field) in cases {
+            let mut ovs = vec![*ov];
+            if ov.starts_with("surfaces.Steel") {
+                ovs.push("surfaces.Steel.rolling_friction=0.1");
+            }
+            assert_eq!(field_of(parse(&ovs).expect_err(ov)), *field, "{ov}");
+        }
+    }
+
+    #[test]
+    fn radius_forms() {
+        let both = parse(&["particle.radius=0.001"])
+            .and_then(|s| {
+                let mut s = s;
+                s.particle.radius_min = Some(0.001);
+                s.particle.radius_max = Some(0.002);
+                s.validate().map(|_| s)
+            })
+            .expect_err("both");
+        assert_eq!(field_of(both), "particle.radius");
+        let mut s = parse(&[]).expect("valid");
+        s.particle.radius = None;
+        assert_eq!(
+            field_of(s.validate().expect_err("neither")),
+            "particle.radius"
+        );
+        assert!(s.particle.min_radius().is_nan());
+        s.particle.radius_min = Some(0.002);
+        s.particle.radius_max = Some(0.001);
+        assert_eq!(
+            field_of(s.validate().expect_err("min>max")),
+            "particle.radius_min"
+        );
+        s.particle.radius_max = Some(0.0201);
+        assert_eq!(
+            field_of(s.validate().expect_err("ratio")),
+            "particle.radius_max"
+        );
+        s.particle.radius_max = Some(0.02);
+        s.validate().expect("ratio exactly 10 is allowed");
+    }
+
+    #[test]
+    fn round_trip() {
+        let s = parse(&[
+            "surfaces.pvc.friction=0.2",
+            "surfaces.pvc.rolling_friction=0.1",
+            "surfaces.pvc.restitution=0.4",
+            "targets.internal_friction_angle=30",
+        ])
+        .expect("valid");
+        let text = s.to_toml_string().expect("ser");
+        let back = MaterialSpec::from_toml_str(&text, "<rt>", &[]).expect("parse back");
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn missing_surface_lists_known() {
+        let s = parse(&[]).expect("valid");
+        match s.surface("wood") {
+            Err(Error::Invalid { allowed, .. }) => assert!(allowed.contains("`steel`")),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn never_panics_on_random_text(text in "\\PC{0,200}", ov in "\\PC{0,40}") {
+            let _ = MaterialSpec::from_toml_str(&text, "<prop>", &[ov]);
+            let _ = MaterialSpec::from_toml_str(&text, "<prop>", &[]);
+        }
+
+        #[test]
+        fn never_panics_on_mutated_spec(
+            at in 0..GLASS.len(), cut in 0usize..20, insert in "\\PC{0,12}", ov in "\\PC{0,30}",
+        ) {
+            // GLASS is ASCII, so every byte index is a char boundary.
+            let end = (at + cut).min(GLASS.len());
+            let text = format!("{}{}{}", &GLASS[..at], insert, &GLASS[end..]);
+            let _ = MaterialSpec::from_toml_str(&text, "<prop>", &[]);
+            let _ = MaterialSpec::from_toml_str(&text, "<prop>", &[ov]);
+        }
+
+        #[test]
+        fn never_panics_on_random_overrides(
+            key in "(name|particle|surfaces|targets)(\\.[a-z_]{0,12}){0,3}",
+            value in "\\PC{0,20}",
+            raw in "\\PC{0,30}",
+        ) {
+            let _ = parse(&[&format!("{key}={value}")]);
+            let _ = parse(&[&raw]);
+        }
+
+        #[test]
+        fn radius_ranges_are_finite_after_validation(
+            a in 1e-5f64..1.0, b in 1e-5f64..1.0, mu in -1.0f64..2.0,
+        ) {
+            let ovs = [format!("particle.radius_min={a:e}"), format!("particle.radius_max={b:e}"),
+                format!("particle.friction={mu:e}")];
+            let refs: Vec<&str> = ovs.iter().map(String::as_str).collect();
+            if let Ok(s) = parse(&refs) {
+                let (lo, hi) = s.particle.radius_range();
+                prop_assert!(lo.is_finite() && hi.is_finite() && lo <= hi && hi / lo <= 10.0);
+                prop_assert!(s.particle.friction >= 0.0);
+            }
+        }
+    }
+}

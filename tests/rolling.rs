@@ -11,9 +11,18 @@ const R: f32 = 0.005;
 const G: f32 = 9.81;
 
 fn world(mu_r: f32, model: RollingModel, incline: f32) -> (World, demcal::sim::ParticleId) {
-    let grain = Grain { density: 2500.0, friction: 1.0, restitution: 0.0, rolling_friction: mu_r, rolling_model: model };
+    let grain = Grain {
+        density: 2500.0,
+        friction: 1.0,
+        restitution: 0.0,
+        rolling_friction: mu_r,
+        rolling_model: model,
+    };
     // No sleeping: a ball that rests must rest because of the rolling resistance.
-    let settings = SimSettings { sleeping: false, ..SimSettings::for_particles(R as f64, R as f64, 0.5) };
+    let settings = SimSettings {
+        sleeping: false,
+        ..SimSettings::for_particles(R as f64, R as f64, 0.5)
+    };
     let mut w = World::new(grain, settings);
     let tilt = Rotation::from_axis_angle(Vector::Y, incline);
     let floor = FixtureBuilder::new("incline", Surface::new(1.0, mu_r, 0.0))
@@ -44,7 +53,10 @@ fn sphere_on_incline_rests_below_and_rolls_above_tan_theta_equals_mu_r() {
             let d_below = travel(mu_r, model, below, t);
             let d_above = travel(mu_r, model, above, t);
             // At rest: less than 2 % of a radius in a second (the bare ball rolls 10 radii).
-            assert!(d_below.abs() < 0.02 * R, "{model:?} mu_r {mu_r}: crept {d_below} m below the threshold");
+            assert!(
+                d_below.abs() < 0.02 * R,
+                "{model:?} mu_r {mu_r}: crept {d_below} m below the threshold"
+            );
             // Rolling: s = a t^2 / 2 with a = (5/7) g (sin - mu_r cos).
             let a = 5.0 / 7.0 * G * (above.sin() - mu_r * above.cos());
             let expected = 0.5 * a * (t as f32).powi(2);
@@ -83,7 +95,11 @@ fn without_rolling_resistance_a_ball_rolls_on_forever() {
     // The control: rapier alone has no rolling resistance.
     let (mut w, id) = world(0.0, RollingModel::Constant, 0.0);
     w.run_until(0.05).expect("stable");
-    w.set_particle_velocity(id, Vector::new(0.5, 0.0, 0.0), Vector::new(0.0, 0.5 / R, 0.0));
+    w.set_particle_velocity(
+        id,
+        Vector::new(0.5, 0.0, 0.0),
+        Vector::new(0.0, 0.5 / R, 0.0),
+    );
     w.run_until(1.0).expect("stable");
     let v = w.particle(id).expect("p").velocity.x;
     assert!(v > 0.45, "a free ball lost speed: {v}");

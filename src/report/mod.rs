@@ -1,1 +1,3 @@
-//! Plots and reports.
+//! Plots and reports: PNG + SVG charts, stacked charts and particle side views.
+
+pub mod plot;

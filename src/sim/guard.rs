@@ -20,42 +20,57 @@ pub struct GuardSettings {
 
 impl Default for GuardSettings {
     fn default() -> Self {
-        Self { max_overlap_fraction: 0.5, energy_rise_radii: 0.5, bounds: None }
+        Self {
+            max_overlap_fraction: 0.5,
+            energy_rise_radii: 0.5,
+            bounds: None,
+        }
     }
 }
 
 /// Running state of the energy check.
+///
+/// Two rules, both with `tolerance` = lifting the whole bulk by half a mean radius:
+/// energy must not exceed its value when the input stopped by more than `tolerance` (contacts
+/// can only give back what was stored in them), and must not climb more than `4 tolerance`
+/// above the lowest value since (a slow instability after the bulk has come to rest).
 #[derive(Clone, Debug, Default)]
 pub struct EnergyWatch {
+    start: Option<f64>,
     min_energy: Option<f64>,
 }
 
 impl EnergyWatch {
     /// Forgets the reference (call whenever energy is fed in).
     pub fn reset(&mut self) {
+        self.start = None;
         self.min_energy = None;
     }
 
-    /// Checks the energy `e` against the lowest seen since the last reset.
+    /// Checks the energy `e` against the start of the quiet period and the lowest value since.
     pub fn check(&mut self, e: f64, tolerance: f64, time: f64, step: u64) -> Result<(), Error> {
-        let min = *self.min_energy.get_or_insert(e);
-        if e < min {
-            self.min_energy = Some(e);
-        } else if e - min > tolerance {
-            return Err(Error::Unstable {
-                time,
-                step,
-                what: format!(
-                    "mechanical energy grew by {:.3e} J with no energy input (allowed {:.1e} J)",
-                    e - min,
-                    tolerance
-                ),
-                advice: "contacts are injecting energy: reduce the time step or the contact stiffness, \
+        let start = *self.start.get_or_insert(e);
+        let min = self.min_energy.map_or(e, |m| m.min(e));
+        self.min_energy = Some(min);
+        let (rise, allowed) = if e - start > tolerance {
+            (e - start, tolerance)
+        } else if e - min > 4.0 * tolerance {
+            (e - min, 4.0 * tolerance)
+        } else {
+            return Ok(());
+        };
+        Err(Error::Unstable {
+            time,
+            step,
+            what: format!(
+                "mechanical energy grew by {:.3e} J with no energy input (allowed {:.1e} J)",
+                rise, allowed
+            ),
+            advice:
+                "contacts are injecting energy: reduce the time step or the contact stiffness, \
                          or raise the substeps"
                     .into(),
-            });
-        }
-        Ok(())
+        })
     }
 }
 
@@ -65,7 +80,8 @@ pub fn non_finite(particle: usize, time: f64, step: u64) -> Error {
         time,
         step,
         what: format!("particle {particle} has a non-finite position or velocity"),
-        advice: "the step is beyond the stable range: reduce the time step or raise the substeps".into(),
+        advice: "the step is beyond the stable range: reduce the time step or raise the substeps"
+            .into(),
     }
 }
 
@@ -99,5 +115,39 @@ pub fn overlap(depth: f32, radius: f32, fraction: f32, time: f64, step: u64) -> 
         advice: "contacts are too soft or impacts too fast for the step: reduce the time step or \
                  raise the contact frequency"
             .into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn energy_that_only_decays_passes() {
+        let mut w = EnergyWatch::default();
+        for k in 0..100 {
+            w.check(10.0 * (-0.05 * k as f64).exp(), 0.1, 0.0, k)
+                .expect("decaying energy");
+        }
+    }
+
+    #[test]
+    fn energy_above_the_quiet_start_fails() {
+        let mut w = EnergyWatch::default();
+        w.check(1.0, 0.1, 0.0, 0).expect("start");
+        w.check(1.05, 0.1, 0.0, 1).expect("within tolerance");
+        assert!(w.check(1.2, 0.1, 0.0, 2).is_err());
+    }
+
+    #[test]
+    fn a_slow_climb_after_settling_fails() {
+        let mut w = EnergyWatch::default();
+        w.check(1.0, 0.1, 0.0, 0).expect("start");
+        w.check(0.0, 0.1, 0.0, 1).expect("dissipated");
+        w.check(0.35, 0.1, 0.0, 2)
+            .expect("rebound from stored contact energy");
+        assert!(w.check(0.45, 0.1, 0.0, 3).is_err());
+        w.reset();
+        w.check(0.45, 0.1, 0.0, 4).expect("after new input");
     }
 }

@@ -65,7 +65,14 @@ pub struct NewParticle {
 
 impl Injector {
     /// An injector releasing `mass_rate` kg/s of particles with radii in `radius` into `region`.
-    pub fn new(region: Region, mass_rate: f64, radius: (f32, f32), density: f32, stop: Stop, seed: u64) -> Self {
+    pub fn new(
+        region: Region,
+        mass_rate: f64,
+        radius: (f32, f32),
+        density: f32,
+        stop: Stop,
+        seed: u64,
+    ) -> Self {
         Self {
             region,
             mass_rate,
@@ -131,7 +138,11 @@ impl Injector {
                 Some(r) => r,
                 None => {
                     let (lo, hi) = self.radius;
-                    let r = if hi > lo { self.rng.gen_range(lo..=hi) } else { lo };
+                    let r = if hi > lo {
+                        self.rng.gen_range(lo..=hi)
+                    } else {
+                        lo
+                    };
                     self.next_radius = Some(r);
                     r
                 }
@@ -142,8 +153,14 @@ impl Injector {
             if self.released_mass + 0.5 * m > due {
                 break;
             }
-            let Some(p) = self.place(r, existing, &out) else { break };
-            out.push(NewParticle { position: p, radius: r, velocity: self.velocity });
+            let Some(p) = self.place(r, existing, &out) else {
+                break;
+            };
+            out.push(NewParticle {
+                position: p,
+                radius: r,
+                velocity: self.velocity,
+            });
             self.released_mass += m;
             self.released += 1;
             self.next_radius = None;
@@ -151,7 +168,12 @@ impl Injector {
         out
     }
 
-    fn place(&mut self, r: f32, existing: &[(Vector, f32)], fresh: &[NewParticle]) -> Option<Vector> {
+    fn place(
+        &mut self,
+        r: f32,
+        existing: &[(Vector, f32)],
+        fresh: &[NewParticle],
+    ) -> Option<Vector> {
         let h = self.region.half;
         // Keep the whole ball inside the region where the region is wide enough.
         let span = |half: f32| (half - r).max(0.0);
@@ -159,11 +181,19 @@ impl Injector {
             let mut d = Vector::ZERO;
             for (k, half) in [h.x, h.y, h.z].into_iter().enumerate() {
                 let s = span(half);
-                d[k] = if s > 0.0 { self.rng.gen_range(-s..=s) } else { 0.0 };
+                d[k] = if s > 0.0 {
+                    self.rng.gen_range(-s..=s)
+                } else {
+                    0.0
+                };
             }
             let p = self.region.center + d;
-            let clear = existing.iter().all(|&(q, rq)| (p - q).length_squared() >= (r + rq) * (r + rq))
-                && fresh.iter().all(|f| (p - f.position).length_squared() >= (r + f.radius) * (r + f.radius));
+            let clear = existing
+                .iter()
+                .all(|&(q, rq)| (p - q).length_squared() >= (r + rq) * (r + rq))
+                && fresh
+                    .iter()
+                    .all(|f| (p - f.position).length_squared() >= (r + f.radius) * (r + f.radius));
             if clear {
                 return Some(p);
             }

@@ -85,6 +85,19 @@ pub struct ContactState {
     pub sticking: bool,
 }
 
+/// What the correction needs to know about the step and the model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepParams {
+    /// Rolling resistance model.
+    pub model: RollingModel,
+    /// EPSD spring parameters (ignored by the constant model).
+    pub epsd: EpsdParams,
+    /// Step length, s.
+    pub dt: f32,
+    /// Share of the impulse the warm start applied before the step ([`warm_start_fraction`]).
+    pub warm_fraction: f32,
+}
+
 /// Mass-like coefficients of one contact.
 struct Coupling {
     /// Inverse rolling inertia: change of relative rolling per unit angular impulse.
@@ -99,13 +112,23 @@ fn coupling(c: &RollingContact, b1: &BodyVel, b2: &BodyVel, sticking: bool) -> C
     let inv_i = b1.inv_i + b2.inv_i;
     let lever = c.r1 * b1.inv_i - c.r2 * b2.inv_i;
     let lin = b1.inv_m + b2.inv_m + c.r1 * c.r1 * b1.inv_i + c.r2 * c.r2 * b2.inv_i;
-    let k_eff = if sticking && lin > 0.0 { inv_i - lever * lever / lin } else { inv_i };
+    let k_eff = if sticking && lin > 0.0 {
+        inv_i - lever * lever / lin
+    } else {
+        inv_i
+    };
     Coupling { k_eff, lever, lin }
 }
 
 /// Applies angular impulse `j` to body 1 (`-j` to body 2), with the tangential impulse that
 /// keeps a sticking contact sticking (bounded by the friction cone).
-fn apply_impulse(c: &RollingContact, b1: &mut BodyVel, b2: &mut BodyVel, j: Vector, sticking: bool) {
+fn apply_impulse(
+    c: &RollingContact,
+    b1: &mut BodyVel,
+    b2: &mut BodyVel,
+    j: Vector,
+    sticking: bool,
+) {
     let k = coupling(c, b1, b2, sticking);
     let n = c.n;
     let mut p = Vector::ZERO;
@@ -139,7 +162,13 @@ pub fn warm_start_fraction(substeps: usize) -> f32 {
 /// Before a step: re-applies [`warm_start_fraction`] of last step's rolling impulse (a warm
 /// start, as box3d does), projected on the current contact plane, so the solver's friction sees
 /// the resisting torque inside the step.
-pub fn warm_start(c: &RollingContact, b1: &mut BodyVel, b2: &mut BodyVel, state: &mut ContactState, fraction: f32) {
+pub fn warm_start(
+    c: &RollingContact,
+    b1: &mut BodyVel,
+    b2: &mut BodyVel,
+    state: &mut ContactState,
+    fraction: f32,
+) {
     let n = c.n;
     state.impulse -= n * state.impulse.dot(n);
     let limit = c.mu_r * c.effective_radius() * c.normal_impulse;
@@ -156,15 +185,18 @@ pub fn warm_start(c: &RollingContact, b1: &mut BodyVel, b2: &mut BodyVel, state:
 /// within `|J| <= mu_r R_eff N`, and applies the change. Returns the step's total angular
 /// impulse on body 1 (warm start included).
 pub fn correct(
-    model: RollingModel,
-    epsd: EpsdParams,
+    p: &StepParams,
     c: &RollingContact,
     b1: &mut BodyVel,
     b2: &mut BodyVel,
     state: &mut ContactState,
-    dt: f32,
-    fraction: f32,
 ) -> Vector {
+    let StepParams {
+        model,
+        epsd,
+        dt,
+        warm_fraction: fraction,
+    } = *p;
     if c.mu_r <= 0.0 || c.normal_impulse <= 0.0 || dt <= 0.0 {
         *state = ContactState::default();
         return Vector::ZERO;
@@ -207,7 +239,11 @@ pub fn correct(
             let damp = -w_rel * (c_r * dt);
             let d = spring + damp;
             // Never more than what stops the rolling in this step.
-            if d.length() > stop.length() { stop } else { d }
+            if d.length() > stop.length() {
+                stop
+            } else {
+                d
+            }
         }
     };
     let mut new = old + delta;
@@ -237,12 +273,41 @@ mod tests {
     use super::*;
 
     fn ball(m: f32, r: f32) -> BodyVel {
-        BodyVel { v: Vector::ZERO, w: Vector::ZERO, inv_m: 1.0 / m, inv_i: 1.0 / (0.4 * m * r * r) }
+        BodyVel {
+            v: Vector::ZERO,
+            w: Vector::ZERO,
+            inv_m: 1.0 / m,
+            inv_i: 1.0 / (0.4 * m * r * r),
+        }
     }
-    const WALL: BodyVel = BodyVel { v: Vector::ZERO, w: Vector::ZERO, inv_m: 0.0, inv_i: 0.0 };
+    fn params(model: RollingModel, normal_stiffness: f32) -> StepParams {
+        StepParams {
+            model,
+            epsd: EpsdParams {
+                normal_stiffness,
+                damping_ratio: 0.3,
+            },
+            dt: 0.01,
+            warm_fraction: 0.0,
+        }
+    }
+    const WALL: BodyVel = BodyVel {
+        v: Vector::ZERO,
+        w: Vector::ZERO,
+        inv_m: 0.0,
+        inv_i: 0.0,
+    };
 
     fn floor_contact(r: f32, mu_r: f32, n_imp: f32) -> RollingContact {
-        RollingContact { n: -Vector::Z, r1: r, r2: 0.0, v2_at_contact: Some(Vector::ZERO), mu_r, mu: 0.5, normal_impulse: n_imp }
+        RollingContact {
+            n: -Vector::Z,
+            r1: r,
+            r2: 0.0,
+            v2_at_contact: Some(Vector::ZERO),
+            mu_r,
+            mu: 0.5,
+            normal_impulse: n_imp,
+        }
     }
 
     #[test]
@@ -255,7 +320,13 @@ mod tests {
         let c = floor_contact(r, 0.1, m * 9.81 * 0.01);
         let mut state = ContactState::default();
         let mut wall = WALL;
-        correct(RollingModel::Constant, EpsdParams { normal_stiffness: 0.0, damping_ratio: 0.3 }, &c, &mut b, &mut wall, &mut state, 0.01, 0.0);
+        correct(
+            &params(RollingModel::Constant, 0.0),
+            &c,
+            &mut b,
+            &mut wall,
+            &mut state,
+        );
         // dv = (5/7) mu_r g dt = (5/7) * 0.1 * 9.81 * 0.01
         let expected = 1.0 - 5.0 / 7.0 * 0.1 * 9.81 * 0.01;
         assert!((b.v.x - expected).abs() < 1e-5, "{}", b.v.x);
@@ -274,7 +345,7 @@ mod tests {
             let mut bb = b;
             let mut state = ContactState::default();
             let mut wall = WALL;
-            correct(model, EpsdParams { normal_stiffness: 1e5, damping_ratio: 0.3 }, &c, &mut bb, &mut wall, &mut state, 0.01, 0.0);
+            correct(&params(model, 1e5), &c, &mut bb, &mut wall, &mut state);
             assert!(bb.w.y >= -1e-6 && bb.w.y <= 0.5, "{model:?}: {}", bb.w.y);
         }
     }
@@ -286,9 +357,23 @@ mod tests {
         let mut b2 = ball(m, r);
         b1.w = Vector::new(0.0, 1.0, 0.0);
         b2.w = Vector::new(0.0, -1.0, 0.0);
-        let c = RollingContact { n: Vector::X, r1: r, r2: r, v2_at_contact: None, mu_r: 0.1, mu: 0.5, normal_impulse: 1.0 };
+        let c = RollingContact {
+            n: Vector::X,
+            r1: r,
+            r2: r,
+            v2_at_contact: None,
+            mu_r: 0.1,
+            mu: 0.5,
+            normal_impulse: 1.0,
+        };
         let mut state = ContactState::default();
-        correct(RollingModel::Constant, EpsdParams { normal_stiffness: 0.0, damping_ratio: 0.3 }, &c, &mut b1, &mut b2, &mut state, 0.01, 0.0);
+        correct(
+            &params(RollingModel::Constant, 0.0),
+            &c,
+            &mut b1,
+            &mut b2,
+            &mut state,
+        );
         assert!(b1.v.length() < 1e-7 && b2.v.length() < 1e-7);
         // Angular momentum is conserved by the internal couple.
         assert!((b1.w + b2.w).length() < 1e-5);

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::fixture::{FixtureBuilder, Motion, Part, Surface};
 use crate::material::ParticleSpec;
 use rapier3d::prelude::*;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 use std::time::{Duration, Instant};
 
 const PARTICLE_TAG: u128 = 1 << 64;
@@ -150,7 +150,7 @@ impl World {
             min_radius: f32::INFINITY,
             fixtures: Vec::new(),
             injectors: Vec::new(),
-            rolling: HashMap::new(),
+            rolling: HashMap::default(),
             energy: EnergyWatch::default(),
             time: 0.0,
             step: 0,
@@ -227,7 +227,12 @@ impl World {
     }
 
     /// Adds a particle with an initial velocity.
-    pub fn add_particle_with_velocity(&mut self, position: Vector, radius: f32, velocity: Vector) -> ParticleId {
+    pub fn add_particle_with_velocity(
+        &mut self,
+        position: Vector,
+        radius: f32,
+        velocity: Vector,
+    ) -> ParticleId {
         let id = self.particles.len() as u32;
         let body = RigidBodyBuilder::dynamic()
             .translation(position)
@@ -244,7 +249,12 @@ impl World {
             .build();
         let (body, _) = self.physics.insert(body, collider);
         let mass = self.grain.density * 4.0 / 3.0 * std::f32::consts::PI * radius.powi(3);
-        self.particles.push(Some(Particle { body, radius, mass, inv_i: 1.0 / (0.4 * mass * radius * radius) }));
+        self.particles.push(Some(Particle {
+            body,
+            radius,
+            mass,
+            inv_i: 1.0 / (0.4 * mass * radius * radius),
+        }));
         self.live += 1;
         self.min_radius = self.min_radius.min(radius);
         self.energy.reset();
@@ -253,7 +263,9 @@ impl World {
 
     /// Removes a particle (e.g. one scraped off a container); returns whether it existed.
     pub fn remove_particle(&mut self, id: ParticleId) -> bool {
-        let Some(slot) = self.particles.get_mut(id.0 as usize) else { return false };
+        let Some(slot) = self.particles.get_mut(id.0 as usize) else {
+            return false;
+        };
         let Some(p) = slot.take() else { return false };
         self.physics.remove_body(p.body);
         self.live -= 1;
@@ -262,9 +274,15 @@ impl World {
     }
 
     /// Removes every particle matching `pred`; returns how many went.
-    pub fn remove_particles_where(&mut self, mut pred: impl FnMut(&ParticleState) -> bool) -> usize {
+    pub fn remove_particles_where(
+        &mut self,
+        mut pred: impl FnMut(&ParticleState) -> bool,
+    ) -> usize {
         let doomed: Vec<ParticleId> = self.particles().filter(|p| pred(p)).map(|p| p.id).collect();
-        doomed.into_iter().filter(|&id| self.remove_particle(id)).count()
+        doomed
+            .into_iter()
+            .filter(|&id| self.remove_particle(id))
+            .count()
     }
 
     /// Snapshot of one particle.
@@ -301,7 +319,11 @@ impl World {
     pub fn add_fixture(&mut self, f: FixtureBuilder) -> Result<FixtureId> {
         let id = self.fixtures.len() as u32;
         let pose0 = f.motion.displacement_at(self.time) * f.pose;
-        let body = self.physics.insert_body(RigidBodyBuilder::kinematic_position_based().pose(pose0).build());
+        let body = self.physics.insert_body(
+            RigidBodyBuilder::kinematic_position_based()
+                .pose(pose0)
+                .build(),
+        );
         // Exact pair properties through rapier's combine rules, so contact recycling stays on:
         // a particle collider holds the grain's value with the `Average` rule (grain-grain pairs
         // average two equal values), a fixture holds `surface / grain` with `Multiply`, which
@@ -319,18 +341,33 @@ impl World {
         let (re, re_rule) = encode(f.surface.restitution, self.grain.restitution);
         for part in &f.parts {
             let builder = match part {
-                Part::Cuboid { half, pose } => ColliderBuilder::cuboid(half.x, half.y, half.z).position(*pose),
-                Part::Cylinder { half_height, radius, pose } => {
+                Part::Cuboid { half, pose } => {
+                    ColliderBuilder::cuboid(half.x, half.y, half.z).position(*pose)
+                }
+                Part::Cylinder {
+                    half_height,
+                    radius,
+                    pose,
+                } => {
                     // rapier's cylinders stand along y; ours along z.
                     let to_z = Rotation::from_rotation_arc(Vector::Y, Vector::Z);
-                    ColliderBuilder::cylinder(*half_height, *radius).position(*pose * Pose::from_rotation(to_z))
+                    ColliderBuilder::cylinder(*half_height, *radius)
+                        .position(*pose * Pose::from_rotation(to_z))
                 }
-                Part::Cone { half_height, radius, pose } => {
+                Part::Cone {
+                    half_height,
+                    radius,
+                    pose,
+                } => {
                     let to_z = Rotation::from_rotation_arc(Vector::Y, Vector::Z);
-                    ColliderBuilder::cone(*half_height, *radius).position(*pose * Pose::from_rotation(to_z))
+                    ColliderBuilder::cone(*half_height, *radius)
+                        .position(*pose * Pose::from_rotation(to_z))
                 }
-                Part::TriMesh { vertices, indices } => ColliderBuilder::trimesh(vertices.clone(), indices.clone())
-                    .map_err(|e| Error::Setup(format!("fixture '{}': bad triangle mesh: {e}", f.name)))?,
+                Part::TriMesh { vertices, indices } => {
+                    ColliderBuilder::trimesh(vertices.clone(), indices.clone()).map_err(|e| {
+                        Error::Setup(format!("fixture '{}': bad triangle mesh: {e}", f.name))
+                    })?
+                }
             };
             let collider = builder
                 .friction(fr)
@@ -341,7 +378,13 @@ impl World {
                 .build();
             self.physics.insert_collider(collider, Some(body));
         }
-        self.fixtures.push(Fixture { name: f.name, body, base: f.pose, motion: f.motion, surface: f.surface });
+        self.fixtures.push(Fixture {
+            name: f.name,
+            body,
+            base: f.pose,
+            motion: f.motion,
+            surface: f.surface,
+        });
         Ok(FixtureId(id))
     }
 
@@ -392,7 +435,9 @@ impl World {
 
     /// Largest particle speed, m/s.
     pub fn max_speed(&self) -> f32 {
-        self.particles().map(|p| p.velocity.length()).fold(0.0, f32::max)
+        self.particles()
+            .map(|p| p.velocity.length())
+            .fold(0.0, f32::max)
     }
 
     /// Total particle mass, kg.
@@ -413,7 +458,11 @@ impl World {
         self.time = t_next;
         self.step += 1;
         self.contacts_pass();
-        let result = if self.guard_enabled { self.check_guard() } else { Ok(()) };
+        let result = if self.guard_enabled {
+            self.check_guard()
+        } else {
+            Ok(())
+        };
         let t3 = Instant::now();
         self.timings.rapier += t2 - t1;
         self.timings.demcal += (t1 - t0) + (t3 - t2);
@@ -434,7 +483,10 @@ impl World {
     pub fn contact_properties(&self) -> Vec<(Option<FixtureId>, f32, f32)> {
         let mut out = Vec::new();
         for pair in self.physics.narrow_phase.contact_pairs() {
-            let (Some(o1), Some(o2)) = (self.owner(pair.collider1), self.owner(pair.collider2)) else { continue };
+            let (Some(o1), Some(o2)) = (self.owner(pair.collider1), self.owner(pair.collider2))
+            else {
+                continue;
+            };
             let other = match (o1, o2) {
                 (Ok(_), Ok(_)) => None,
                 (Err(f), _) | (_, Err(f)) => Some(FixtureId(f as u32)),
@@ -460,12 +512,18 @@ impl World {
             return;
         }
         // Candidates for overlap: particles near any injector region.
-        let regions: Vec<_> = self.injectors.iter().filter(|i| !i.is_done()).map(|i| (i.region, i.radius.1)).collect();
+        let regions: Vec<_> = self
+            .injectors
+            .iter()
+            .filter(|i| !i.is_done())
+            .map(|i| (i.region, i.radius.1))
+            .collect();
         let near: Vec<(Vector, f32)> = self
             .particles()
             .filter(|p| {
                 regions.iter().any(|(reg, rmax)| {
-                    let d = (p.position - reg.center).abs() - reg.half - Vector::splat(p.radius + rmax);
+                    let d =
+                        (p.position - reg.center).abs() - reg.half - Vector::splat(p.radius + rmax);
                     d.max_element() <= 0.0
                 })
             })
@@ -474,7 +532,11 @@ impl World {
         let mut fresh = Vec::new();
         for inj in self.injectors.iter_mut().filter(|i| !i.is_done()) {
             let mut existing = near.clone();
-            existing.extend(fresh.iter().map(|n: &super::inject::NewParticle| (n.position, n.radius)));
+            existing.extend(
+                fresh
+                    .iter()
+                    .map(|n: &super::inject::NewParticle| (n.position, n.radius)),
+            );
             fresh.extend(inj.release(t, &existing));
         }
         for n in fresh {
@@ -495,7 +557,13 @@ impl World {
 
     /// Builds the rolling view of a contact between particle `a` and `other`, with normal `n`
     /// from `a` towards `other`.
-    fn rolling_contact(&self, a: &Particle, other: Other, n: Vector, impulse: f32) -> Option<(RollingContact, BodyVel, f32)> {
+    fn rolling_contact(
+        &self,
+        a: &Particle,
+        other: Other,
+        n: Vector,
+        impulse: f32,
+    ) -> Option<(RollingContact, BodyVel, f32)> {
         match other {
             Other::Particle(b) => {
                 let pb = self.particles[b].as_ref()?;
@@ -509,7 +577,12 @@ impl World {
                     normal_impulse: impulse,
                 };
                 let body = &self.physics.bodies[pb.body];
-                let bv = BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 1.0 / pb.mass, inv_i: pb.inv_i };
+                let bv = BodyVel {
+                    v: body.linvel(),
+                    w: body.angvel(),
+                    inv_m: 1.0 / pb.mass,
+                    inv_i: pb.inv_i,
+                };
                 Some((c, bv, a.mass * pb.mass / (a.mass + pb.mass)))
             }
             Other::Fixture(f) => {
@@ -525,7 +598,16 @@ impl World {
                     mu: fx.surface.friction,
                     normal_impulse: impulse,
                 };
-                Some((c, BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 0.0, inv_i: 0.0 }, a.mass))
+                Some((
+                    c,
+                    BodyVel {
+                        v: body.linvel(),
+                        w: body.angvel(),
+                        inv_m: 0.0,
+                        inv_i: 0.0,
+                    },
+                    a.mass,
+                ))
             }
         }
     }
@@ -533,16 +615,35 @@ impl World {
     fn epsd(&self, m_eff: f32) -> EpsdParams {
         // Normal stiffness of rapier's soft contact: k_n = m_eff omega^2.
         let omega = std::f32::consts::TAU * self.settings.contact_hz;
-        EpsdParams { normal_stiffness: m_eff * omega * omega, damping_ratio: 0.3 }
+        EpsdParams {
+            normal_stiffness: m_eff * omega * omega,
+            damping_ratio: 0.3,
+        }
     }
 
     /// Runs `f` on the velocities of particle `a` and the other side of a stored contact, and
     /// writes the particles' new velocities back.
-    fn with_pair(&mut self, a: usize, other: Other, n: Vector, impulse: f32, f: impl FnOnce(&Self, &RollingContact, &mut BodyVel, &mut BodyVel, f32)) {
-        let Some(pa) = self.particles[a].clone() else { return };
-        let Some((c, mut b2, m_eff)) = self.rolling_contact(&pa, other, n, impulse) else { return };
+    fn with_pair(
+        &mut self,
+        a: usize,
+        other: Other,
+        n: Vector,
+        impulse: f32,
+        f: impl FnOnce(&Self, &RollingContact, &mut BodyVel, &mut BodyVel, f32),
+    ) {
+        let Some(pa) = self.particles[a].clone() else {
+            return;
+        };
+        let Some((c, mut b2, m_eff)) = self.rolling_contact(&pa, other, n, impulse) else {
+            return;
+        };
         let body = &self.physics.bodies[pa.body];
-        let mut b1 = BodyVel { v: body.linvel(), w: body.angvel(), inv_m: 1.0 / pa.mass, inv_i: pa.inv_i };
+        let mut b1 = BodyVel {
+            v: body.linvel(),
+            w: body.angvel(),
+            inv_m: 1.0 / pa.mass,
+            inv_i: pa.inv_i,
+        };
         let (before1, before2) = (b1, b2);
         f(self, &c, &mut b1, &mut b2, m_eff);
         if b1 != before1 {
@@ -565,10 +666,13 @@ impl World {
             return;
         }
         let fraction = rolling::warm_start_fraction(self.settings.substeps);
-        let stored: Vec<((u32, u32), StoredContact)> = self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
+        let stored: Vec<((u32, u32), StoredContact)> =
+            self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
         for (key, sc) in stored {
             let mut state = sc.state;
-            self.with_pair(sc.a, sc.other, sc.n, sc.impulse, |_, c, b1, b2, _| rolling::warm_start(c, b1, b2, &mut state, fraction));
+            self.with_pair(sc.a, sc.other, sc.n, sc.impulse, |_, c, b1, b2, _| {
+                rolling::warm_start(c, b1, b2, &mut state, fraction)
+            });
             if let Some(e) = self.rolling.get_mut(&key) {
                 e.state = state;
             }
@@ -603,7 +707,9 @@ impl World {
         let stamp = self.step;
         let fraction = rolling::warm_start_fraction(self.settings.substeps);
         for (c1, c2, impulse, normal) in todo {
-            let (Some(o1), Some(o2)) = (self.owner(c1), self.owner(c2)) else { continue };
+            let (Some(o1), Some(o2)) = (self.owner(c1), self.owner(c2)) else {
+                continue;
+            };
             // Body 1 is always a particle; the normal points from body 1 to body 2.
             let (a, other, mut n) = match (o1, o2) {
                 (Ok(a), Ok(b)) => (a, Other::Particle(b), normal),
@@ -614,23 +720,65 @@ impl World {
             if let Other::Particle(b) = other {
                 // Between two balls the line of centres is the exact normal.
                 if let (Some(pa), Some(pb)) = (&self.particles[a], &self.particles[b]) {
-                    let d = self.physics.bodies[pb.body].translation() - self.physics.bodies[pa.body].translation();
+                    let d = self.physics.bodies[pb.body].translation()
+                        - self.physics.bodies[pa.body].translation();
                     n = d.normalize_or_zero();
                 }
+            }
+            // Two sleeping (or fixed) sides cannot roll: nothing to correct.
+            let asleep = |i: usize| {
+                self.particles[i]
+                    .as_ref()
+                    .is_none_or(|p| self.physics.bodies[p.body].is_sleeping())
+            };
+            if asleep(a) && matches!(other, Other::Fixture(_))
+                || matches!(other, Other::Particle(b) if asleep(a) && asleep(b))
+            {
+                if let Some(sc) = self
+                    .rolling
+                    .get_mut(&(c1.into_raw_parts().0, c2.into_raw_parts().0))
+                {
+                    sc.stamp = stamp;
+                }
+                continue;
             }
             let key = (c1.into_raw_parts().0, c2.into_raw_parts().0);
             let mut state = self.rolling.get(&key).map(|s| s.state).unwrap_or_default();
             let model = self.grain.rolling_model;
             self.with_pair(a, other, n, impulse, |w, c, b1, b2, m_eff| {
-                rolling::correct(model, w.epsd(m_eff), c, b1, b2, &mut state, dt, fraction);
+                let params = rolling::StepParams {
+                    model,
+                    epsd: w.epsd(m_eff),
+                    dt,
+                    warm_fraction: fraction,
+                };
+                rolling::correct(&params, c, b1, b2, &mut state);
             });
-            self.rolling.insert(key, StoredContact { state, a, other, n, impulse, stamp });
+            self.rolling.insert(
+                key,
+                StoredContact {
+                    state,
+                    a,
+                    other,
+                    n,
+                    impulse,
+                    stamp,
+                },
+            );
         }
         self.rolling.retain(|_, s| s.stamp == stamp);
     }
 
     fn check_guard(&mut self) -> Result<()> {
         let (time, step) = (self.time, self.step);
+        // rapier disables bodies whose state went non-finite ("quarantine"): that is our NaN.
+        if let Some(&h) = self.physics.quarantine().colliders().first() {
+            let i = self.owner(h).and_then(|o| o.ok()).unwrap_or(usize::MAX);
+            return Err(guard::non_finite(i, time, step));
+        }
+        if !self.physics.quarantine().bodies().is_empty() {
+            return Err(guard::non_finite(usize::MAX, time, step));
+        }
         let g = self.settings.gravity as f64;
         let mut energy = 0.0f64;
         let mut mass = 0.0f64;
@@ -649,12 +797,19 @@ impl World {
             }
             let m = p.mass as f64;
             let inertia = 0.4 * m * (p.radius as f64).powi(2);
-            energy += 0.5 * (m * v.length_squared() as f64 + inertia * w.length_squared() as f64) + m * g * x.z as f64;
+            energy += 0.5 * (m * v.length_squared() as f64 + inertia * w.length_squared() as f64)
+                + m * g * x.z as f64;
             mass += m;
             rsum += p.radius as f64;
         }
         if self.live > 0 && self.max_overlap > self.guard.max_overlap_fraction * self.min_radius {
-            return Err(guard::overlap(self.max_overlap, self.min_radius, self.guard.max_overlap_fraction, time, step));
+            return Err(guard::overlap(
+                self.max_overlap,
+                self.min_radius,
+                self.guard.max_overlap_fraction,
+                time,
+                step,
+            ));
         }
         let input = self.injecting() || self.fixtures.iter().any(|f| f.motion.is_moving_at(time));
         if input || self.live == 0 {
@@ -665,4 +820,3 @@ impl World {
         self.energy.check(energy, tol, time, step)
     }
 }
-
