@@ -48,4 +48,38 @@ pub enum Error {
     /// A setup that cannot be simulated (e.g. a fixture too small for the particles).
     #[error("impossible setup: {0}")]
     Setup(String),
+    /// A calibration target that no parameter value in the allowed range reaches.
+    #[error(
+        "{stage}: target {target:.1} {unit} not reachable with {parameter} in [{:.2}, {:.2}]: \
+         measured {}",
+        .explored.0,
+        .explored.1,
+        measured_list(.measured, .unit)
+    )]
+    Unreachable {
+        /// The calibration stage, e.g. `slide:steel`.
+        stage: String,
+        /// The parameter that was varied, e.g. `surfaces.steel.friction`.
+        parameter: String,
+        /// The allowed parameter range `(lo, hi)`.
+        explored: (f64, f64),
+        /// Every `(parameter, measured value)` evaluated, sorted by parameter.
+        measured: Vec<(f64, f64)>,
+        /// The target value.
+        target: f64,
+        /// Unit of the target and the measured values.
+        unit: String,
+    },
+}
+
+/// "12.1 deg at 0.02, ..., 41.0 deg at 1.50" for [`Error::Unreachable`].
+fn measured_list(measured: &[(f64, f64)], unit: &str) -> String {
+    if measured.is_empty() {
+        return "nothing".to_string();
+    }
+    measured
+        .iter()
+        .map(|(x, v)| format!("{v:.1} {unit} at {x:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -14,9 +14,12 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod bench;
+pub mod calibrate;
 pub mod error;
 pub mod fixture;
 pub mod material;
+pub mod procedures;
 pub mod report;
 pub mod sim;
 pub mod timestep;

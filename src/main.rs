@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod cli_run;
+
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use demcal::material::{MaterialSpec, RollingModel};
@@ -25,6 +27,10 @@ enum Command {
     Check(CheckArgs),
     /// Print the classic DEM critical time steps of a material and the chosen step.
     Timestep(TimestepArgs),
+    /// Time demcal stepping against bare rapier stepping on box pours of glass beads.
+    Bench(BenchArgs),
+    /// Run one calibration test (volume, slide, repose) at given parameters, with its plots.
+    Run(cli_run::RunArgs),
 }
 
 /// Arguments of `demcal check`.
@@ -56,6 +62,28 @@ struct TimestepArgs {
     json: bool,
 }
 
+/// Arguments of `demcal bench`.
+#[derive(Debug, clap::Args)]
+struct BenchArgs {
+    /// Numbers of balls to pour, comma separated.
+    #[arg(long, value_name = "N,N,..", value_delimiter = ',', default_values_t = [1000usize, 4000, 10000])]
+    sizes: Vec<usize>,
+    /// Simulated time of each run, s.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0.5,
+        allow_negative_numbers = true
+    )]
+    sim_seconds: f64,
+    /// Seed of the lattice jitter.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print exactly one JSON object on stdout instead of the table (and no progress).
+    #[arg(long)]
+    json: bool,
+}
+
 /// Marks an error as caused by the user's input (exit code 2).
 #[derive(Debug)]
 struct InvalidInput(anyhow::Error);
@@ -79,6 +107,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Check(args) => check(&args),
         Command::Timestep(args) => timestep_cmd(&args),
+        Command::Bench(args) => bench_cmd(&args),
+        Command::Run(args) => cli_run::run_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -231,4 +261,119 @@ fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
          (penalty-spring) limits, reported for reference. The step demcal uses comes from the \
          sim settings."
     );
+}
+
+/// `demcal bench`: demcal vs bare rapier stepping of the same box pour, one row a size.
+fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
+    use demcal::bench::{self, BenchReport, Phase, TARGET_OVERHEAD_PCT};
+    if args.sizes.is_empty() || args.sizes.contains(&0) {
+        return Err(invalid_input(anyhow::anyhow!(
+            "--sizes {:?}: every size must be a number of balls >= 1",
+            args.sizes
+        )));
+    }
+    let s = args.sim_seconds;
+    if !(s.is_finite() && s > 0.0) {
+        return Err(invalid_input(anyhow::anyhow!(
+            "--sim-seconds = {s}: must be a finite number > 0"
+        )));
+    }
+    let mut runs = Vec::with_capacity(args.sizes.len());
+    for &n in &args.sizes {
+        let bar = if args.json {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let bar = indicatif::ProgressBar::new(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{prefix:>12} {msg:<7} [{bar:30}] {pos}/{len} steps, {elapsed}",
+                )
+                .context("progress bar template")?
+                .progress_chars("=> "),
+            );
+            bar.set_prefix(format!("{n} balls"));
+            bar
+        };
+        let run = bench::measure_with_progress(n, s, args.seed, |phase, done, total| {
+            let offset = match phase {
+                Phase::Demcal => 0,
+                Phase::Bare => total,
+            };
+            if bar.length() != Some(2 * total) {
+                bar.set_length(2 * total);
+            }
+            if done == 1 {
+                bar.set_message(match phase {
+                    Phase::Demcal => "demcal",
+                    Phase::Bare => "bare",
+                });
+            }
+            bar.set_position(offset + done);
+        })
+        .with_context(|| format!("benchmark of {n} balls"))?;
+        bar.finish_and_clear();
+        runs.push(run);
+    }
+    if args.json {
+        let report = BenchReport {
+            runs,
+            target_overhead_pct: TARGET_OVERHEAD_PCT,
+        };
+        let text = serde_json::to_string(&report).context("serialising the benchmark as JSON")?;
+        println!("{text}");
+        return Ok(());
+    }
+    println!(
+        "box pour of 5 mm glass beads, {s} simulated s each; wall s per simulated s \
+         (demcal = rolling resistance + guard, bare = plain rapier stepping)"
+    );
+    println!(
+        "  {:>7} {:>6} {:>10} {:>10} {:>9} {:>8} {:>8} {:>12}",
+        "balls", "steps", "demcal", "bare", "overhead", "rapier", "own/rap", "part-steps/s"
+    );
+    for r in &runs {
+        println!(
+            "  {:>7} {:>6} {:>10.3} {:>10.3} {:>8.1}% {:>7.1}% {:>7.1}% {:>12.3e}",
+            r.particles,
+            r.steps,
+            r.wall_per_sim_s_demcal,
+            r.wall_per_sim_s_bare,
+            r.overhead_pct,
+            100.0 * r.rapier_share,
+            r.own_code_pct(),
+            r.particle_steps_per_s
+        );
+    }
+    println!("  where the time went, s (rapier's step / demcal's own code around it):");
+    println!(
+        "  {:>7} {:>10} {:>10} {:>10} {:>10}",
+        "balls", "rapier", "own", "bare rap.", "bare own"
+    );
+    for r in &runs {
+        let (a, b) = (&r.timings_demcal, &r.timings_bare);
+        println!(
+            "  {:>7} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
+            r.particles,
+            a.rapier.as_secs_f64(),
+            a.demcal.as_secs_f64(),
+            b.rapier.as_secs_f64(),
+            b.demcal.as_secs_f64()
+        );
+    }
+    let worst = runs.iter().map(|r| r.overhead_pct).fold(f64::MIN, f64::max);
+    println!(
+        "target: overhead <= {TARGET_OVERHEAD_PCT} %: {}",
+        if worst <= TARGET_OVERHEAD_PCT as f64 {
+            "met".to_string()
+        } else {
+            format!("NOT met (worst {worst:.1} %)")
+        }
+    );
+    println!(
+        "note: overhead compares whole runs; the two runs diverge physically (rolling resistance \
+         changes the packing and sleeping), so rapier's own time differs between them too. \
+         \"rapier\" is the share of the demcal run spent in rapier's step, \"own/rap\" demcal's \
+         own time over that rapier time."
+    );
+    Ok(())
 }

@@ -4,6 +4,7 @@ pub mod guard;
 pub mod inject;
 pub mod rolling;
 pub mod settings;
+pub mod snapshot;
 pub mod world;
 
 pub use guard::GuardSettings;

@@ -57,11 +57,17 @@ pub struct SimSettings {
 
 impl SimSettings {
     /// Settings for particles with radii in `[r_min, r_max]` moving at up to `v_max` m/s.
-    pub fn for_particles(r_min: f64, _r_max: f64, v_max: f64) -> Self {
+    pub fn for_particles(r_min: f64, r_max: f64, v_max: f64) -> Self {
+        Self::for_scene(r_min, r_max, v_max, DESIGN_LAYERS)
+    }
+
+    /// Settings for a bulk `layers` deep: a shallow scene needs softer contacts for the same
+    /// overlap, hence fewer substeps (a test models only what it requires).
+    pub fn for_scene(r_min: f64, _r_max: f64, v_max: f64, layers: f64) -> Self {
         let v_max = v_max.max(0.1);
         let dt = (r_min / v_max).min(1.0 / 240.0);
         let gravity = 9.81;
-        let omega = (3.0 * DESIGN_LAYERS * gravity / (OVERLAP_TARGET * r_min)).sqrt();
+        let omega = (3.0 * layers.max(1.0) * gravity / (OVERLAP_TARGET * r_min)).sqrt();
         let substeps = ((omega * dt / 2.0).ceil() as usize).max(4);
         Self::with_dt(r_min, v_max, dt, substeps, omega / std::f64::consts::TAU)
     }

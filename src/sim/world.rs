@@ -418,6 +418,13 @@ impl World {
         &self.injectors
     }
 
+    /// Moves an injector's region (e.g. to keep it inside a rising funnel).
+    pub fn set_injector_region(&mut self, index: usize, region: super::inject::Region) {
+        if let Some(inj) = self.injectors.get_mut(index) {
+            inj.region = region;
+        }
+    }
+
     /// Whether any injector is still releasing.
     pub fn injecting(&self) -> bool {
         self.injectors.iter().any(|i| !i.is_done())

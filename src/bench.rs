@@ -1,0 +1,264 @@
+//! The stepping benchmark: a box pour of glass beads, run once with demcal's additions
+//! (rolling resistance and the stability guard) and once as bare rapier stepping of the same
+//! scene, to measure what demcal's own per-step work costs on top of rapier.
+//!
+//! Timing goals live here and in `demcal bench`, never in tests.
+use crate::error::{Error, Result};
+use crate::fixture::{shapes, FixtureBuilder, Surface};
+use crate::material::RollingModel;
+use crate::sim::{Grain, SimSettings, StepTimings, Vector, World};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Ball radius, m (5 mm glass beads).
+pub const RADIUS: f32 = 0.0025;
+
+/// Largest expected speed in the pour, m/s (sets the time step; the same for every size).
+pub const V_MAX: f64 = 1.0;
+
+/// Lattice pitch as a multiple of the radius: a gap of 10 % of a radius between balls.
+pub const PITCH_RADII: f32 = 2.2;
+
+/// Depth of the settled bed the box is sized for, in ball diameters.
+pub const BED_LAYERS: f32 = 16.0;
+
+/// Solid fraction assumed for the settled bed when sizing the box (random packing of beads).
+pub const BED_SOLID_FRACTION: f32 = 0.6;
+
+/// The overhead of demcal stepping over bare rapier stepping demcal aims for, %.
+pub const TARGET_OVERHEAD_PCT: u32 = 15;
+
+/// The glass beads of the benchmark: density 2500, friction 0.5, restitution 0.5, rolling 0.1.
+pub fn glass_beads() -> Grain {
+    Grain {
+        density: 2500.0,
+        friction: 0.5,
+        restitution: 0.5,
+        rolling_friction: 0.1,
+        rolling_model: RollingModel::Epsd,
+    }
+}
+
+/// Balls per lattice row (and column) for a pour of `n` balls: a square box whose settled bed
+/// is about [`BED_LAYERS`] diameters deep.
+pub fn balls_per_side(n: usize) -> usize {
+    let r = RADIUS;
+    let v_ball = 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
+    let area = n as f32 * v_ball / (BED_SOLID_FRACTION * BED_LAYERS * 2.0 * r);
+    let side = (area.sqrt() / (PITCH_RADII * r)).round() as usize;
+    side.max(2)
+}
+
+/// Depth of the settled bed of `n` balls in a box of `per_side` lattice pitches, in diameters
+/// (an estimate, at [`BED_SOLID_FRACTION`]).
+pub fn bed_layers(n: usize, per_side: usize) -> f32 {
+    let r = RADIUS;
+    let width = per_side as f32 * PITCH_RADII * r;
+    let v_ball = 4.0 / 3.0 * std::f32::consts::PI * r.powi(3);
+    n as f32 * v_ball / (BED_SOLID_FRACTION * width * width * 2.0 * r)
+}
+
+/// The benchmark scene: `n` glass beads on a loose lattice (gap 10 % of a radius, a tiny
+/// jitter drawn from `seed`) in an open box sized for a bed about [`BED_LAYERS`] deep, at rest,
+/// about to fall. Rolling resistance and the guard are on.
+pub fn box_pour(n: usize, seed: u64) -> World {
+    let r = RADIUS;
+    let mut world = World::new(
+        glass_beads(),
+        SimSettings::for_particles(r as f64, r as f64, V_MAX),
+    );
+    let per_side = balls_per_side(n);
+    let pitch = PITCH_RADII * r;
+    let width = per_side as f32 * pitch;
+    let per_layer = per_side * per_side;
+    let lattice_layers = n.div_ceil(per_layer);
+    let wall_height = (lattice_layers as f32 * pitch + 4.0 * r).max(0.02);
+    // A fixture of cuboids in a fresh world cannot fail.
+    world
+        .add_fixture(
+            FixtureBuilder::new("box", Surface::new(0.5, 0.1, 0.5)).parts(shapes::open_box(
+                width,
+                width,
+                wall_height,
+                0.005,
+            )),
+        )
+        .expect("an open box of cuboids is always a valid fixture");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let jitter = 0.025 * r;
+    for k in 0..n {
+        let layer = k / per_layer;
+        let (i, j) = ((k % per_layer) / per_side, k % per_side);
+        let x = -width / 2.0 + (i as f32 + 0.5) * pitch + rng.gen_range(-jitter..=jitter);
+        let y = -width / 2.0 + (j as f32 + 0.5) * pitch + rng.gen_range(-jitter..=jitter);
+        let z = 1.05 * r + layer as f32 * pitch;
+        world.add_particle(Vector::new(x, y, z), r);
+    }
+    world
+}
+
+/// Which of the two runs of a measurement is in progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// demcal stepping: rolling resistance and guard on.
+    Demcal,
+    /// Bare rapier stepping of the same scene: both off.
+    Bare,
+}
+
+/// One measured size: the same scene stepped by demcal and by bare rapier.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRun {
+    /// Number of balls.
+    pub particles: usize,
+    /// Steps taken by each run.
+    pub steps: u64,
+    /// Simulated time of each run, s.
+    pub sim_s: f64,
+    /// Wall-clock time of the demcal run, s.
+    pub wall_s_demcal: f64,
+    /// Wall-clock time of the bare run, s.
+    pub wall_s_bare: f64,
+    /// Wall-clock seconds per simulated second, demcal.
+    pub wall_per_sim_s_demcal: f64,
+    /// Wall-clock seconds per simulated second, bare.
+    pub wall_per_sim_s_bare: f64,
+    /// `100 (wall_demcal / wall_bare - 1)`, %.
+    pub overhead_pct: f64,
+    /// Share of the demcal run's stepping time spent inside rapier's step (0-1).
+    pub rapier_share: f64,
+    /// Particle-steps per wall-clock second of the demcal run.
+    pub particle_steps_per_s: f64,
+    /// The demcal run's time split between rapier and demcal's own code.
+    #[serde(skip)]
+    pub timings_demcal: StepTimings,
+    /// The bare run's time split (its `demcal` part is what is left with both features off).
+    #[serde(skip)]
+    pub timings_bare: StepTimings,
+}
+
+impl BenchRun {
+    /// demcal's own time in the demcal run relative to that run's rapier time, %.
+    pub fn own_code_pct(&self) -> f64 {
+        let t = &self.timings_demcal;
+        100.0 * t.demcal.as_secs_f64() / t.rapier.as_secs_f64().max(f64::MIN_POSITIVE)
+    }
+}
+
+/// Steps `world` to `sim_seconds`, calling `progress(steps done, steps total)` after each
+/// step; returns the wall-clock time, s.
+fn run_timed(
+    world: &mut World,
+    sim_seconds: f64,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<f64> {
+    let total = (sim_seconds / world.dt()).round().max(1.0) as u64;
+    let start = Instant::now();
+    while world.time() + 0.5 * world.dt() < sim_seconds {
+        world.step()?;
+        progress(world.steps(), total);
+    }
+    Ok(start.elapsed().as_secs_f64())
+}
+
+/// Measures a pour of `n` balls over `sim_seconds`, demcal stepping then bare stepping.
+pub fn measure(n: usize, sim_seconds: f64, seed: u64) -> Result<BenchRun> {
+    measure_with_progress(n, sim_seconds, seed, |_, _, _| {})
+}
+
+/// [`measure`], calling `progress(phase, steps done, steps total)` after every step.
+pub fn measure_with_progress(
+    n: usize,
+    sim_seconds: f64,
+    seed: u64,
+    mut progress: impl FnMut(Phase, u64, u64),
+) -> Result<BenchRun> {
+    if n == 0 {
+        return Err(Error::Invalid {
+            field: "particles".into(),
+            value: n.to_string(),
+            allowed: "must be at least 1".into(),
+        });
+    }
+    if !(sim_seconds.is_finite() && sim_seconds > 0.0) {
+        return Err(Error::Invalid {
+            field: "sim_seconds".into(),
+            value: sim_seconds.to_string(),
+            allowed: "must be a finite number > 0".into(),
+        });
+    }
+    let mut demcal = box_pour(n, seed);
+    demcal.set_rolling_resistance(true);
+    demcal.set_guard_enabled(true);
+    let wall_demcal = run_timed(&mut demcal, sim_seconds, |d, t| {
+        progress(Phase::Demcal, d, t)
+    })?;
+
+    let mut bare = box_pour(n, seed);
+    bare.set_rolling_resistance(false);
+    bare.set_guard_enabled(false);
+    let wall_bare = run_timed(&mut bare, sim_seconds, |d, t| progress(Phase::Bare, d, t))?;
+
+    let steps = demcal.steps();
+    let sim_s = demcal.time();
+    let timings = demcal.timings();
+    let stepping = (timings.rapier + timings.demcal).as_secs_f64();
+    Ok(BenchRun {
+        particles: demcal.particle_count(),
+        steps,
+        sim_s,
+        wall_s_demcal: wall_demcal,
+        wall_s_bare: wall_bare,
+        wall_per_sim_s_demcal: wall_demcal / sim_s,
+        wall_per_sim_s_bare: wall_bare / sim_s,
+        overhead_pct: 100.0 * (wall_demcal / wall_bare - 1.0),
+        rapier_share: if stepping > 0.0 {
+            timings.rapier.as_secs_f64() / stepping
+        } else {
+            0.0
+        },
+        particle_steps_per_s: demcal.particle_count() as f64 * steps as f64 / wall_demcal,
+        timings_demcal: timings,
+        timings_bare: bare.timings(),
+    })
+}
+
+/// The report `demcal bench --json` prints.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    /// One entry per size, in the order measured.
+    pub runs: Vec<BenchRun>,
+    /// [`TARGET_OVERHEAD_PCT`].
+    pub target_overhead_pct: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_box_gives_a_bed_12_to_20_layers_deep_at_every_size() {
+        for n in [200, 1000, 4000, 10000] {
+            let layers = bed_layers(n, balls_per_side(n));
+            assert!((12.0..=20.0).contains(&layers), "{n}: {layers}");
+        }
+    }
+
+    #[test]
+    fn the_scene_holds_n_balls_and_is_deterministic() {
+        let a = box_pour(50, 3);
+        let b = box_pour(50, 3);
+        assert_eq!(a.particle_count(), 50);
+        let pa: Vec<_> = a.particles().map(|p| p.position).collect();
+        let pb: Vec<_> = b.particles().map(|p| p.position).collect();
+        assert_eq!(pa, pb);
+    }
+
+    #[test]
+    fn zero_balls_or_time_is_invalid() {
+        assert!(matches!(measure(0, 0.1, 0), Err(Error::Invalid { .. })));
+        assert!(matches!(measure(10, 0.0, 0), Err(Error::Invalid { .. })));
+    }
+}

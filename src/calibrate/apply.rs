@@ -1,0 +1,86 @@
+//! Using a calibrated material in your own rapier scene.
+//!
+//! rapier stores one friction and one restitution per collider and combines the two colliders'
+//! values by a rule. demcal encodes exact pair values the way its own simulations do:
+//! - a grain collider ([`apply_to_collider`]) holds the grain's value with the `Average` rule, so
+//!   grain-grain pairs get exactly that value;
+//! - a surface collider ([`surface_collider`]) holds `surface / grain` with the `Multiply` rule,
+//!   which outranks `Average`, so a grain-surface pair gets `grain x surface / grain = surface`;
+//!   for a frictionless grain it holds the surface value with `Max` (`max(0, s) = s`).
+//!
+//! Rolling resistance is **not** part of rapier: `rolling_friction` cannot be set on a collider.
+//! The calibrated values assume demcal's rolling resistance model (see [`crate::sim`]); a scene
+//! without it behaves as if `rolling_friction` were 0, so grains roll more freely, piles are
+//! flatter and slide angles lower. Use demcal's world, port its rolling model, or recalibrate
+//! with `rolling_friction = 0` and accept what that does to the bulk.
+use rapier3d::prelude::{CoefficientCombineRule, ColliderBuilder, Real};
+
+use crate::error::Result;
+use crate::material::MaterialSpec;
+
+/// Sets a grain (ball) collider's density, friction and restitution from a calibrated spec.
+///
+/// ```
+/// use demcal::calibrate::{apply_to_collider, surface_collider};
+/// use demcal::MaterialSpec;
+/// use rapier3d::prelude::ColliderBuilder;
+/// let spec = MaterialSpec::from_toml_str(r#"
+///     name = "beads"
+///     [particle]
+///     radius = 0.0025
+///     density = 2500.0
+///     youngs_modulus = 5e6
+///     poisson_ratio = 0.22
+///     restitution = 0.9
+///     friction = 0.4
+///     rolling_friction = 0.05
+///     [surfaces.steel]
+///     friction = 0.3
+///     rolling_friction = 0.3
+///     restitution = 0.8
+/// "#, "<doc>", &[])?;
+/// let r = spec.particle.mean_radius() as f32;
+/// let grain = apply_to_collider(ColliderBuilder::ball(r), &spec).build();
+/// let floor = surface_collider(ColliderBuilder::cuboid(1.0, 1.0, 0.01), &spec, "steel")?.build();
+/// assert_eq!(grain.density(), 2500.0);
+/// // Multiply outranks Average: the grain-steel pair gets 0.4 * (0.3 / 0.4) = 0.3.
+/// assert!((grain.friction() * floor.friction() - 0.3).abs() < 1e-6);
+/// assert!((grain.restitution() * floor.restitution() - 0.8).abs() < 1e-6);
+/// # Ok::<(), demcal::Error>(())
+/// ```
+pub fn apply_to_collider(builder: ColliderBuilder, spec: &MaterialSpec) -> ColliderBuilder {
+    let p = &spec.particle;
+    builder
+        .density(p.density as Real)
+        .friction(p.friction as Real)
+        .friction_combine_rule(CoefficientCombineRule::Average)
+        .restitution(p.restitution as Real)
+        .restitution_combine_rule(CoefficientCombineRule::Average)
+}
+
+/// Sets a scene surface collider's friction and restitution so that grain-surface contacts get
+/// exactly the spec's values for `surface` (an error names the known surfaces if it is unknown).
+pub fn surface_collider(
+    builder: ColliderBuilder,
+    spec: &MaterialSpec,
+    surface: &str,
+) -> Result<ColliderBuilder> {
+    let s = spec.surface(surface)?;
+    let p = &spec.particle;
+    let (fr, fr_rule) = encode(s.friction, p.friction);
+    let (re, re_rule) = encode(s.restitution_or(p.restitution), p.restitution);
+    Ok(builder
+        .friction(fr)
+        .friction_combine_rule(fr_rule)
+        .restitution(re)
+        .restitution_combine_rule(re_rule))
+}
+
+/// The value and rule a surface collider holds so that its pair with a grain gets `surface`.
+fn encode(surface: f64, grain: f64) -> (Real, CoefficientCombineRule) {
+    if grain > 0.0 {
+        ((surface / grain) as Real, CoefficientCombineRule::Multiply)
+    } else {
+        (surface as Real, CoefficientCombineRule::Max)
+    }
+}

@@ -1,0 +1,119 @@
+//! What a calibration step calls to measure a material: real simulations or a cheap stand-in.
+//!
+//! The calibration loop only sees the [`Evaluator`] trait, so it can be tested (and
+//! documented) against [`AnalyticEvaluator`], closed-form curves with seed-dependent noise,
+//! while [`SimEvaluator`] runs the rapier tests of [`crate::procedures`].
+use crate::error::Result;
+use crate::material::MaterialSpec;
+use crate::procedures::{self, Measurement, RunOptions, TestKind, Trace};
+
+/// Measures one test for one material; called from several threads at once (one run a thread).
+pub trait Evaluator: Sync {
+    /// Runs `kind` on `spec` with `opts` (seed, fidelity, surface) and returns the measurement.
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement>;
+}
+
+/// The real thing: [`procedures::run`], one rapier world a call.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SimEvaluator;
+
+impl Evaluator for SimEvaluator {
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement> {
+        procedures::run(kind, spec, opts)
+    }
+}
+
+/// A closed-form stand-in for the three tests, for tests, examples and dry runs.
+///
+/// Bulk density = `packing` x grain density; slide angle = atan(surface friction) in degrees;
+/// angle of repose = 15 + 30 x particle friction degrees, clipped to [15, 60]. Each value gets a
+/// deterministic seed-dependent noise of at most `noise_deg` (angles) or `noise_rel` (relative,
+/// density).
+#[derive(Debug, Clone, Copy)]
+pub struct AnalyticEvaluator {
+    /// Solid fraction of the poured bulk.
+    pub packing: f64,
+    /// Largest angle noise, deg.
+    pub noise_deg: f64,
+    /// Largest relative density noise.
+    pub noise_rel: f64,
+}
+
+impl Default for AnalyticEvaluator {
+    fn default() -> Self {
+        Self {
+            packing: 0.6,
+            noise_deg: 0.1,
+            noise_rel: 0.001,
+        }
+    }
+}
+
+impl AnalyticEvaluator {
+    /// The noise-free value of `kind` for `spec` on `surface`.
+    pub fn exact(&self, kind: TestKind, spec: &MaterialSpec, surface: Option<&str>) -> f64 {
+        match kind {
+            TestKind::Volume => self.packing * spec.particle.density,
+            TestKind::Slide => {
+                let mu = surface
+                    .and_then(|s| spec.surfaces.get(s))
+                    .or_else(|| spec.surfaces.values().next())
+                    .map_or(0.0, |s| s.friction);
+                mu.atan().to_degrees()
+            }
+            TestKind::Repose => (15.0 + 30.0 * spec.particle.friction).clamp(15.0, 60.0),
+        }
+    }
+}
+
+/// A number in [-1, 1] from a seed (splitmix64).
+fn unit_noise(seed: u64) -> f64 {
+    let mut z = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+}
+
+impl Evaluator for AnalyticEvaluator {
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement> {
+        let exact = self.exact(kind, spec, opts.surface.as_deref());
+        let n = unit_noise(opts.seed);
+        let value = match kind {
+            TestKind::Volume => exact * (1.0 + self.noise_rel * n),
+            TestKind::Slide | TestKind::Repose => exact + self.noise_deg * n,
+        };
+        let scatter = match kind {
+            TestKind::Volume => exact * self.noise_rel,
+            TestKind::Slide | TestKind::Repose => self.noise_deg,
+        };
+        Ok(Measurement {
+            test: kind,
+            value,
+            unit: kind.unit().to_string(),
+            scatter,
+            wall_s: 0.0,
+            sim_s: 0.0,
+            particles: 0,
+            seed: opts.seed,
+            fidelity: opts.fidelity,
+            warnings: Vec::new(),
+            trace: Trace::default(),
+        })
+    }
+}

@@ -1,0 +1,228 @@
+//! Calibration: the paper's sequence of tests, each adjusting one parameter until the simulated
+//! bulk property meets its measured target (Jensen, Fraser & Laird 2014).
+//!
+//! 1. volume test: grain density scaled once by target / measured bulk density, then confirmed
+//!    (within 1 %, at most 3 scalings);
+//! 2. surface friction test, for every surface in `targets.slide_angle`: particle-surface
+//!    friction, sliding = rolling, found by a bracketed root finder;
+//! 3. internal friction test: particle-particle friction (sliding and rolling as
+//!    [`RollingCoupling`] says), same root finder.
+//!
+//! A stage whose target is absent is skipped. The pieces, argmin style: a [`StageProblem`]
+//! (one test, one target; cost = measured - target), the [`IllinoisSecant`] solver, and the
+//! observers (the [`ConvergenceObserver`] for the convergence plot, the [`EvaluationStore`] log
+//! that makes an interrupted run resumable). Simulations go through the [`Evaluator`] trait, so
+//! the whole loop runs against [`AnalyticEvaluator`] in tests.
+//!
+//! Outputs in [`CalibrateOptions::out_dir`]: `calibrated.toml`, `evaluations.jsonl`,
+//! `report.md`, `report.html`, `convergence.png` and `.svg`.
+pub mod apply;
+pub mod evaluator;
+pub mod observer;
+pub mod pipeline;
+pub mod problem;
+pub mod session;
+pub mod solver;
+pub mod store;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+pub use apply::{apply_to_collider, surface_collider};
+pub use evaluator::{AnalyticEvaluator, Evaluator, SimEvaluator};
+pub use observer::{ConvergenceObserver, IterationPoint, Progress};
+pub use problem::{Parameter, RollingCoupling, StageProblem};
+pub use solver::{IllinoisSecant, StepModel};
+pub use store::{EvaluationRecord, EvaluationStore};
+
+use crate::error::Result;
+use crate::material::MaterialSpec;
+use crate::procedures::{Fidelity, TestKind};
+
+/// Options of a calibration run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CalibrateOptions {
+    /// Speed/accuracy preset of every simulation.
+    pub fidelity: Fidelity,
+    /// First seed; a step with `n` seeds uses `seed, seed + 1, ..., seed + n - 1`.
+    pub seed: u64,
+    /// Output directory (created if needed); rerunning with the same one resumes.
+    pub out_dir: PathBuf,
+    /// Simulations averaged per step (run in parallel, one world a thread).
+    pub seeds_per_step: usize,
+    /// Tolerance on the slide angle, deg.
+    pub slide_tolerance_deg: f64,
+    /// Tolerance on the angle of repose, deg.
+    pub repose_tolerance_deg: f64,
+    /// Relative tolerance of the bulk density confirmation run.
+    pub density_tolerance: f64,
+    /// Most steps (each `seeds_per_step` simulations) an iterative stage may take.
+    pub max_evaluations_per_stage: usize,
+    /// How particle sliding and rolling friction move together in the repose stage.
+    pub rolling_coupling: RollingCoupling,
+    /// No progress output.
+    pub quiet: bool,
+    /// Allowed friction range `(lo, hi)` of the iterative stages.
+    pub friction_bounds: (f64, f64),
+}
+
+impl Default for CalibrateOptions {
+    fn default() -> Self {
+        Self {
+            fidelity: Fidelity::default(),
+            seed: 1,
+            out_dir: PathBuf::from("calibration"),
+            seeds_per_step: 1,
+            slide_tolerance_deg: 0.5,
+            repose_tolerance_deg: 1.0,
+            density_tolerance: 0.01,
+            max_evaluations_per_stage: 6,
+            rolling_coupling: RollingCoupling::Equal,
+            quiet: false,
+            friction_bounds: (0.02, 1.5),
+        }
+    }
+}
+
+/// The bulk properties the calibrated material reached (mean over seeds of the chosen step).
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Achieved {
+    /// Bulk density, kg/m^3.
+    pub bulk_density: Option<f64>,
+    /// Slide angle per surface, deg.
+    pub slide_angle: BTreeMap<String, f64>,
+    /// Angle of repose, deg.
+    pub angle_of_repose: Option<f64>,
+}
+
+/// One step of a stage: a parameter value and what it measured (mean over seeds).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Step {
+    /// Index within the stage, from 0.
+    pub iteration: usize,
+    /// Parameter value.
+    pub parameter: f64,
+    /// Mean measured value.
+    pub value: f64,
+    /// Std dev across seeds, or the test's own scatter for one seed.
+    pub scatter: f64,
+    /// Summed wall time of the step's simulations, s (as recorded, also when resumed).
+    pub wall_s: f64,
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Value per seed.
+    pub values: Vec<f64>,
+    /// How many of the seeds came from the evaluation log.
+    pub resumed: usize,
+    /// Most particles in one of the step's simulations.
+    pub particles: usize,
+}
+
+/// What one stage did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageReport {
+    /// Stage name: `volume`, `slide:<surface>` or `repose`.
+    pub stage: String,
+    /// Test run.
+    pub test: TestKind,
+    /// Varied parameter (dotted key).
+    pub parameter: String,
+    /// Unit of the measured value.
+    pub unit: String,
+    /// Target value.
+    pub target: f64,
+    /// Allowed |measured - target| (absolute, in `unit`).
+    pub tolerance: f64,
+    /// Allowed parameter range.
+    pub bounds: (f64, f64),
+    /// Every step, in order.
+    pub steps: Vec<Step>,
+    /// Solver iterations as its observer saw them (iterative stages).
+    pub trace: Vec<IterationPoint>,
+    /// Whether the chosen step is within tolerance.
+    pub converged: bool,
+    /// Chosen parameter value (NaN if the stage failed).
+    pub result: f64,
+    /// Measured value at the chosen parameter.
+    pub achieved: f64,
+    /// Scatter at the chosen parameter.
+    pub scatter: f64,
+    /// Why the stage stopped.
+    pub note: String,
+}
+
+/// The outcome of [`calibrate`]: the calibrated material and how it was found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Calibration {
+    /// The calibrated material (also written as `calibrated.toml`).
+    pub spec: MaterialSpec,
+    /// The material calibration started from.
+    pub initial: MaterialSpec,
+    /// Bulk properties reached.
+    pub achieved: Achieved,
+    /// Simulations actually run (not taken from the log).
+    pub evaluations: usize,
+    /// Simulations taken from the evaluation log.
+    pub resumed: usize,
+    /// Steps taken per stage.
+    pub iterations: BTreeMap<String, usize>,
+    /// Per-stage detail, in order.
+    pub stages: Vec<StageReport>,
+    /// Everything the user should know (unconfirmed density, tolerance not met, test warnings).
+    pub warnings: Vec<String>,
+    /// Wall-clock time of this run, s.
+    pub wall_s: f64,
+    /// Fidelity used.
+    pub fidelity: Fidelity,
+    /// Seeds of every step.
+    pub seeds: Vec<u64>,
+}
+
+/// Calibrates `spec` with real simulations ([`SimEvaluator`]); see [`calibrate_with`].
+pub fn calibrate(spec: &MaterialSpec, options: &CalibrateOptions) -> Result<Calibration> {
+    calibrate_with(spec, options, &SimEvaluator)
+}
+
+/// Calibrates `spec` against `targets` with `evaluator`, writing every output to
+/// `options.out_dir`; a failing stage returns its error after writing a partial report.
+///
+/// ```
+/// use demcal::calibrate::{calibrate_with, AnalyticEvaluator, CalibrateOptions};
+/// use demcal::MaterialSpec;
+/// let spec = MaterialSpec::from_toml_str(r#"
+///     name = "doc beads"
+///     [particle]
+///     radius = 0.0025
+///     density = 2500.0
+///     youngs_modulus = 5e6
+///     poisson_ratio = 0.22
+///     restitution = 0.9
+///     friction = 0.3
+///     rolling_friction = 0.05
+///     [surfaces.steel]
+///     friction = 0.3
+///     rolling_friction = 0.05
+///     [targets]
+///     bulk_density = 1500.0
+///     angle_of_repose = 27.0
+///     slide_angle = { steel = 20.0 }
+/// "#, "<doc>", &[])?;
+/// let out_dir = std::env::temp_dir().join(format!("demcal-doc-{}", std::process::id()));
+/// let options = CalibrateOptions { out_dir: out_dir.clone(), quiet: true, ..Default::default() };
+/// let cal = calibrate_with(&spec, &options, &AnalyticEvaluator::default())?;
+/// let mu = cal.spec.surfaces["steel"].friction;
+/// assert!((mu.atan().to_degrees() - 20.0).abs() < 0.6);
+/// assert!((cal.spec.particle.friction - 0.4).abs() < 0.05);
+/// assert!(out_dir.join("calibrated.toml").exists());
+/// # std::fs::remove_dir_all(&out_dir).ok();
+/// # Ok::<(), demcal::Error>(())
+/// ```
+pub fn calibrate_with(
+    spec: &MaterialSpec,
+    options: &CalibrateOptions,
+    evaluator: &dyn Evaluator,
+) -> Result<Calibration> {
+    pipeline::run(spec, options, evaluator)
+}

@@ -1,0 +1,415 @@
+//! The sequence: volume, surface friction per surface, internal friction; then the outputs.
+//!
+//! Each stage starts from the material the stages before it produced. The outputs
+//! (`calibrated.toml`, the report, the convergence plot) are written at the end; when a stage
+//! fails, the report is still written, marked partial, and the error is returned. The
+//! evaluation log is written as simulations finish, so nothing done is lost.
+use std::sync::Mutex;
+use std::time::Instant;
+
+use argmin::core::observers::ObserverMode;
+use argmin::core::{Executor, State, TerminationReason};
+
+use super::evaluator::Evaluator;
+use super::observer::{ConvergenceObserver, Progress};
+use super::problem::{Parameter, StageProblem};
+use super::session::Session;
+use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE};
+use super::store::EvaluationStore;
+use super::{Achieved, CalibrateOptions, Calibration, RollingCoupling, StageReport, Step};
+use crate::error::{Error, Result};
+use crate::material::MaterialSpec;
+use crate::procedures::TestKind;
+
+/// File name of the calibrated material inside the output directory.
+pub const CALIBRATED_FILE: &str = "calibrated.toml";
+
+/// Most density scalings of the volume stage.
+pub const MAX_DENSITY_SCALINGS: usize = 3;
+
+/// The mutable state of a run, kept so a failure can still be reported.
+struct Run {
+    spec: MaterialSpec,
+    stages: Vec<StageReport>,
+    warnings: Vec<String>,
+    achieved: Achieved,
+}
+
+/// Runs the whole calibration; see [`super::calibrate_with`].
+pub fn run(
+    spec: &MaterialSpec,
+    options: &CalibrateOptions,
+    evaluator: &dyn Evaluator,
+) -> Result<Calibration> {
+    let start = Instant::now();
+    check_options(options)?;
+    spec.validate()?;
+    let dir = &options.out_dir;
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let store = EvaluationStore::open(dir)?;
+    let mut run = Run {
+        spec: spec.clone(),
+        stages: Vec::new(),
+        warnings: Vec::new(),
+        achieved: Achieved::default(),
+    };
+    if store.skipped_lines() > 0 {
+        run.warnings.push(format!(
+            "{}: ignored {} unreadable line(s) (e.g. a run killed while writing)",
+            store.path().display(),
+            store.skipped_lines()
+        ));
+    }
+    let seeds: Vec<u64> = (0..options.seeds_per_step as u64)
+        .map(|k| options.seed.wrapping_add(k))
+        .collect();
+    let session = Session::new(
+        evaluator,
+        store,
+        Progress::new(options.quiet),
+        options.fidelity,
+        seeds.clone(),
+        spec,
+    );
+    let outcome = stages(&session, &mut run, options);
+    session.progress().finish();
+    run.warnings.extend(session.take_warnings());
+    let calibration = Calibration {
+        spec: run.spec,
+        initial: spec.clone(),
+        achieved: run.achieved,
+        evaluations: session.new_runs(),
+        resumed: session.resumed(),
+        iterations: run
+            .stages
+            .iter()
+            .map(|s| (s.stage.clone(), s.steps.len()))
+            .collect(),
+        stages: run.stages,
+        warnings: run.warnings,
+        wall_s: start.elapsed().as_secs_f64(),
+        fidelity: options.fidelity,
+        seeds,
+    };
+    match outcome {
+        Ok(()) => {
+            calibration.spec.write(&dir.join(CALIBRATED_FILE))?;
+            crate::report::report::write(dir, &calibration, None)?;
+            Ok(calibration)
+        }
+        Err(e) => {
+            // Best effort: the error itself matters more than a failed partial report.
+            let _ = crate::report::report::write(dir, &calibration, Some(&e.to_string()));
+            Err(e)
+        }
+    }
+}
+
+fn check_options(o: &CalibrateOptions) -> Result<()> {
+    let bad = |field: &str, value: String, allowed: &str| Error::Invalid {
+        field: field.into(),
+        value,
+        allowed: allowed.into(),
+    };
+    if o.seeds_per_step == 0 {
+        return Err(bad("seeds_per_step", "0".into(), "at least 1"));
+    }
+    if o.max_evaluations_per_stage < 2 {
+        return Err(bad(
+            "max_evaluations_per_stage",
+            o.max_evaluations_per_stage.to_string(),
+            "at least 2",
+        ));
+    }
+    for (field, v) in [
+        ("slide_tolerance_deg", o.slide_tolerance_deg),
+        ("repose_tolerance_deg", o.repose_tolerance_deg),
+        ("density_tolerance", o.density_tolerance),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(field, v.to_string(), "a positive number"));
+        }
+    }
+    let (lo, hi) = o.friction_bounds;
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
+        return Err(bad(
+            "friction_bounds",
+            format!("({lo}, {hi})"),
+            "0 <= lo < hi, both finite",
+        ));
+    }
+    if let RollingCoupling::Ratio(r) = o.rolling_coupling {
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(bad(
+                "rolling_coupling",
+                r.to_string(),
+                "a finite ratio >= 0",
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<()> {
+    if let Some(target) = run.spec.targets.bulk_density {
+        volume(session, run, o, target)?;
+    }
+    let slides: Vec<(String, f64)> = run
+        .spec
+        .targets
+        .slide_angle
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect();
+    for (surface, target) in slides {
+        let stage = format!("slide:{surface}");
+        let report = iterate(
+            session,
+            run,
+            o,
+            TestKind::Slide,
+            &stage,
+            Parameter::SurfaceFriction(surface.clone()),
+            target,
+            o.slide_tolerance_deg,
+            StepModel::Atan,
+            Some(surface.clone()),
+        )?;
+        run.achieved.slide_angle.insert(surface, report);
+    }
+    if let Some(target) = run.spec.targets.angle_of_repose {
+        let achieved = iterate(
+            session,
+            run,
+            o,
+            TestKind::Repose,
+            "repose",
+            Parameter::ParticleFriction(o.rolling_coupling),
+            target,
+            o.repose_tolerance_deg,
+            StepModel::Linear {
+                slope: REPOSE_SLOPE_DEG,
+            },
+            None,
+        )?;
+        run.achieved.angle_of_repose = Some(achieved);
+    }
+    Ok(())
+}
+
+/// Volume stage: scale the grain density by target / measured until a run confirms it.
+fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f64) -> Result<()> {
+    let stage = "volume";
+    let parameter = Parameter::Density;
+    session
+        .progress()
+        .set_message(format!("{stage}: bulk density, target {target:.1} kg/m^3"));
+    let mut steps: Vec<Step> = Vec::new();
+    let within = |v: f64| ((v - target) / target).abs() <= o.density_tolerance;
+    let mut report = StageReport {
+        stage: stage.into(),
+        test: TestKind::Volume,
+        parameter: parameter.name(),
+        unit: TestKind::Volume.unit().into(),
+        target,
+        tolerance: target * o.density_tolerance,
+        bounds: (0.0, f64::INFINITY),
+        steps: Vec::new(),
+        trace: Vec::new(),
+        converged: false,
+        result: f64::NAN,
+        achieved: f64::NAN,
+        scatter: f64::NAN,
+        note: String::new(),
+    };
+    let mut density = run.spec.particle.density;
+    let mut outcome = Ok(());
+    for scaling in 0..=MAX_DENSITY_SCALINGS {
+        let mut spec = run.spec.clone();
+        parameter.apply(&mut spec, density);
+        let step = match session.measure(TestKind::Volume, stage, &spec, None, "density", density) {
+            Ok(mut s) => {
+                s.iteration = steps.len();
+                s
+            }
+            Err(e) => {
+                outcome = Err(e);
+                break;
+            }
+        };
+        let value = step.value;
+        steps.push(step);
+        if within(value) {
+            report.converged = true;
+            report.note = if scaling == 0 {
+                "initial density already within tolerance".into()
+            } else {
+                format!("confirmed after {scaling} scaling(s)")
+            };
+            break;
+        }
+        if scaling > 0 {
+            run.warnings.push(format!(
+                "volume: confirmation run {scaling} measured {value:.1} kg/m^3, {:+.2} % off the \
+                 target {target:.1} (tolerance {:.1} %){}",
+                100.0 * (value - target) / target,
+                100.0 * o.density_tolerance,
+                if scaling < MAX_DENSITY_SCALINGS {
+                    "; scaling again"
+                } else {
+                    ""
+                }
+            ));
+        }
+        if scaling == MAX_DENSITY_SCALINGS {
+            report.note = format!("not confirmed within tolerance after {scaling} scalings");
+            break;
+        }
+        if !(value.is_finite() && value > 0.0) {
+            outcome = Err(Error::Setup(format!(
+                "volume: measured bulk density {value} cannot be scaled"
+            )));
+            break;
+        }
+        density *= target / value;
+    }
+    if let Some(best) = best_step(&steps, target) {
+        // The last step is the most recent scaling; prefer it unless an earlier one is closer.
+        let chosen = steps
+            .last()
+            .filter(|s| within(s.value))
+            .unwrap_or(best)
+            .clone();
+        report.result = chosen.parameter;
+        report.achieved = chosen.value;
+        report.scatter = chosen.scatter;
+        parameter.apply(&mut run.spec, chosen.parameter);
+        run.achieved.bulk_density = Some(chosen.value);
+    }
+    report.steps = steps;
+    run.stages.push(report);
+    outcome
+}
+
+/// An iterative stage: root finding on measured(x) - target; returns the achieved value.
+#[allow(clippy::too_many_arguments)]
+fn iterate(
+    session: &Session<'_>,
+    run: &mut Run,
+    o: &CalibrateOptions,
+    kind: TestKind,
+    stage: &str,
+    parameter: Parameter,
+    target: f64,
+    tolerance: f64,
+    model: StepModel,
+    surface: Option<String>,
+) -> Result<f64> {
+    let (lo, hi) = o.friction_bounds;
+    session.progress().set_message(format!(
+        "{stage}: {}, target {target:.1} +- {tolerance} {}",
+        parameter.short(),
+        kind.unit()
+    ));
+    let steps = Mutex::new(Vec::new());
+    let observer = ConvergenceObserver::new(target);
+    let x0 = parameter.get(&run.spec);
+    let problem = StageProblem::new(
+        session,
+        kind,
+        stage,
+        run.spec.clone(),
+        parameter.clone(),
+        target,
+        surface,
+        &steps,
+    );
+    let max_iters = o.max_evaluations_per_stage.saturating_sub(1) as u64;
+    let result = Executor::new(problem, IllinoisSecant::new(lo, hi, model))
+        .configure(|s| s.param(x0).max_iters(max_iters).target_cost(tolerance))
+        .add_observer(observer.clone(), ObserverMode::Always)
+        .run()
+        .map(|res| res.state().get_termination_reason().cloned());
+    let steps = steps.into_inner().unwrap_or_default();
+    let mut report = StageReport {
+        stage: stage.into(),
+        test: kind,
+        parameter: parameter.name(),
+        unit: kind.unit().into(),
+        target,
+        tolerance,
+        bounds: (lo, hi),
+        steps: Vec::new(),
+        trace: observer.points(),
+        converged: false,
+        result: f64::NAN,
+        achieved: f64::NAN,
+        scatter: f64::NAN,
+        note: String::new(),
+    };
+    let best = best_step(&steps, target).cloned();
+    let outcome = match result {
+        Err(e) => Err(match e.downcast::<Error>() {
+            Ok(e) => e,
+            Err(e) => Error::Setup(format!("{stage}: solver failed: {e}")),
+        }),
+        Ok(reason) => match reason {
+            Some(TerminationReason::SolverExit(why)) if why == UNREACHABLE => {
+                let mut measured: Vec<(f64, f64)> =
+                    steps.iter().map(|s| (s.parameter, s.value)).collect();
+                measured.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Err(Error::Unreachable {
+                    stage: stage.into(),
+                    parameter: parameter.name(),
+                    explored: (lo, hi),
+                    measured,
+                    target,
+                    unit: kind.unit().into(),
+                })
+            }
+            reason => {
+                report.note = reason.map_or("stopped".into(), |r| r.text().to_string());
+                Ok(())
+            }
+        },
+    };
+    if let (Ok(()), Some(best)) = (&outcome, &best) {
+        report.result = best.parameter;
+        report.achieved = best.value;
+        report.scatter = best.scatter;
+        report.converged = (best.value - target).abs() <= tolerance;
+        parameter.apply(&mut run.spec, best.parameter);
+        if !report.converged {
+            run.warnings.push(format!(
+                "{stage}: not within +-{tolerance} {} of the target {target:.2} after {} steps; \
+                 using the closest, {:.2} {} at {} = {:.4}",
+                kind.unit(),
+                steps.len(),
+                best.value,
+                kind.unit(),
+                parameter.short(),
+                best.parameter
+            ));
+        }
+    } else if let Err(e) = &outcome {
+        report.note = e.to_string();
+    }
+    report.steps = steps;
+    run.stages.push(report);
+    outcome.and_then(|()| {
+        best.map(|b| b.value)
+            .ok_or_else(|| Error::Setup(format!("{stage}: no simulation finished")))
+    })
+}
+
+/// The step closest to the target.
+fn best_step(steps: &[Step], target: f64) -> Option<&Step> {
+    steps.iter().filter(|s| s.value.is_finite()).min_by(|a, b| {
+        (a.value - target)
+            .abs()
+            .total_cmp(&(b.value - target).abs())
+    })
+}

@@ -1,0 +1,179 @@
+//! A calibration problem: one test, one parameter, one target, as an argmin [`CostFunction`]
+//! whose cost is the signed residual `measured(x) - target`.
+//!
+//! The problem knows nothing about how the root is found (that is [`super::solver`]) or who
+//! watches (that is [`super::observer`]); it applies `x` to the material, measures through the
+//! [`Session`], and records the [`Step`].
+use std::sync::Mutex;
+
+use argmin::core::{CostFunction, Error as ArgminError};
+use serde::{Deserialize, Serialize};
+
+use super::session::Session;
+use super::Step;
+use crate::material::MaterialSpec;
+use crate::procedures::TestKind;
+
+/// How the internal friction test varies particle-particle sliding and rolling friction.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RollingCoupling {
+    /// Sliding = rolling = x (the paper's `Fric` = `FricR`).
+    #[default]
+    Equal,
+    /// Sliding = x, rolling = ratio * x.
+    Ratio(f64),
+    /// Sliding = x, rolling held at the spec's value.
+    FixedRolling,
+    /// Rolling = x, sliding held at the spec's value.
+    FixedSliding,
+}
+
+/// The material parameter a stage varies.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Parameter {
+    /// Grain density (kg/m^3), volume test.
+    Density,
+    /// Sliding = rolling friction against the named surface, surface friction test.
+    SurfaceFriction(String),
+    /// Particle-particle friction, coupled as given, internal friction test.
+    ParticleFriction(RollingCoupling),
+}
+
+impl Parameter {
+    /// Dotted key(s) of the varied value, as shown in reports.
+    pub fn name(&self) -> String {
+        match self {
+            Parameter::Density => "particle.density".into(),
+            Parameter::SurfaceFriction(s) => {
+                format!("surfaces.{s}.friction = surfaces.{s}.rolling_friction")
+            }
+            Parameter::ParticleFriction(RollingCoupling::Equal) => {
+                "particle.friction = particle.rolling_friction".into()
+            }
+            Parameter::ParticleFriction(RollingCoupling::Ratio(r)) => {
+                format!("particle.friction (rolling_friction = {r} x friction)")
+            }
+            Parameter::ParticleFriction(RollingCoupling::FixedRolling) => {
+                "particle.friction".into()
+            }
+            Parameter::ParticleFriction(RollingCoupling::FixedSliding) => {
+                "particle.rolling_friction".into()
+            }
+        }
+    }
+
+    /// A short label for progress lines and plot axes.
+    pub fn short(&self) -> &'static str {
+        match self {
+            Parameter::Density => "density",
+            Parameter::SurfaceFriction(_) => "friction",
+            Parameter::ParticleFriction(RollingCoupling::FixedSliding) => "rolling",
+            Parameter::ParticleFriction(_) => "friction",
+        }
+    }
+
+    /// The value in `spec` (NaN if the surface does not exist).
+    pub fn get(&self, spec: &MaterialSpec) -> f64 {
+        match self {
+            Parameter::Density => spec.particle.density,
+            Parameter::SurfaceFriction(s) => spec.surfaces.get(s).map_or(f64::NAN, |s| s.friction),
+            Parameter::ParticleFriction(RollingCoupling::FixedSliding) => {
+                spec.particle.rolling_friction
+            }
+            Parameter::ParticleFriction(_) => spec.particle.friction,
+        }
+    }
+
+    /// Sets the parameter (and what is coupled to it) to `x` in `spec`.
+    pub fn apply(&self, spec: &mut MaterialSpec, x: f64) {
+        match self {
+            Parameter::Density => spec.particle.density = x,
+            Parameter::SurfaceFriction(s) => {
+                if let Some(s) = spec.surfaces.get_mut(s) {
+                    s.friction = x;
+                    s.rolling_friction = x;
+                }
+            }
+            Parameter::ParticleFriction(c) => match *c {
+                RollingCoupling::Equal => {
+                    spec.particle.friction = x;
+                    spec.particle.rolling_friction = x;
+                }
+                RollingCoupling::Ratio(r) => {
+                    spec.particle.friction = x;
+                    spec.particle.rolling_friction = r * x;
+                }
+                RollingCoupling::FixedRolling => spec.particle.friction = x,
+                RollingCoupling::FixedSliding => spec.particle.rolling_friction = x,
+            },
+        }
+    }
+}
+
+/// One test aiming at one target by varying one parameter of a base material.
+pub struct StageProblem<'s, 'a> {
+    session: &'s Session<'a>,
+    kind: TestKind,
+    stage: String,
+    base: MaterialSpec,
+    parameter: Parameter,
+    target: f64,
+    surface: Option<String>,
+    steps: &'s Mutex<Vec<Step>>,
+}
+
+impl<'s, 'a> StageProblem<'s, 'a> {
+    /// A problem measuring `kind` for stage `stage`; every step is pushed onto `steps`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        session: &'s Session<'a>,
+        kind: TestKind,
+        stage: &str,
+        base: MaterialSpec,
+        parameter: Parameter,
+        target: f64,
+        surface: Option<String>,
+        steps: &'s Mutex<Vec<Step>>,
+    ) -> Self {
+        Self {
+            session,
+            kind,
+            stage: stage.to_string(),
+            base,
+            parameter,
+            target,
+            surface,
+            steps,
+        }
+    }
+
+    /// Measures the material with the parameter at `x` and records the step.
+    pub fn measure(&self, x: f64) -> crate::Result<Step> {
+        let mut spec = self.base.clone();
+        self.parameter.apply(&mut spec, x);
+        let mut step = self.session.measure(
+            self.kind,
+            &self.stage,
+            &spec,
+            self.surface.as_deref(),
+            self.parameter.short(),
+            x,
+        )?;
+        if let Ok(mut steps) = self.steps.lock() {
+            step.iteration = steps.len();
+            steps.push(step.clone());
+        }
+        Ok(step)
+    }
+}
+
+impl CostFunction for StageProblem<'_, '_> {
+    type Param = f64;
+    type Output = f64;
+
+    fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
+        let step = self.measure(*x)?;
+        Ok(step.value - self.target)
+    }
+}

@@ -1,0 +1,199 @@
+//! One calibration run's shared machinery: the evaluator, the evaluation log, the progress
+//! reporter and the seeds, and [`Session::measure`], which turns "measure this material" into
+//! one simulation per seed (in parallel, looked up in the log first) and their mean.
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
+use super::evaluator::Evaluator;
+use super::observer::Progress;
+use super::store::{
+    calibrated_parameters, material_fingerprint, now_unix, EvalKey, EvaluationRecord,
+    EvaluationStore,
+};
+use super::Step;
+use crate::error::{Error, Result};
+use crate::material::MaterialSpec;
+use crate::procedures::{Fidelity, RunOptions, TestKind};
+
+/// The evaluator, log, progress and seeds shared by every stage of one calibration.
+pub struct Session<'a> {
+    evaluator: &'a dyn Evaluator,
+    store: Mutex<EvaluationStore>,
+    progress: Progress,
+    fidelity: Fidelity,
+    seeds: Vec<u64>,
+    material: String,
+    new_runs: AtomicUsize,
+    resumed: AtomicUsize,
+    warnings: Mutex<Vec<String>>,
+}
+
+impl<'a> Session<'a> {
+    /// A session for `spec` (its fixed properties key the log) writing to `store`.
+    pub fn new(
+        evaluator: &'a dyn Evaluator,
+        store: EvaluationStore,
+        progress: Progress,
+        fidelity: Fidelity,
+        seeds: Vec<u64>,
+        spec: &MaterialSpec,
+    ) -> Self {
+        Self {
+            evaluator,
+            store: Mutex::new(store),
+            progress,
+            fidelity,
+            seeds,
+            material: material_fingerprint(spec),
+            new_runs: AtomicUsize::new(0),
+            resumed: AtomicUsize::new(0),
+            warnings: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The progress reporter.
+    pub fn progress(&self) -> &Progress {
+        &self.progress
+    }
+
+    /// Simulations run by this session (not taken from the log).
+    pub fn new_runs(&self) -> usize {
+        self.new_runs.load(Ordering::SeqCst)
+    }
+
+    /// Simulations taken from the log instead of being run.
+    pub fn resumed(&self) -> usize {
+        self.resumed.load(Ordering::SeqCst)
+    }
+
+    /// Warnings the simulations reported, each prefixed with its stage and seed (drained).
+    pub fn take_warnings(&self) -> Vec<String> {
+        self.warnings
+            .lock()
+            .map(|mut w| std::mem::take(&mut *w))
+            .unwrap_or_default()
+    }
+
+    /// Measures `kind` on `spec` once per seed (in parallel) and returns the mean as a [`Step`]
+    /// whose `parameter` is `x`; `label` names the varied parameter in progress lines.
+    pub fn measure(
+        &self,
+        kind: TestKind,
+        stage: &str,
+        spec: &MaterialSpec,
+        surface: Option<&str>,
+        label: &str,
+        x: f64,
+    ) -> Result<Step> {
+        let parameters = calibrated_parameters(spec);
+        let records: Vec<(EvaluationRecord, bool)> = self
+            .seeds
+            .par_iter()
+            .map(|&seed| self.one(kind, stage, spec, surface, &parameters, seed, label, x))
+            .collect::<Result<_>>()?;
+        let n = records.len().max(1) as f64;
+        let mean = records.iter().map(|(r, _)| r.measurement).sum::<f64>() / n;
+        let scatter = if records.len() == 1 {
+            records[0].0.scatter
+        } else {
+            let var = records
+                .iter()
+                .map(|(r, _)| (r.measurement - mean).powi(2))
+                .sum::<f64>()
+                / (n - 1.0);
+            var.sqrt()
+        };
+        Ok(Step {
+            iteration: 0,
+            parameter: x,
+            value: mean,
+            scatter,
+            wall_s: records.iter().map(|(r, _)| r.wall_s).sum(),
+            seeds: records.iter().map(|(r, _)| r.seed).collect(),
+            values: records.iter().map(|(r, _)| r.measurement).collect(),
+            resumed: records.iter().filter(|(_, resumed)| *resumed).count(),
+            particles: records.iter().map(|(r, _)| r.particles).max().unwrap_or(0),
+        })
+    }
+
+    /// One seed: from the log if recorded, else simulated and appended. `true` = resumed.
+    #[allow(clippy::too_many_arguments)]
+    fn one(
+        &self,
+        kind: TestKind,
+        stage: &str,
+        spec: &MaterialSpec,
+        surface: Option<&str>,
+        parameters: &std::collections::BTreeMap<String, f64>,
+        seed: u64,
+        label: &str,
+        x: f64,
+    ) -> Result<(EvaluationRecord, bool)> {
+        let key = EvalKey {
+            test: kind,
+            stage: stage.to_string(),
+            parameters: parameters
+                .iter()
+                .map(|(k, v)| (k.clone(), v.to_bits()))
+                .collect(),
+            seed,
+            fidelity: self.fidelity,
+            material: self.material.clone(),
+        };
+        let known = self.lock_store()?.get(&key).cloned();
+        if let Some(rec) = known {
+            self.resumed.fetch_add(1, Ordering::SeqCst);
+            self.progress.line(&format!(
+                "{stage:<14} {label} = {x:.4}  seed {seed}: {:.2} {} (resumed)",
+                rec.measurement, rec.unit
+            ));
+            return Ok((rec, true));
+        }
+        let opts = RunOptions {
+            fidelity: self.fidelity,
+            seed,
+            surface: surface.map(str::to_string),
+            dump_dir: None,
+        };
+        let m = self.evaluator.evaluate(kind, spec, &opts)?;
+        self.new_runs.fetch_add(1, Ordering::SeqCst);
+        if let Ok(mut w) = self.warnings.lock() {
+            w.extend(
+                m.warnings
+                    .iter()
+                    .map(|msg| format!("{stage} (seed {seed}): {msg}")),
+            );
+        }
+        let rec = EvaluationRecord {
+            test: kind,
+            stage: stage.to_string(),
+            parameters: parameters.clone(),
+            seed,
+            fidelity: self.fidelity,
+            material: self.material.clone(),
+            measurement: m.value,
+            unit: m.unit.clone(),
+            scatter: m.scatter,
+            wall_s: m.wall_s,
+            sim_s: m.sim_s,
+            particles: m.particles,
+            warnings: m.warnings.clone(),
+            timestamp: now_unix(),
+            bits: Default::default(),
+        };
+        self.lock_store()?.append(rec.clone())?;
+        self.progress.line(&format!(
+            "{stage:<14} {label} = {x:.4}  seed {seed}: {:.2} {}  ({:.1} s)",
+            m.value, m.unit, m.wall_s
+        ));
+        Ok((rec, false))
+    }
+
+    fn lock_store(&self) -> Result<std::sync::MutexGuard<'_, EvaluationStore>> {
+        self.store
+            .lock()
+            .map_err(|_| Error::Setup("the evaluation log was poisoned by a panic".into()))
+    }
+}

@@ -1,0 +1,268 @@
+//! A bracketed scalar root finder for noisy, expensive measurements, on argmin's [`Solver`] trait.
+//!
+//! Each cost evaluation is a simulation (or several seeds of one), so the solver spends them
+//! carefully:
+//! 1. the starting value (the spec's current parameter);
+//! 2. a physically informed first step from the [`StepModel`] (slide: angle = atan(mu), so the
+//!    step is exact for a block sliding on a plane up to an offset; repose: a linear slope of
+//!    about 35 deg per unit friction);
+//! 3. secant steps through the two best points while the root is not bracketed, then
+//!    Illinois-modified regula falsi inside the bracket (superlinear, and never leaves it).
+//!
+//! Every proposal is clamped to the allowed parameter range. When a clamped proposal lands on a
+//! bound already evaluated and the root is still not bracketed, the target is out of reach and
+//! the solver exits with [`UNREACHABLE`]; the executor's `target_cost` (the tolerance on
+//! |measured - target|) and `max_iters` stop it otherwise.
+use argmin::core::{
+    CostFunction, Error as ArgminError, Problem, Solver, State, TerminationReason, KV,
+};
+
+use super::observer::ScalarState;
+
+/// Exit message of [`IllinoisSecant`] when the target lies outside the parameter range.
+pub const UNREACHABLE: &str = "target not reachable within the parameter range";
+
+/// How the measured value is expected to depend on the parameter, for the first step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepModel {
+    /// measured = atan(x) in degrees + offset (a block sliding on a plane).
+    Atan,
+    /// measured = slope * x + offset, slope in measured units per unit parameter.
+    Linear {
+        /// d measured / d parameter.
+        slope: f64,
+    },
+}
+
+/// Default slope of the angle of repose against particle friction, deg per unit friction.
+pub const REPOSE_SLOPE_DEG: f64 = 35.0;
+
+impl StepModel {
+    /// The parameter that cancels `residual` (measured - target) at `x` under this model.
+    pub fn step(&self, x: f64, residual: f64) -> f64 {
+        match *self {
+            StepModel::Atan => {
+                let angle = x.atan().to_degrees() - residual;
+                angle.clamp(0.1, 85.0).to_radians().tan()
+            }
+            StepModel::Linear { slope } => x - residual / slope,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Bracket {
+    a: f64,
+    fa: f64,
+    b: f64,
+    fb: f64,
+    /// Which end was replaced last: -1 = b, 1 = a, 0 = none yet.
+    side: i8,
+}
+
+/// Secant, then Illinois regula falsi, for a root of `measured(x) - target` in `[lo, hi]`.
+#[derive(Debug, Clone)]
+pub struct IllinoisSecant {
+    lo: f64,
+    hi: f64,
+    model: StepModel,
+    points: Vec<(f64, f64)>,
+    bracket: Option<Bracket>,
+}
+
+impl IllinoisSecant {
+    /// A solver searching `[lo, hi]` with `model` for the first step.
+    pub fn new(lo: f64, hi: f64, model: StepModel) -> Self {
+        Self {
+            lo: lo.min(hi),
+            hi: hi.max(lo),
+            model,
+            points: Vec::new(),
+            bracket: None,
+        }
+    }
+
+    /// Every `(parameter, residual)` evaluated so far, in order.
+    pub fn points(&self) -> &[(f64, f64)] {
+        &self.points
+    }
+
+    /// The next parameter to evaluate, or `None` if the target is out of reach.
+    fn propose(&self) -> Option<f64> {
+        let &(xn, fnn) = self.points.last()?;
+        if let Some(br) = self.bracket {
+            let (l, h) = (br.a.min(br.b), br.a.max(br.b));
+            let x = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
+            return Some(if x.is_finite() && x > l && x < h {
+                x
+            } else {
+                0.5 * (l + h)
+            });
+        }
+        let mut best: Vec<(f64, f64)> = self.points.clone();
+        best.sort_by(|p, q| p.1.abs().total_cmp(&q.1.abs()));
+        let (xb, fb) = best.first().copied().unwrap_or((xn, fnn));
+        let raw = match best.get(1) {
+            Some(&(x2, f2)) if x2 != xb => {
+                let slope = (fb - f2) / (xb - x2);
+                if slope.is_finite() && slope > 0.0 {
+                    xb - fb / slope
+                } else {
+                    self.model.step(xb, fb)
+                }
+            }
+            _ => self.model.step(xb, fb),
+        };
+        let raw = if raw.is_finite() { raw } else { xb };
+        let x = raw.clamp(self.lo, self.hi);
+        if self.points.iter().any(|p| p.0 == x) {
+            // Only a bound can be proposed twice without a bracket: the target lies beyond it.
+            let fallback = self.model.step(xb, fb).clamp(self.lo, self.hi);
+            if (x == self.lo || x == self.hi) || self.points.iter().any(|p| p.0 == fallback) {
+                return None;
+            }
+            return Some(fallback);
+        }
+        Some(x)
+    }
+
+    /// Records a new point and updates the bracket.
+    fn push(&mut self, x: f64, f: f64) {
+        match &mut self.bracket {
+            Some(br) => {
+                if f.signum() == br.fb.signum() {
+                    br.b = x;
+                    br.fb = f;
+                    if br.side == -1 {
+                        br.fa *= 0.5;
+                    }
+                    br.side = -1;
+                } else {
+                    br.a = x;
+                    br.fa = f;
+                    if br.side == 1 {
+                        br.fb *= 0.5;
+                    }
+                    br.side = 1;
+                }
+            }
+            None => {
+                let opposite = self
+                    .points
+                    .iter()
+                    .filter(|p| p.1.signum() != f.signum() && p.1 != 0.0 && f != 0.0)
+                    .min_by(|p, q| (p.0 - x).abs().total_cmp(&(q.0 - x).abs()));
+                if let Some(&(a, fa)) = opposite {
+                    self.bracket = Some(Bracket {
+                        a,
+                        fa,
+                        b: x,
+                        fb: f,
+                        side: 0,
+                    });
+                }
+            }
+        }
+        self.points.push((x, f));
+    }
+
+    fn kv(x: f64, f: f64) -> KV {
+        let mut kv = KV::new();
+        kv.insert("x", x.into());
+        kv.insert("residual", f.into());
+        kv
+    }
+}
+
+impl<O> Solver<O, ScalarState> for IllinoisSecant
+where
+    O: CostFunction<Param = f64, Output = f64>,
+{
+    fn name(&self) -> &str {
+        "Illinois secant"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: ScalarState,
+    ) -> Result<(ScalarState, Option<KV>), ArgminError> {
+        let start = state
+            .get_param()
+            .copied()
+            .unwrap_or(0.5 * (self.lo + self.hi));
+        let x = if start.is_finite() {
+            start.clamp(self.lo, self.hi)
+        } else {
+            0.5 * (self.lo + self.hi)
+        };
+        let f = problem.cost(&x)?;
+        self.push(x, f);
+        Ok((state.param(x).cost(f.abs()), Some(Self::kv(x, f))))
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: ScalarState,
+    ) -> Result<(ScalarState, Option<KV>), ArgminError> {
+        let Some(x) = self.propose() else {
+            return Ok((
+                state.terminate_with(TerminationReason::SolverExit(UNREACHABLE.into())),
+                None,
+            ));
+        };
+        let f = problem.cost(&x)?;
+        self.push(x, f);
+        Ok((state.param(x).cost(f.abs()), Some(Self::kv(x, f))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use argmin::core::Executor;
+
+    struct Lin;
+    impl CostFunction for Lin {
+        type Param = f64;
+        type Output = f64;
+        fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
+            Ok(15.0 + 30.0 * x - 30.0)
+        }
+    }
+
+    #[test]
+    fn linear_root_in_three_evaluations() {
+        let res = Executor::new(
+            Lin,
+            IllinoisSecant::new(0.02, 1.5, StepModel::Linear { slope: 35.0 }),
+        )
+        .configure(|s| s.param(0.3).max_iters(5).target_cost(1e-9))
+        .run()
+        .expect("runs");
+        let best = res.state().get_best_param().copied().unwrap_or(f64::NAN);
+        assert!((best - 0.5).abs() < 1e-9, "{best}");
+        assert!(res.state().get_iter() <= 2);
+    }
+
+    #[test]
+    fn out_of_range_exits() {
+        struct High;
+        impl CostFunction for High {
+            type Param = f64;
+            type Output = f64;
+            fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
+                Ok(x.atan().to_degrees() - 70.0)
+            }
+        }
+        let res = Executor::new(High, IllinoisSecant::new(0.02, 1.5, StepModel::Atan))
+            .configure(|s| s.param(0.4).max_iters(10).target_cost(0.5))
+            .run()
+            .expect("runs");
+        assert_eq!(
+            res.state().get_termination_reason(),
+            Some(&TerminationReason::SolverExit(UNREACHABLE.into()))
+        );
+    }
+}

@@ -1,0 +1,163 @@
+//! What every test shares: the stage table type, material-to-sim conversion, settling, dumps.
+use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
+use crate::error::Result;
+use crate::fixture::Surface;
+use crate::material::MaterialSpec;
+use crate::sim::{Grain, World};
+use std::time::Instant;
+
+/// One row of a test's stage table: a named interval of simulated time, s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stage {
+    /// Stage name as in the paper.
+    pub name: &'static str,
+    /// Start, s.
+    pub start: f64,
+    /// End, s.
+    pub end: f64,
+}
+
+/// Shorthand for a stage row.
+pub const fn stage(name: &'static str, start: f64, end: f64) -> Stage {
+    Stage { name, start, end }
+}
+
+/// Finds a stage by name in a table.
+pub fn find(table: &[Stage], name: &str) -> Stage {
+    table
+        .iter()
+        .copied()
+        .find(|s| s.name == name)
+        .unwrap_or(Stage {
+            name: "missing",
+            start: 0.0,
+            end: 0.0,
+        })
+}
+
+/// Particle sizes of a spec: smallest, largest and mean radius, and the mean diameter, m.
+#[derive(Clone, Copy, Debug)]
+pub struct Sizes {
+    /// Smallest radius.
+    pub r_min: f64,
+    /// Largest radius.
+    pub r_max: f64,
+    /// Mean radius.
+    pub r_mean: f64,
+    /// Mean diameter: the unit fixtures are scaled by.
+    pub d: f64,
+}
+
+impl Sizes {
+    /// The sizes of a spec.
+    pub fn of(spec: &MaterialSpec) -> Self {
+        let (r_min, r_max) = spec.particle.radius_range();
+        let r_mean = 0.5 * (r_min + r_max);
+        Self {
+            r_min,
+            r_max,
+            r_mean,
+            d: 2.0 * r_mean,
+        }
+    }
+
+    /// Mass of a particle of mean radius, kg.
+    pub fn mean_mass(&self, density: f64) -> f64 {
+        density * 4.0 / 3.0 * std::f64::consts::PI * self.r_mean.powi(3)
+    }
+}
+
+/// The grain of a spec.
+pub fn grain(spec: &MaterialSpec) -> Grain {
+    Grain::from_spec(&spec.particle)
+}
+
+/// The named surface of a spec as fixture contact properties.
+pub fn surface(spec: &MaterialSpec, name: &str) -> Result<Surface> {
+    let s = spec.surface(name)?;
+    Ok(Surface::new(
+        s.friction as f32,
+        s.rolling_friction as f32,
+        s.restitution_or(spec.particle.restitution) as f32,
+    ))
+}
+
+/// A wall made of the particle material itself, for fixtures whose surface is not under test.
+pub fn grain_surface(spec: &MaterialSpec) -> Surface {
+    let p = &spec.particle;
+    Surface::new(
+        p.friction as f32,
+        p.rolling_friction as f32,
+        p.restitution as f32,
+    )
+}
+
+/// Whether the bulk is at rest: every particle slower than `v`, m/s.
+pub fn settled(world: &World, v: f32) -> bool {
+    world.max_speed() < v
+}
+
+/// The speed below which a bulk of diameter `d` counts as settled: 2 % of `sqrt(g d)`.
+pub fn settle_speed(d: f64) -> f32 {
+    (0.02 * (9.81 * d).sqrt()) as f32
+}
+
+/// Writes a snapshot at a stage boundary when the user asked for dumps.
+pub fn dump(world: &World, opts: &RunOptions, test: TestKind, stage: &str) -> Result<()> {
+    if let Some(dir) = &opts.dump_dir {
+        let path = dir.join(format!(
+            "{}_{:02}_{}.vtk",
+            test.name(),
+            (world.time() * 10.0).round() as u64,
+            stage
+        ));
+        crate::sim::snapshot::write_vtk(world, &path)?;
+    }
+    Ok(())
+}
+
+/// Warns when a fixture dimension breaks the sizing rule (at least 8 diameters).
+pub fn check_opening(warnings: &mut Vec<String>, what: &str, size: f64, d: f64) {
+    if size < 8.0 * d - 1e-12 {
+        warnings.push(format!(
+            "sizing rule: {what} is {:.1} particle diameters (at least 8 recommended)",
+            size / d
+        ));
+    }
+}
+
+/// Assembles the measurement record.
+#[allow(clippy::too_many_arguments)]
+pub fn measurement(
+    test: TestKind,
+    value: f64,
+    scatter: f64,
+    world: &World,
+    started: Instant,
+    opts: &RunOptions,
+    warnings: Vec<String>,
+    trace: Trace,
+) -> Measurement {
+    Measurement {
+        test,
+        value,
+        unit: test.unit().to_string(),
+        scatter,
+        wall_s: started.elapsed().as_secs_f64(),
+        sim_s: world.time(),
+        particles: world.particle_count(),
+        seed: opts.seed,
+        fidelity: opts.fidelity,
+        warnings,
+        trace,
+    }
+}
+
+/// Picks the value of a `(quick, standard, precise)` triple.
+pub fn pick<T: Copy>(f: Fidelity, values: (T, T, T)) -> T {
+    match f {
+        Fidelity::Quick => values.0,
+        Fidelity::Standard => values.1,
+        Fidelity::Precise => values.2,
+    }
+}

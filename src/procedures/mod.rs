@@ -1,0 +1,165 @@
+//! The calibration tests of Jensen, Fraser & Laird (2014), one module each: a fixture, the
+//! paper's stage table and a measurement.
+//!
+//! Every test takes a material spec and [`RunOptions`] and returns a [`Measurement`]; a run the
+//! stability guard stops is an error, never a number.
+pub mod common;
+pub mod repose;
+pub mod slide;
+pub mod volume;
+
+use crate::error::{Error, Result};
+use crate::material::MaterialSpec;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The tests demcal can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TestKind {
+    /// Volume test: bulk density.
+    Volume,
+    /// Surface friction test: angle to induce flow on a surface.
+    Slide,
+    /// Internal friction test: poured angle of repose.
+    Repose,
+}
+
+impl TestKind {
+    /// The name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            TestKind::Volume => "volume",
+            TestKind::Slide => "slide",
+            TestKind::Repose => "repose",
+        }
+    }
+
+    /// The unit of the measured value.
+    pub fn unit(self) -> &'static str {
+        match self {
+            TestKind::Volume => "kg/m^3",
+            TestKind::Slide | TestKind::Repose => "deg",
+        }
+    }
+}
+
+/// Speed against accuracy: how many particles and how long each stage runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Fidelity {
+    /// Few particles, shortened stages: seconds to a minute a run.
+    #[default]
+    Quick,
+    /// The paper's stage times, fixtures at the sizing rules' minimum.
+    Standard,
+    /// Larger fixtures and stricter settle criteria.
+    Precise,
+}
+
+impl Fidelity {
+    /// The name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fidelity::Quick => "quick",
+            Fidelity::Standard => "standard",
+            Fidelity::Precise => "precise",
+        }
+    }
+}
+
+/// Options of one test run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Speed/accuracy preset.
+    pub fidelity: Fidelity,
+    /// Random seed (injection positions and radii).
+    pub seed: u64,
+    /// Surface name for the slide test (and the plate of the repose test); `None` takes the
+    /// first surface of the spec.
+    pub surface: Option<String>,
+    /// Where to write particle snapshots (legacy VTK) at stage boundaries, if anywhere.
+    pub dump_dir: Option<PathBuf>,
+}
+
+/// The result of one test run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Which test.
+    pub test: TestKind,
+    /// The measured value (kg/m^3 or deg).
+    pub value: f64,
+    /// Unit of `value`.
+    pub unit: String,
+    /// The measurement's own spread (e.g. over azimuthal sectors), same unit.
+    pub scatter: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// Simulated time, s.
+    pub sim_s: f64,
+    /// Number of particles.
+    pub particles: usize,
+    /// Seed used.
+    pub seed: u64,
+    /// Preset used.
+    pub fidelity: Fidelity,
+    /// Warnings (broken sizing rules, early stops, lost particles).
+    pub warnings: Vec<String>,
+    /// Time series and pictures the test's plots are drawn from.
+    #[serde(skip)]
+    pub trace: Trace,
+}
+
+/// A labelled straight line between two points `(x, z)`, m.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitLine {
+    /// First end.
+    pub a: (f64, f64),
+    /// Second end.
+    pub b: (f64, f64),
+    /// Label, e.g. "31.2 deg".
+    pub label: String,
+}
+
+/// What a test records for its plots.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trace {
+    /// Named time series `(t, value)`.
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+    /// Time of a detected event (slide onset), s.
+    pub event_time: Option<f64>,
+    /// Final side view: circles `(x, z, r)` in metres.
+    pub side_view: Vec<(f64, f64, f64)>,
+    /// Fixture outlines for the side view.
+    pub outlines: Vec<(String, Vec<(f64, f64)>)>,
+    /// A fitted line for the side view and profile plots: endpoints and label.
+    pub fit: Option<FitLine>,
+    /// Pile profile points `(radius, height)` (repose test).
+    pub profile: Vec<(f64, f64)>,
+}
+
+/// Runs one test.
+pub fn run(kind: TestKind, spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
+    match kind {
+        TestKind::Volume => volume::run(spec, opts),
+        TestKind::Slide => slide::run(spec, opts),
+        TestKind::Repose => repose::run(spec, opts),
+    }
+}
+
+/// The surface a test uses: the named one, or the spec's first.
+pub fn surface_name(spec: &MaterialSpec, opts: &RunOptions) -> Result<String> {
+    match &opts.surface {
+        Some(name) => spec.surface(name).map(|_| name.clone()),
+        None => spec
+            .surfaces
+            .keys()
+            .next()
+            .cloned()
+            .ok_or_else(|| Error::Invalid {
+                field: "surfaces".into(),
+                value: "(none)".into(),
+                allowed: "this test needs a surface: add a [surfaces.<name>] table".into(),
+            }),
+    }
+}

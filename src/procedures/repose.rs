@@ -1,0 +1,356 @@
+//! Internal friction test: the poured angle of repose (stage 3).
+//!
+//! Particles fall through a cone (funnel) onto a flat plate. The cone starts with its opening
+//! just above the plate and rises while the pile grows, so the pile builds up from below as in
+//! the paper; the bulk then settles until it is at rest (not longer), and the angle is fitted
+//! from the pile surface: the top height per radial and azimuthal bin, a Theil-Sen line over
+//! the flank (between [`FLANK`] of the pile height) in each of [`SECTORS`] sectors. The value
+//! is the mean over sectors, the scatter their standard deviation.
+//!
+//! | stage          | paper (s) | quick (s)  |
+//! |----------------|-----------|------------|
+//! | injection      | 0 - 7     | 0 - 2.5    |
+//! | cone movement  | 5 - 15    | 1.5 - 4    |
+//! | settling       | 7 - 18    | 2.5 - 6    |
+//!
+//! Sizing rules: opening at least 8 diameters wide, pile at least 15 diameters high at the
+//! standard preset (the quick preset's pile is lower, and says so).
+use super::common::{self, stage, Sizes, Stage};
+use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
+use crate::error::{Error, Result};
+use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
+use crate::material::MaterialSpec;
+use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use std::time::Instant;
+
+/// Azimuthal sectors the angle is fitted in.
+pub const SECTORS: usize = 8;
+/// The flank: the part of each sector's profile between these fractions of the pile height.
+pub const FLANK: (f64, f64) = (0.2, 0.8);
+
+/// The stage table of a preset (times in s).
+pub fn stages(f: Fidelity) -> [Stage; 3] {
+    match f {
+        Fidelity::Quick => [
+            stage("injection", 0.0, 2.5),
+            stage("cone movement", 1.5, 4.0),
+            stage("settling", 2.5, 6.0),
+        ],
+        Fidelity::Standard | Fidelity::Precise => [
+            stage("injection", 0.0, 7.0),
+            stage("cone movement", 5.0, 15.0),
+            stage("settling", 7.0, 18.0),
+        ],
+    }
+}
+
+/// Pile height aimed at, in diameters, for a preset.
+pub fn pile_height(f: Fidelity) -> f64 {
+    common::pick(f, (7.0, 15.0, 20.0))
+}
+
+/// Funnel geometry in diameters: (opening diameter, top diameter, height).
+pub const FUNNEL: (f64, f64, f64) = (8.0, 20.0, 8.0);
+
+/// Runs the internal friction test; returns the angle of repose, deg.
+pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
+    let started = Instant::now();
+    let table = stages(opts.fidelity);
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let mut warnings = Vec::new();
+    let plate = match super::surface_name(spec, opts) {
+        Ok(name) => common::surface(spec, &name)?,
+        Err(_) => {
+            warnings
+                .push("no surface in the spec: the plate is made of the particle material".into());
+            common::grain_surface(spec)
+        }
+    };
+    let (open_d, top_d, funnel_h) = (FUNNEL.0 * d, FUNNEL.1 * d, FUNNEL.2 * d);
+    common::check_opening(&mut warnings, "cone opening", open_d, d);
+    let h_pile = pile_height(opts.fidelity) * d;
+    // Pile volume for a nominal 30 deg cone, at a solid fraction of 0.6.
+    let r_pile = h_pile / 30f64.to_radians().tan();
+    let mass = std::f64::consts::PI / 3.0 * r_pile * r_pile * h_pile * 0.6 * spec.particle.density;
+    let plate_r = 1.8 * r_pile + 4.0 * d;
+
+    let z_open = 1.0 * d;
+    let v_max = (2.0 * 9.81 * (funnel_h + 2.0 * d)).sqrt() + 0.3;
+    let mut world = World::new(
+        common::grain(spec),
+        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, pile_height(opts.fidelity)),
+    );
+    let reach = (2.0 * plate_r + h_pile) as f32;
+    world.set_guard(GuardSettings {
+        bounds: Some(([-reach, -reach, (-4.0 * d) as f32], [reach; 3])),
+        ..GuardSettings::default()
+    });
+    world.add_fixture(FixtureBuilder::new("plate", plate).parts(shapes::plate(
+        (2.0 * plate_r) as f32,
+        (2.0 * plate_r) as f32,
+        d as f32,
+    )))?;
+
+    let cone = common::find(&table, "cone movement");
+    let lift = h_pile + 2.0 * d;
+    let funnel_motion = Motion::fixed().then(Curve::ramp(
+        Vector::new(0.0, 0.0, lift as f32),
+        cone.start,
+        cone.end,
+    ));
+    let funnel = FixtureBuilder::new("cone", common::grain_surface(spec))
+        .part(shapes::frustum_shell(
+            (0.5 * open_d) as f32,
+            (0.5 * top_d) as f32,
+            funnel_h as f32,
+            48,
+        ))
+        .pose(Pose::translation(0.0, 0.0, z_open as f32))
+        .motion(funnel_motion.clone());
+    world.add_fixture(funnel)?;
+
+    let inj = common::find(&table, "injection");
+    // A square inscribed in the funnel, a diameter below its rim; it rides up with the cone.
+    let region_at = |t: f64| {
+        let lifted = funnel_motion.displacement_at(t).translation.z as f64;
+        let z = z_open + lifted + funnel_h - d;
+        let r_here = 0.5 * open_d + (0.5 * top_d - 0.5 * open_d) * (funnel_h - d) / funnel_h;
+        let half = (r_here / std::f64::consts::SQRT_2 - sz.r_max).max(sz.r_max) as f32;
+        Region {
+            center: Vector::new(0.0, 0.0, z as f32),
+            half: Vector::new(half, half, 0.0),
+        }
+    };
+    let injector = world.add_injector(
+        Injector::new(
+            region_at(0.0),
+            mass / (inj.end - inj.start),
+            (sz.r_min as f32, sz.r_max as f32),
+            spec.particle.density as f32,
+            Stop::Mass(mass),
+            opts.seed,
+        )
+        .start_at(inj.start),
+    );
+
+    let mut lost = 0;
+    let mut ke = Vec::new();
+    let mut advance = |world: &mut World, t: f64, lost: &mut usize| -> Result<()> {
+        while world.time() + 0.5 * world.dt() < t {
+            let next = (world.time() + 0.05).min(t);
+            world.set_injector_region(injector, region_at(next));
+            world.run_until(next)?;
+            *lost += world.remove_particles_where(|p| (p.position.z as f64) < -2.0 * d);
+            ke.push((world.time(), world.kinetic_energy()));
+        }
+        Ok(())
+    };
+    common::dump(&world, opts, TestKind::Repose, "start")?;
+    advance(&mut world, inj.end.max(cone.end), &mut lost)?;
+    common::dump(&world, opts, TestKind::Repose, "poured")?;
+    let settle = common::find(&table, "settling");
+    let v_rest = common::settle_speed(d);
+    while world.time() < settle.end && !common::settled(&world, v_rest) {
+        let t = world.time() + 0.1;
+        advance(&mut world, t, &mut lost)?;
+    }
+    if world.time() < settle.end {
+        warnings.push(format!(
+            "pile at rest at t = {:.2} s: settling stopped early",
+            world.time()
+        ));
+    } else {
+        warnings.push(format!(
+            "pile still moving at the end of settling (max speed {:.3} m/s)",
+            world.max_speed()
+        ));
+    }
+    common::dump(&world, opts, TestKind::Repose, "settled")?;
+    if lost > 0 {
+        warnings.push(format!("{lost} particle(s) rolled off the plate"));
+    }
+
+    let tops: Vec<(f64, f64, f64)> = world
+        .particles()
+        .map(|p| {
+            (
+                p.position.x as f64,
+                p.position.y as f64,
+                (p.position.z + p.radius) as f64,
+            )
+        })
+        .collect();
+    let fit = fit_pile(&tops, d)?;
+    if fit.height < 15.0 * d && opts.fidelity != Fidelity::Quick {
+        warnings.push(format!(
+            "sizing rule: pile is {:.1} diameters high (at least 15 recommended)",
+            fit.height / d
+        ));
+    }
+    let mut trace = Trace {
+        profile: fit.profile.clone(),
+        ..Trace::default()
+    };
+    let slope = fit.angle_deg.to_radians().tan();
+    let (x_top, x_foot) = (
+        (fit.intercept - 0.9 * fit.height) / slope,
+        fit.intercept / slope,
+    );
+    trace.fit = Some(super::FitLine {
+        a: (x_top, 0.9 * fit.height),
+        b: (x_foot, 0.0),
+        label: format!("{:.1} deg", fit.angle_deg),
+    });
+    trace.series.push(("kinetic energy".into(), ke));
+    trace.side_view = world
+        .particles()
+        .filter(|p| p.position.y.abs() < p.radius + d as f32)
+        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
+        .collect();
+    trace
+        .outlines
+        .push(("plate".into(), vec![(-plate_r, 0.0), (plate_r, 0.0)]));
+    let zf = z_open + lift;
+    for s in [-1.0, 1.0] {
+        trace.outlines.push((
+            if s > 0.0 { "cone" } else { "" }.into(),
+            vec![(s * 0.5 * open_d, zf), (s * 0.5 * top_d, zf + funnel_h)],
+        ));
+    }
+    Ok(common::measurement(
+        TestKind::Repose,
+        fit.angle_deg,
+        fit.scatter_deg,
+        &world,
+        started,
+        opts,
+        warnings,
+        trace,
+    ))
+}
+
+/// The fitted pile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PileFit {
+    /// Mean flank angle over the sectors, deg.
+    pub angle_deg: f64,
+    /// Standard deviation over the sectors, deg.
+    pub scatter_deg: f64,
+    /// Pile height above the plate, m.
+    pub height: f64,
+    /// Height where the mean flank line meets the axis, m (`h = intercept - tan(angle) r`).
+    pub intercept: f64,
+    /// Every (radius, top height) bin used, for the profile plot.
+    pub profile: Vec<(f64, f64)>,
+}
+
+/// Fits the angle of repose from the tops `(x, y, z_top)` of the particles of a pile centred on
+/// the z axis, with bins one diameter `d` wide.
+pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
+    let r_max = tops.iter().map(|t| t.0.hypot(t.1)).fold(0.0, f64::max);
+    let bins = (r_max / d).ceil() as usize + 1;
+    let mut top = vec![vec![f64::NAN; bins]; SECTORS];
+    for &(x, y, z) in tops {
+        let r = x.hypot(y);
+        let sector =
+            (((y.atan2(x) + std::f64::consts::PI) / std::f64::consts::TAU * SECTORS as f64)
+                as usize)
+                .min(SECTORS - 1);
+        let bin = ((r / d) as usize).min(bins - 1);
+        let cell = &mut top[sector][bin];
+        if cell.is_nan() || z > *cell {
+            *cell = z;
+        }
+    }
+    let height = tops.iter().map(|t| t.2).fold(0.0, f64::max);
+    let mut angles = Vec::new();
+    let mut flank = Vec::new();
+    let mut profile = Vec::new();
+    for row in &top {
+        let pts: Vec<(f64, f64)> = row
+            .iter()
+            .enumerate()
+            .filter(|(_, z)| z.is_finite())
+            .map(|(i, &z)| ((i as f64 + 0.5) * d, z))
+            .collect();
+        profile.extend(&pts);
+        let h = pts.iter().map(|p| p.1).fold(0.0, f64::max);
+        let sel: Vec<(f64, f64)> = pts
+            .into_iter()
+            .filter(|p| p.1 >= FLANK.0 * h && p.1 <= FLANK.1 * h)
+            .collect();
+        if sel.len() >= 3 {
+            let slope = theil_sen(&sel);
+            angles.push((-slope).atan().to_degrees());
+            flank.extend(sel.iter().map(|&(r, z)| (r, z, slope)));
+        }
+    }
+    if angles.len() < SECTORS / 2 {
+        return Err(Error::Setup(format!(
+            "no pile to fit: only {} of {SECTORS} sectors have a flank of 3 bins or more (pile {:.1} diameters high)",
+            angles.len(),
+            height / d
+        )));
+    }
+    let n = angles.len() as f64;
+    let mean = angles.iter().sum::<f64>() / n;
+    let var = angles.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    let slope = -mean.to_radians().tan();
+    let mut icpt: Vec<f64> = flank.iter().map(|&(r, z, _)| z - slope * r).collect();
+    icpt.sort_by(|a, b| a.total_cmp(b));
+    let intercept = icpt.get(icpt.len() / 2).copied().unwrap_or(height);
+    Ok(PileFit {
+        angle_deg: mean,
+        scatter_deg: var.sqrt(),
+        height,
+        intercept,
+        profile,
+    })
+}
+
+/// Theil-Sen slope: the median of the pairwise slopes (robust to a few stray bins).
+pub fn theil_sen(pts: &[(f64, f64)]) -> f64 {
+    let mut slopes = Vec::new();
+    for (i, a) in pts.iter().enumerate() {
+        for b in &pts[i + 1..] {
+            if (b.0 - a.0).abs() > 1e-12 {
+                slopes.push((b.1 - a.1) / (b.0 - a.0));
+            }
+        }
+    }
+    slopes.sort_by(|a, b| a.total_cmp(b));
+    slopes.get(slopes.len() / 2).copied().unwrap_or(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fits_a_synthetic_cone_at_its_angle() {
+        // Particle tops on a 30 deg cone of height 10 (d = 1), densely sampled.
+        let angle = 30f64.to_radians();
+        let mut tops = Vec::new();
+        for i in 0..200 {
+            for j in 0..72 {
+                let r = i as f64 * 0.1;
+                let phi = j as f64 * std::f64::consts::TAU / 72.0;
+                let z = (10.0 - r * angle.tan()).max(0.0);
+                if z > 0.0 {
+                    tops.push((r * phi.cos(), r * phi.sin(), z));
+                }
+            }
+        }
+        let fit = fit_pile(&tops, 1.0).expect("fit");
+        assert!((fit.angle_deg - 30.0).abs() < 1.0, "{}", fit.angle_deg);
+        assert!(fit.scatter_deg < 0.5);
+    }
+
+    #[test]
+    fn theil_sen_ignores_an_outlier() {
+        let mut pts: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, 2.0 - 0.5 * i as f64)).collect();
+        pts[3].1 = 100.0;
+        assert!((theil_sen(&pts) + 0.5).abs() < 1e-9);
+    }
+}

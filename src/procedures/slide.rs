@@ -1,0 +1,298 @@
+//! Surface friction test: the chute angle at which the bulk starts to slide (stage 2).
+//!
+//! Particles are gated at the closed end of a long narrow chute whose floor and side walls are
+//! the surface under test; they settle under a gentle sine vibration (to minimise the energy
+//! state, not to pack), the gate lifts, the bulk settles again, and the chute tips slowly about
+//! its open end. The onset is decided by the bulk: the median displacement of the particles
+//! along the chute, relative to the chute, so one particle rolling away does not trigger it.
+//! Once the median has moved half a diameter the slide is certain and the test stops; the onset
+//! is the angle at which the median first moved [`ONSET_DIAMETERS`].
+//!
+//! | stage           | paper (s) | quick (s) |
+//! |-----------------|-----------|-----------|
+//! | injection       | 0 - 1     | 0 - 0.6   |
+//! | vibration       | 0 - 2     | 0 - 0.8   |
+//! | settling        | 1 - 3     | 0.6 - 1.2 |
+//! | gate movement   | 3 - 5     | 1.2 - 1.6 |
+//! | second settling | 3 - 10    | 1.2 - 2.0 |
+//! | surface tipping | 10 - 20   | 2.0 - end |
+use super::common::{self, stage, Sizes, Stage};
+use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
+use crate::error::{Error, Result};
+use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
+use crate::material::MaterialSpec;
+use crate::sim::{
+    GuardSettings, Injector, ParticleId, Pose, Region, SimSettings, Stop, Vector, World,
+};
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// Median displacement along the chute, in diameters, that marks the onset.
+pub const ONSET_DIAMETERS: f64 = 0.05;
+/// Median displacement, in diameters, at which the slide is certain and the test stops.
+pub const CONFIRM_DIAMETERS: f64 = 0.5;
+/// Steepest angle tried before giving up, deg.
+pub const MAX_ANGLE_DEG: f64 = 75.0;
+
+/// The stage table of a preset (times in s; tipping runs until the onset is found).
+pub fn stages(f: Fidelity) -> [Stage; 6] {
+    match f {
+        Fidelity::Quick => [
+            stage("injection", 0.0, 0.6),
+            stage("vibration", 0.0, 0.8),
+            stage("settling", 0.6, 1.2),
+            stage("gate movement", 1.2, 1.6),
+            stage("second settling", 1.2, 2.0),
+            stage("surface tipping", 2.0, f64::INFINITY),
+        ],
+        Fidelity::Standard | Fidelity::Precise => [
+            stage("injection", 0.0, 1.0),
+            stage("vibration", 0.0, 2.0),
+            stage("settling", 1.0, 3.0),
+            stage("gate movement", 3.0, 5.0),
+            stage("second settling", 3.0, 10.0),
+            stage("surface tipping", 10.0, f64::INFINITY),
+        ],
+    }
+}
+
+/// Tipping rate of a preset, deg/s (the paper tips over 10 s).
+pub fn tipping_rate_deg(f: Fidelity) -> f64 {
+    common::pick(f, (6.0, 3.0, 1.5))
+}
+
+/// Chute geometry of a preset in diameters: (length, width, gated length, layer depth).
+pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
+    common::pick(
+        f,
+        (
+            (30.0, 10.0, 12.0, 2.5),
+            (40.0, 12.0, 16.0, 3.0),
+            (60.0, 16.0, 24.0, 3.0),
+        ),
+    )
+}
+
+/// Runs the surface friction test on the spec's chosen surface; returns the onset angle, deg.
+pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
+    let started = Instant::now();
+    let table = stages(opts.fidelity);
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let (ln, wn, gn, hn) = chute_size(opts.fidelity);
+    let (len, width, gate_x, layer) = (ln * d, wn * d, gn * d, hn * d);
+    let surface_name = super::surface_name(spec, opts)?;
+    let surface = common::surface(spec, &surface_name)?;
+    let mut warnings = Vec::new();
+    common::check_opening(&mut warnings, "chute width", width, d);
+
+    let drop = layer + 2.0 * d;
+    let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
+    let mut world = World::new(
+        common::grain(spec),
+        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn + 1.0),
+    );
+    let reach = (2.0 * len) as f32;
+    world.set_guard(GuardSettings {
+        bounds: Some(([-reach; 3], [reach; 3])),
+        ..GuardSettings::default()
+    });
+
+    // Chute: floor from x = 0 (closed end) to x = len, side walls, a back wall; open at x = len.
+    let (t, wall_h) = (d as f32, (layer + 3.0 * d) as f32);
+    let (l, hw) = (len as f32, 0.5 * width as f32);
+    let parts = vec![
+        shapes::cuboid(
+            Vector::new(0.5 * l, 0.0, -0.5 * t),
+            Vector::new(0.5 * l, hw + t, 0.5 * t),
+        ),
+        shapes::cuboid(
+            Vector::new(0.5 * l, -hw - 0.5 * t, 0.5 * wall_h),
+            Vector::new(0.5 * l, 0.5 * t, 0.5 * wall_h),
+        ),
+        shapes::cuboid(
+            Vector::new(0.5 * l, hw + 0.5 * t, 0.5 * wall_h),
+            Vector::new(0.5 * l, 0.5 * t, 0.5 * wall_h),
+        ),
+        shapes::cuboid(
+            Vector::new(-0.5 * t, 0.0, 0.5 * wall_h),
+            Vector::new(0.5 * t, hw + t, 0.5 * wall_h),
+        ),
+    ];
+    let vib = common::find(&table, "vibration");
+    let tip = common::find(&table, "surface tipping");
+    let rate = tipping_rate_deg(opts.fidelity).to_radians();
+    let pivot = Vector::new(l, 0.0, 0.0);
+    // The paper's vibration is 0.002 m for its grains; scaled here to 0.4 diameters.
+    let amplitude = (0.4 * d) as f32;
+    let chute_motion = Motion::fixed()
+        .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
+        .then(Curve::rotate(
+            Vector::Y,
+            pivot,
+            rate as f32,
+            tip.start,
+            f64::INFINITY,
+        ));
+    let chute = world.add_fixture(
+        FixtureBuilder::new("chute", surface)
+            .parts(parts)
+            .motion(chute_motion.clone()),
+    )?;
+
+    let gate_stage = common::find(&table, "gate movement");
+    let gate = FixtureBuilder::new("gate", surface)
+        .parts([shapes::cuboid(
+            Vector::new(0.0, 0.0, 0.5 * wall_h),
+            Vector::new(0.5 * t, hw, 0.5 * wall_h),
+        )])
+        .pose(Pose::translation(gate_x as f32 + 0.5 * t, 0.0, 0.0))
+        .motion(
+            Motion::fixed()
+                .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
+                .then(Curve::ramp(
+                    Vector::new(0.0, 0.0, (40.0 * d) as f32),
+                    gate_stage.start,
+                    gate_stage.end,
+                )),
+        );
+    world.add_fixture(gate)?;
+
+    let inj = common::find(&table, "injection");
+    let mass = 0.6 * gate_x * width * layer * spec.particle.density;
+    let region = Region {
+        center: Vector::new((0.5 * gate_x) as f32, 0.0, drop as f32),
+        half: Vector::new((0.5 * gate_x - sz.r_max) as f32, hw - sz.r_max as f32, 0.0),
+    };
+    world.add_injector(
+        Injector::new(
+            region,
+            mass / (inj.end - inj.start),
+            (sz.r_min as f32, sz.r_max as f32),
+            spec.particle.density as f32,
+            Stop::Mass(mass),
+            opts.seed,
+        )
+        .start_at(inj.start),
+    );
+
+    common::dump(&world, opts, TestKind::Slide, "start")?;
+    world.run_until(common::find(&table, "settling").end)?;
+    common::dump(&world, opts, TestKind::Slide, "settled")?;
+    // Second settling: after the gate has gone, until at rest.
+    let second = common::find(&table, "second settling");
+    world.run_until(gate_stage.end)?;
+    let v_rest = common::settle_speed(d);
+    while world.time() < second.end && !common::settled(&world, v_rest) {
+        world.run_until(world.time() + 0.05)?;
+    }
+    // Tipping starts now (early if the bulk is at rest): shift the rotation to start here.
+    let t_tip = world.time();
+    if t_tip < tip.start - 1e-9 {
+        warnings.push(format!(
+            "settled early: tipping started at t = {t_tip:.2} s"
+        ));
+    }
+    let motion = Motion::fixed().then(Curve::rotate(
+        Vector::Y,
+        pivot,
+        rate as f32,
+        t_tip,
+        f64::INFINITY,
+    ));
+    world.set_fixture_motion(chute, motion.clone());
+    common::dump(&world, opts, TestKind::Slide, "tipping")?;
+
+    let along = |world: &World| -> HashMap<ParticleId, f64> {
+        let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
+        let inv = pose.inverse();
+        world
+            .particles()
+            .map(|p| (p.id, (inv * p.position).x as f64))
+            .collect()
+    };
+    let x0 = along(&world);
+    let mut trace = Trace::default();
+    let (mut angle_s, mut median_s, mut p95_s) = (Vec::new(), Vec::new(), Vec::new());
+    let angle_at = |t: f64| (rate * (t - t_tip)).to_degrees();
+    let mut onset: Option<(f64, f64)> = None;
+    loop {
+        world.run_until(world.time() + 0.02)?;
+        let x = along(&world);
+        let mut disp: Vec<f64> = x0
+            .iter()
+            .filter_map(|(id, x0)| x.get(id).map(|x| (x - x0) / d))
+            .collect();
+        disp.sort_by(|a, b| a.total_cmp(b));
+        let q = |f: f64| {
+            disp.get(((disp.len() as f64 - 1.0) * f).round() as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        let (median, p95) = (q(0.5), q(0.95));
+        let t = world.time();
+        angle_s.push((t, angle_at(t)));
+        median_s.push((t, median));
+        p95_s.push((t, p95));
+        if onset.is_none() && median >= ONSET_DIAMETERS {
+            onset = Some((t, angle_at(t)));
+        }
+        if median < ONSET_DIAMETERS {
+            onset = None; // a transient creep that came back is not the onset
+        }
+        if median >= CONFIRM_DIAMETERS {
+            break;
+        }
+        if angle_at(t) > MAX_ANGLE_DEG {
+            return Err(Error::Setup(format!(
+                "the bulk did not slide on '{surface_name}' up to {MAX_ANGLE_DEG} deg (median displacement {median:.2} diameters): \
+                 surface friction too high for this test"
+            )));
+        }
+    }
+    common::dump(&world, opts, TestKind::Slide, "onset")?;
+    let (t_on, angle) = onset.unwrap_or((world.time(), angle_at(world.time())));
+    warnings.push(format!(
+        "stopped at t = {:.2} s, {:.1} deg, once the bulk slid",
+        world.time(),
+        angle_at(world.time())
+    ));
+    let escaped = p95_s.last().map_or(0.0, |p| p.1);
+    let _ = escaped;
+    trace.event_time = Some(t_on);
+    trace.series = vec![
+        ("chute angle".into(), angle_s),
+        ("median displacement".into(), median_s),
+        ("p95 displacement".into(), p95_s),
+    ];
+    let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
+    trace.side_view = world
+        .particles()
+        .filter(|p| p.position.y.abs() < p.radius + d as f32)
+        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
+        .collect();
+    let floor: Vec<(f64, f64)> = [
+        Vector::new(0.0, 0.0, wall_h),
+        Vector::ZERO,
+        Vector::new(l, 0.0, 0.0),
+    ]
+    .iter()
+    .map(|&v| {
+        let w = pose * v;
+        (w.x as f64, w.z as f64)
+    })
+    .collect();
+    trace.outlines.push(("chute".into(), floor));
+    // Scatter: the angle resolution of one sampling interval.
+    let scatter = (rate * 0.02).to_degrees();
+    Ok(common::measurement(
+        TestKind::Slide,
+        angle,
+        scatter,
+        &world,
+        started,
+        opts,
+        warnings,
+        trace,
+    ))
+}

@@ -1,0 +1,252 @@
+//! Volume test: bulk density (Jensen, Fraser & Laird 2014, stage 1).
+//!
+//! A box is filled by injection while it vibrates gently (to minimise the energy state, not to
+//! compact), the bulk settles, a kinematic scraper levels it at the rim, and the bulk density is
+//! the mass inside the box over the box volume. Spheres cut by the rim count with the volume of
+//! the part below it (sphere minus spherical cap), exactly.
+//!
+//! | stage      | paper (s) | quick (s) |
+//! |------------|-----------|-----------|
+//! | injection  | 0 - 2     | 0 - 1     |
+//! | vibration  | 0 - 2.5   | 0 - 1.2   |
+//! | settling   | 2 - 3     | 1 - 1.6   |
+//! | scraping   | 3 - 10    | 1.6 - 2.6 |
+//!
+//! Settling ends early once every particle is slower than [`common::settle_speed`].
+use super::common::{self, stage, Sizes, Stage};
+use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
+use crate::error::Result;
+use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
+use crate::material::MaterialSpec;
+use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use std::time::Instant;
+
+/// The stage table of a preset (times in s).
+pub fn stages(f: Fidelity) -> [Stage; 4] {
+    match f {
+        Fidelity::Quick => [
+            stage("injection", 0.0, 1.0),
+            stage("vibration", 0.0, 1.2),
+            stage("settling", 1.0, 1.6),
+            stage("scraping", 1.6, 2.6),
+        ],
+        Fidelity::Standard | Fidelity::Precise => [
+            stage("injection", 0.0, 2.0),
+            stage("vibration", 0.0, 2.5),
+            stage("settling", 2.0, 3.0),
+            stage("scraping", 3.0, 10.0),
+        ],
+    }
+}
+
+/// Box inner width and height in particle diameters for a preset.
+pub fn box_size(f: Fidelity) -> (f64, f64) {
+    common::pick(f, ((8.0, 6.0), (10.0, 8.0), (14.0, 10.0)))
+}
+
+/// Vibration during filling: amplitude in diameters and frequency, Hz (peak acceleration
+/// `A omega^2 = 0.3 g` for 5 mm grains: gentle, below lift-off).
+const VIBRATION: (f64, f64) = (0.05, 25.0);
+
+/// Runs the volume test and returns the bulk density, kg/m^3.
+pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
+    let started = Instant::now();
+    let table = stages(opts.fidelity);
+    let sz = Sizes::of(spec);
+    let (wn, hn) = box_size(opts.fidelity);
+    let (w, h, d) = (wn * sz.d, hn * sz.d, sz.d);
+    let mut warnings = Vec::new();
+    common::check_opening(&mut warnings, "box width", w, d);
+
+    let drop = h + 3.0 * d;
+    let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
+    let settings = SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * 1.3);
+    let mut world = World::new(common::grain(spec), settings);
+    world.set_guard(GuardSettings {
+        bounds: Some((
+            [-(5.0 * w) as f32; 3],
+            [(5.0 * w) as f32, (5.0 * w) as f32, (drop + 10.0 * d) as f32],
+        )),
+        ..GuardSettings::default()
+    });
+    // Particles scraped over the rim are removed (below) long before they reach the bounds.
+    let walls = match super::surface_name(spec, opts) {
+        Ok(name) => common::surface(spec, &name)?,
+        Err(_) => common::grain_surface(spec),
+    };
+    let vib = common::find(&table, "vibration");
+    let motion = Motion::fixed().then(Curve::sine(
+        Vector::Z,
+        (VIBRATION.0 * d) as f32,
+        VIBRATION.1 as f32,
+        vib.start,
+        vib.end,
+    ));
+    world.add_fixture(
+        FixtureBuilder::new("box", walls)
+            .parts(shapes::open_box(w as f32, w as f32, h as f32, d as f32))
+            .motion(motion),
+    )?;
+
+    // Inject 25 % more than a loose packing (solid fraction 0.62) fills.
+    let inj = common::find(&table, "injection");
+    let fill_mass = 1.25 * 0.62 * w * w * h * spec.particle.density;
+    let region = Region {
+        center: Vector::new(0.0, 0.0, drop as f32),
+        half: Vector::new(
+            (0.5 * w - sz.r_max) as f32,
+            (0.5 * w - sz.r_max) as f32,
+            0.0,
+        ),
+    };
+    let rate = fill_mass / (inj.end - inj.start);
+    let radius = (sz.r_min as f32, sz.r_max as f32);
+    world.add_injector(
+        Injector::new(
+            region,
+            rate,
+            radius,
+            spec.particle.density as f32,
+            Stop::Mass(fill_mass),
+            opts.seed,
+        )
+        .velocity(Vector::new(0.0, 0.0, -0.3))
+        .start_at(inj.start),
+    );
+
+    let mut trace = Trace::default();
+    let volume = w * w * h;
+    let half = 0.5 * w;
+    let mut lost = 0;
+    let step_to = |world: &mut World, t: f64, trace: &mut Trace, lost: &mut usize| -> Result<()> {
+        while world.time() + 0.5 * world.dt() < t {
+            world.run_until((world.time() + 0.02).min(t))?;
+            // A particle outside the footprint below the rim has left the box for good.
+            *lost += world.remove_particles_where(|p| {
+                (p.position.x.abs() as f64 > half + d || p.position.y.abs() as f64 > half + d)
+                    && (p.position.z as f64) < h
+            });
+            trace.series[0]
+                .1
+                .push((world.time(), mass_inside(world, h) / volume));
+        }
+        Ok(())
+    };
+    trace.series.push(("bulk density".into(), Vec::new()));
+
+    common::dump(&world, opts, TestKind::Volume, "start")?;
+    let settle = common::find(&table, "settling");
+    step_to(&mut world, settle.start.max(vib.end), &mut trace, &mut lost)?;
+    common::dump(&world, opts, TestKind::Volume, "filled")?;
+    // Settling: until at rest, at most to the table's end.
+    let v_rest = common::settle_speed(d);
+    while world.time() < settle.end && !common::settled(&world, v_rest) {
+        let t = world.time() + 0.05;
+        step_to(&mut world, t, &mut trace, &mut lost)?;
+    }
+    if world.time() < settle.end {
+        warnings.push(format!("settled early at t = {:.2} s", world.time()));
+    }
+    common::dump(&world, opts, TestKind::Volume, "settled")?;
+
+    // Scraping: a blade whose lower edge runs half a radius above the rim sweeps across the box,
+    // stops one diameter short of the far wall and lifts away. Any grain lying wholly above the
+    // rim reaches higher than the blade's edge and is pushed off; running the edge exactly along
+    // the rim, or into the far wall, pinches grains between two kinematic bodies (infinite mass)
+    // and crushes them.
+    let scrape = common::find(&table, "scraping");
+    let t0 = world.time();
+    let duration = scrape.end - scrape.start;
+    let blade_half = Vector::new((0.5 * d) as f32, (half + 2.0 * d) as f32, (4.0 * d) as f32);
+    let (x_start, x_stop) = (-half - 2.5 * d, half - 1.5 * d);
+    let edge = h + 0.5 * sz.r_min;
+    let blade = FixtureBuilder::new("scraper", walls)
+        .parts([shapes::cuboid(
+            Vector::new(0.0, 0.0, blade_half.z),
+            blade_half,
+        )])
+        .pose(Pose::translation(x_start as f32, 0.0, edge as f32))
+        .motion(
+            Motion::fixed()
+                .then(Curve::ramp(
+                    Vector::new((x_stop - x_start) as f32, 0.0, 0.0),
+                    t0,
+                    t0 + 0.85 * duration,
+                ))
+                .then(Curve::ramp(
+                    Vector::new(0.0, 0.0, (10.0 * d) as f32),
+                    t0 + 0.85 * duration,
+                    t0 + duration,
+                )),
+        );
+    world.add_fixture(blade)?;
+    step_to(&mut world, t0 + duration + 0.1, &mut trace, &mut lost)?;
+    common::dump(&world, opts, TestKind::Volume, "scraped")?;
+
+    if lost > 0 {
+        warnings.push(format!(
+            "{lost} particle(s) left the box (bounced out while filling, or scraped off)"
+        ));
+    }
+    let above = world
+        .particles()
+        .filter(|p| (p.position.z - p.radius) as f64 > h + 1e-4)
+        .count();
+    if above > 0 {
+        warnings.push(format!(
+            "{above} particle(s) lie entirely above the rim after scraping"
+        ));
+    }
+    let density = mass_inside(&world, h) / volume;
+    trace.side_view = world
+        .particles()
+        .filter(|p| p.position.y.abs() < p.radius + d as f32)
+        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
+        .collect();
+    trace.outlines.push((
+        "box".into(),
+        vec![(-half, h), (-half, 0.0), (half, 0.0), (half, h)],
+    ));
+    Ok(common::measurement(
+        TestKind::Volume,
+        density,
+        0.0,
+        &world,
+        started,
+        opts,
+        warnings,
+        trace,
+    ))
+}
+
+/// Mass of the particles below height `h`, counting a sphere cut by the plane `z = h` with the
+/// volume of its part below it.
+pub fn mass_inside(world: &World, h: f64) -> f64 {
+    let rho = world.grain().density as f64;
+    world
+        .particles()
+        .map(|p| rho * volume_below(p.position.z as f64, p.radius as f64, h))
+        .sum()
+}
+
+/// Volume of a sphere of radius `r` centred at height `z` that lies below the plane `z = h`.
+pub fn volume_below(z: f64, r: f64, h: f64) -> f64 {
+    let sphere = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    // Height of the cap above the plane, clipped to [0, 2r].
+    let cap = ((z + r) - h).clamp(0.0, 2.0 * r);
+    sphere - std::f64::consts::PI * cap * cap * (3.0 * r - cap) / 3.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::volume_below;
+
+    #[test]
+    fn cut_spheres_count_by_the_volume_below_the_rim() {
+        let r = 1.0;
+        let full = 4.0 / 3.0 * std::f64::consts::PI;
+        assert!((volume_below(0.0, r, 5.0) - full).abs() < 1e-12);
+        assert!((volume_below(0.0, r, 0.0) - full / 2.0).abs() < 1e-12);
+        assert!(volume_below(0.0, r, -2.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,454 @@
+//! The calibration report: `report.md`, a self-contained `report.html` (plots embedded as
+//! base64 data URIs) and the convergence plot `convergence.png`/`.svg`.
+//!
+//! Both documents say the same: the material, its targets, what was achieved (with scatter),
+//! every stage's iteration table, the warnings and the total wall time. A failed calibration
+//! still gets a report, marked partial, with the error at the top.
+// `report::report` is the agreed path; the module is the report document, its parent all outputs.
+#![allow(clippy::module_inception)]
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::calibrate::{Calibration, StageReport};
+use crate::error::{Error, Result};
+use crate::report::plot::{save_stacked, Chart, Series};
+
+/// File stem of the convergence plot inside the output directory.
+pub const CONVERGENCE_STEM: &str = "convergence";
+
+/// Writes `report.md`, `report.html` and (if a stage iterated) `convergence.png`/`.svg` into
+/// `dir`; `failure` marks the report partial and shows the error. Returns the files written.
+pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    let charts = convergence_charts(cal);
+    let mut png = None;
+    if !charts.is_empty() {
+        let stem = dir.join(CONVERGENCE_STEM);
+        let files = save_stacked(&charts, &stem, 900, 300)?;
+        png = files
+            .iter()
+            .find(|p| p.extension().is_some_and(|e| e == "png"))
+            .cloned();
+        written.extend(files);
+    }
+    let md_path = dir.join("report.md");
+    write_file(&md_path, &markdown(cal, failure, png.is_some()))?;
+    written.push(md_path);
+    let png_data = match &png {
+        Some(p) => Some(std::fs::read(p).map_err(|source| Error::Io {
+            path: p.clone(),
+            source,
+        })?),
+        None => None,
+    };
+    let html_path = dir.join("report.html");
+    write_file(&html_path, &html(cal, failure, png_data.as_deref()))?;
+    written.push(html_path);
+    Ok(written)
+}
+
+fn write_file(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Two charts per iterative stage: measured value (with the target band) and parameter, both
+/// against iteration.
+pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
+    let mut charts = Vec::new();
+    for (i, st) in cal
+        .stages
+        .iter()
+        .filter(|s| s.bounds.1.is_finite())
+        .enumerate()
+    {
+        let pts: Vec<(f64, f64, f64)> = if st.trace.is_empty() {
+            st.steps
+                .iter()
+                .map(|s| (s.iteration as f64, s.parameter, s.value))
+                .collect()
+        } else {
+            st.trace
+                .iter()
+                .map(|p| (p.iteration as f64, p.parameter, p.measured))
+                .collect()
+        };
+        if pts.is_empty() {
+            continue;
+        }
+        let measured = Chart::new(
+            &format!("{}: measured", st.stage),
+            "iteration",
+            &format!("measured ({})", st.unit),
+        )
+        .hband(
+            st.target - st.tolerance,
+            st.target + st.tolerance,
+            &format!("target +- {}", st.tolerance),
+        )
+        .hline(st.target, &format!("target {:.2}", st.target))
+        .series(Series::line_points("measured", pts.iter().map(|p| (p.0, p.2)).collect()).color(i))
+        .x_range(-0.2, (pts.len() as f64 - 0.8).max(1.2));
+        let parameter = Chart::new(
+            &format!("{}: parameter", st.stage),
+            "iteration",
+            &short_param(st),
+        )
+        .series(
+            Series::line_points(&short_param(st), pts.iter().map(|p| (p.0, p.1)).collect())
+                .color(i),
+        )
+        .x_range(-0.2, (pts.len() as f64 - 0.8).max(1.2));
+        charts.push(measured);
+        charts.push(parameter);
+    }
+    charts
+}
+
+fn short_param(st: &StageReport) -> String {
+    st.parameter
+        .split_whitespace()
+        .next()
+        .unwrap_or("parameter")
+        .to_string()
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |v| format!("{v:.digits$}"))
+}
+
+/// Rows (quantity, target, achieved, scatter, unit) of the summary table.
+fn summary_rows(cal: &Calibration) -> Vec<[String; 5]> {
+    let t = &cal.spec.targets;
+    let stage = |name: &str| cal.stages.iter().find(|s| s.stage == name);
+    let scatter = |name: &str| fmt_opt(stage(name).map(|s| s.scatter).filter(|v| v.is_finite()), 2);
+    let mut rows = Vec::new();
+    if let Some(b) = t.bulk_density {
+        rows.push([
+            "bulk density".into(),
+            format!("{b:.1}"),
+            fmt_opt(cal.achieved.bulk_density, 1),
+            scatter("volume"),
+            "kg/m^3".into(),
+        ]);
+    }
+    for (s, a) in &t.slide_angle {
+        rows.push([
+            format!("slide angle on {s}"),
+            format!("{a:.2}"),
+            fmt_opt(cal.achieved.slide_angle.get(s).copied(), 2),
+            scatter(&format!("slide:{s}")),
+            "deg".into(),
+        ]);
+    }
+    if let Some(a) = t.angle_of_repose {
+        rows.push([
+            "angle of repose".into(),
+            format!("{a:.2}"),
+            fmt_opt(cal.achieved.angle_of_repose, 2),
+            scatter("repose"),
+            "deg".into(),
+        ]);
+    }
+    rows
+}
+
+/// Rows (parameter, initial, calibrated) of the parameter table.
+fn parameter_rows(cal: &Calibration) -> Vec<[String; 3]> {
+    let (a, b) = (&cal.initial, &cal.spec);
+    let mut rows = vec![
+        [
+            "particle.density".to_string(),
+            format!("{:.2}", a.particle.density),
+            format!("{:.2}", b.particle.density),
+        ],
+        [
+            "particle.friction".to_string(),
+            format!("{:.4}", a.particle.friction),
+            format!("{:.4}", b.particle.friction),
+        ],
+        [
+            "particle.rolling_friction".to_string(),
+            format!("{:.4}", a.particle.rolling_friction),
+            format!("{:.4}", b.particle.rolling_friction),
+        ],
+    ];
+    for (name, s) in &b.surfaces {
+        let s0 = a.surfaces.get(name);
+        rows.push([
+            format!("surfaces.{name}.friction"),
+            fmt_opt(s0.map(|s| s.friction), 4),
+            format!("{:.4}", s.friction),
+        ]);
+        rows.push([
+            format!("surfaces.{name}.rolling_friction"),
+            fmt_opt(s0.map(|s| s.rolling_friction), 4),
+            format!("{:.4}", s.rolling_friction),
+        ]);
+    }
+    rows
+}
+
+/// Rows of one stage's iteration table.
+fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
+    st.steps
+        .iter()
+        .map(|s| {
+            let seeds: Vec<String> = s.seeds.iter().map(u64::to_string).collect();
+            [
+                s.iteration.to_string(),
+                format!("{:.5}", s.parameter),
+                format!("{:.3}", s.value),
+                format!("{:.3}", s.scatter),
+                format!("{:+.3}", s.value - st.target),
+                format!("{:.1}", s.wall_s),
+                format!(
+                    "{}{}",
+                    seeds.join(" "),
+                    if s.resumed > 0 {
+                        format!(" ({} resumed)", s.resumed)
+                    } else {
+                        String::new()
+                    }
+                ),
+            ]
+        })
+        .collect()
+}
+
+const STEP_HEADER: [&str; 7] = [
+    "#",
+    "parameter",
+    "measured",
+    "scatter",
+    "measured - target",
+    "wall s",
+    "seeds",
+];
+
+fn stage_title(st: &StageReport) -> String {
+    format!(
+        "{}: {} -> target {:.2} +- {:.2} {}",
+        st.stage, st.parameter, st.target, st.tolerance, st.unit
+    )
+}
+
+fn stage_summary(st: &StageReport) -> String {
+    if st.result.is_finite() {
+        format!(
+            "{} {}; chosen {:.5} -> {:.3} +- {:.3} {}. {}",
+            if st.converged {
+                "Within tolerance"
+            } else {
+                "NOT within tolerance"
+            },
+            format_args!("after {} step(s)", st.steps.len()),
+            st.result,
+            st.achieved,
+            st.scatter,
+            st.unit,
+            st.note
+        )
+    } else {
+        format!("Failed after {} step(s): {}", st.steps.len(), st.note)
+    }
+}
+
+fn md_table<const N: usize>(out: &mut String, header: [&str; N], rows: &[[String; N]]) {
+    let _ = writeln!(out, "| {} |", header.join(" | "));
+    let _ = writeln!(out, "|{}", "---|".repeat(N));
+    for r in rows {
+        let _ = writeln!(out, "| {} |", r.join(" | "));
+    }
+    out.push('\n');
+}
+
+/// The markdown report.
+pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "# Calibration report: {}\n", cal.spec.name);
+    if let Some(err) = failure {
+        let _ = writeln!(
+            o,
+            "**PARTIAL REPORT: calibration stopped with an error.**\n\n```text\n{err}\n```\n"
+        );
+    }
+    let _ = writeln!(
+        o,
+        "Fidelity `{}`, seeds {:?} per step; {} simulation(s) run, {} resumed from \
+         `evaluations.jsonl`; total wall time {:.1} s.\n",
+        cal.fidelity.name(),
+        cal.seeds,
+        cal.evaluations,
+        cal.resumed,
+        cal.wall_s
+    );
+    let _ = writeln!(o, "## Targets and achieved values\n");
+    md_table(
+        &mut o,
+        ["quantity", "target", "achieved", "scatter", "unit"],
+        &summary_rows(cal),
+    );
+    let _ = writeln!(o, "## Parameters\n");
+    md_table(
+        &mut o,
+        ["parameter", "initial", "calibrated"],
+        &parameter_rows(cal),
+    );
+    let _ = writeln!(o, "## Stages\n");
+    for st in &cal.stages {
+        let _ = writeln!(o, "### {}\n", stage_title(st));
+        md_table(&mut o, STEP_HEADER, &step_rows(st));
+        let _ = writeln!(o, "{}\n", stage_summary(st));
+    }
+    if has_plot {
+        let _ = writeln!(o, "![convergence](convergence.png)\n");
+    }
+    let _ = writeln!(o, "## Warnings\n");
+    if cal.warnings.is_empty() {
+        let _ = writeln!(o, "None.\n");
+    }
+    for w in &cal.warnings {
+        let _ = writeln!(o, "- {w}");
+    }
+    o
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn html_table<const N: usize>(out: &mut String, header: [&str; N], rows: &[[String; N]]) {
+    out.push_str("<table><thead><tr>");
+    for h in header {
+        let _ = write!(out, "<th>{}</th>", esc(h));
+    }
+    out.push_str("</tr></thead><tbody>\n");
+    for r in rows {
+        out.push_str("<tr>");
+        for c in r {
+            let _ = write!(out, "<td>{}</td>", esc(c));
+        }
+        out.push_str("</tr>\n");
+    }
+    out.push_str("</tbody></table>\n");
+}
+
+/// The self-contained HTML report; `png` is embedded as a data URI.
+pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> String {
+    let mut o = String::new();
+    let title = format!("Calibration report: {}", cal.spec.name);
+    let _ = write!(
+        o,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title>\n\
+         <style>body{{font-family:sans-serif;max-width:62em;margin:2em auto;padding:0 1em}}\
+         table{{border-collapse:collapse;margin:0.5em 0 1em}}td,th{{border:1px solid #bbb;\
+         padding:0.2em 0.6em;text-align:right}}th{{background:#eee}}.err{{background:#fdd;\
+         padding:0.5em 1em;border:1px solid #c66}}img{{max-width:100%}}</style></head><body>\n\
+         <h1>{}</h1>\n",
+        esc(&title),
+        esc(&title)
+    );
+    if let Some(err) = failure {
+        let _ = writeln!(
+            o,
+            "<div class=\"err\"><b>Partial report: calibration stopped with an error.</b>\
+             <pre>{}</pre></div>",
+            esc(err)
+        );
+    }
+    let _ = writeln!(
+        o,
+        "<p>Fidelity <code>{}</code>, seeds {:?} per step; {} simulation(s) run, {} resumed from \
+         <code>evaluations.jsonl</code>; total wall time {:.1} s.</p>",
+        cal.fidelity.name(),
+        cal.seeds,
+        cal.evaluations,
+        cal.resumed,
+        cal.wall_s
+    );
+    o.push_str("<h2>Targets and achieved values</h2>\n");
+    html_table(
+        &mut o,
+        ["quantity", "target", "achieved", "scatter", "unit"],
+        &summary_rows(cal),
+    );
+    o.push_str("<h2>Parameters</h2>\n");
+    html_table(
+        &mut o,
+        ["parameter", "initial", "calibrated"],
+        &parameter_rows(cal),
+    );
+    o.push_str("<h2>Stages</h2>\n");
+    for st in &cal.stages {
+        let _ = writeln!(o, "<h3>{}</h3>", esc(&stage_title(st)));
+        html_table(&mut o, STEP_HEADER, &step_rows(st));
+        let _ = writeln!(o, "<p>{}</p>", esc(&stage_summary(st)));
+    }
+    if let Some(png) = png {
+        let _ = writeln!(
+            o,
+            "<h2>Convergence</h2>\n<img alt=\"convergence\" src=\"data:image/png;base64,{}\">",
+            base64(png)
+        );
+    }
+    o.push_str("<h2>Warnings</h2>\n");
+    if cal.warnings.is_empty() {
+        o.push_str("<p>None.</p>\n");
+    } else {
+        o.push_str("<ul>\n");
+        for w in &cal.warnings {
+            let _ = writeln!(o, "<li>{}</li>", esc(w));
+        }
+        o.push_str("</ul>\n");
+    }
+    o.push_str("</body></html>\n");
+    o
+}
+
+/// Standard base64 (RFC 4648, with padding).
+pub fn base64(data: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
+    for chunk in data.chunks(3) {
+        let b = [
+            chunk[0],
+            chunk.get(1).copied().unwrap_or(0),
+            chunk.get(2).copied().unwrap_or(0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for (i, shift) in [18, 12, 6, 0].into_iter().enumerate() {
+            if i <= chunk.len() {
+                out.push(ALPHABET[((n >> shift) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::base64;
+
+    #[test]
+    fn base64_matches_rfc4648_vectors() {
+        for (inp, exp) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(inp.as_bytes()), exp);
+        }
+    }
+}

@@ -1,0 +1,406 @@
+//! The calibration loop against an analytic stand-in (no simulation): recovery of known
+//! parameters, evaluation budget, resume, torn logs, unreachable targets, outputs.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use demcal::calibrate::{
+    calibrate_with, AnalyticEvaluator, CalibrateOptions, Evaluator, RollingCoupling,
+};
+use demcal::procedures::{Measurement, RunOptions, TestKind};
+use demcal::{Error, MaterialSpec, Result};
+
+/// The analytic stand-in, counting its calls per stage (`volume`, `slide:<surface>`, `repose`).
+struct Counting {
+    inner: AnalyticEvaluator,
+    calls: Mutex<BTreeMap<String, usize>>,
+}
+
+impl Counting {
+    fn new() -> Self {
+        Self {
+            inner: AnalyticEvaluator::default(),
+            calls: Mutex::new(BTreeMap::new()),
+        }
+    }
+
+    fn calls(&self) -> BTreeMap<String, usize> {
+        self.calls.lock().expect("lock").clone()
+    }
+
+    fn total(&self) -> usize {
+        self.calls().values().sum()
+    }
+}
+
+impl Evaluator for Counting {
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement> {
+        let stage = match kind {
+            TestKind::Slide => format!("slide:{}", opts.surface.clone().unwrap_or_default()),
+            k => k.name().to_string(),
+        };
+        *self.calls.lock().expect("lock").entry(stage).or_default() += 1;
+        self.inner.evaluate(kind, spec, opts)
+    }
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "demcal-calibrate-loop-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn options(dir: &Path) -> CalibrateOptions {
+    CalibrateOptions {
+        out_dir: dir.to_path_buf(),
+        quiet: true,
+        ..Default::default()
+    }
+}
+
+fn fixture(name: &str) -> MaterialSpec {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/materials")
+        .join(format!("{name}.toml"));
+    MaterialSpec::from_path(&path, &[]).expect("fixture loads")
+}
+
+fn fixtures() -> Vec<(String, MaterialSpec)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/materials");
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(&dir).expect("fixtures dir") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let name = path
+                .file_stem()
+                .expect("stem")
+                .to_string_lossy()
+                .to_string();
+            out.push((name, MaterialSpec::from_path(&path, &[]).expect("loads")));
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    assert!(out.len() >= 4, "expected the shipped materials");
+    out
+}
+
+fn lines(path: &Path) -> usize {
+    std::fs::read_to_string(path)
+        .expect("read jsonl")
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .count()
+}
+
+#[test]
+fn recovers_parameters_that_produced_the_targets() {
+    let stand_in = AnalyticEvaluator {
+        noise_deg: 0.0,
+        noise_rel: 0.0,
+        ..Default::default()
+    };
+    let mut truth = fixture("wheat");
+    truth.particle.density = 1450.0;
+    truth.particle.friction = 0.55;
+    truth.particle.rolling_friction = 0.55;
+    for (mu, s) in [0.42, 0.61].into_iter().zip(truth.surfaces.values_mut()) {
+        s.friction = mu;
+        s.rolling_friction = mu;
+    }
+    let mut spec = fixture("wheat");
+    spec.targets.bulk_density = Some(stand_in.exact(TestKind::Volume, &truth, None));
+    spec.targets.angle_of_repose = Some(stand_in.exact(TestKind::Repose, &truth, None));
+    for name in truth.surfaces.keys() {
+        spec.targets.slide_angle.insert(
+            name.clone(),
+            stand_in.exact(TestKind::Slide, &truth, Some(name)),
+        );
+    }
+    let dir = temp_dir("recover");
+    let cal = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("calibrates");
+    let s = &cal.spec;
+    assert!(
+        (s.particle.density / 1450.0 - 1.0).abs() < 0.01,
+        "{}",
+        s.particle.density
+    );
+    for (name, surf) in &s.surfaces {
+        let want = truth.surfaces[name].friction;
+        // 0.5 deg of atan(mu) near mu = 0.5 is about 0.011 in mu.
+        assert!(
+            (surf.friction - want).abs() < 0.015,
+            "{name}: {} vs {want}",
+            surf.friction
+        );
+        assert_eq!(surf.friction, surf.rolling_friction, "sliding = rolling");
+        let got = cal.achieved.slide_angle[name];
+        assert!((got - spec.targets.slide_angle[name]).abs() <= 0.5);
+    }
+    // 1 deg of repose is 1/30 in mu.
+    assert!((s.particle.friction - 0.55).abs() < 1.0 / 30.0 + 1e-9);
+    assert_eq!(s.particle.friction, s.particle.rolling_friction);
+    assert!(cal.warnings.is_empty(), "{:?}", cal.warnings);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn shipped_materials_need_at_most_four_simulations_per_iterative_stage() {
+    for (name, spec) in fixtures() {
+        let dir = temp_dir(&format!("budget-{name}"));
+        let ev = Counting::new();
+        let cal = calibrate_with(&spec, &options(&dir), &ev).expect("calibrates");
+        let calls = ev.calls();
+        for (stage, n) in &calls {
+            if stage != "volume" {
+                assert!(*n <= 4, "{name} {stage}: {n} simulations ({calls:?})");
+            }
+            assert_eq!(cal.iterations[stage], *n, "{name} {stage}");
+        }
+        assert_eq!(cal.evaluations, ev.total());
+        let bulk = cal.achieved.bulk_density.expect("bulk density");
+        let target = spec.targets.bulk_density.expect("target");
+        assert!(
+            (bulk / target - 1.0).abs() <= 0.01,
+            "{name}: {bulk} vs {target}"
+        );
+        for (surface, target) in &spec.targets.slide_angle {
+            let got = cal.achieved.slide_angle[surface];
+            assert!(
+                (got - target).abs() <= 0.5,
+                "{name} {surface}: {got} vs {target}"
+            );
+        }
+        let repose = cal.achieved.angle_of_repose.expect("repose");
+        let target = spec.targets.angle_of_repose.expect("target");
+        assert!(
+            (repose - target).abs() <= 1.0,
+            "{name}: {repose} vs {target}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn rerun_with_same_out_dir_resumes_without_new_simulations() {
+    let spec = fixture("plastic_pellets");
+    let dir = temp_dir("resume");
+    let first_ev = Counting::new();
+    let first = calibrate_with(&spec, &options(&dir), &first_ev).expect("first run");
+    assert!(first.evaluations > 0);
+    let log = dir.join("evaluations.jsonl");
+    assert_eq!(lines(&log), first.evaluations);
+
+    let second_ev = Counting::new();
+    let second = calibrate_with(&spec, &options(&dir), &second_ev).expect("second run");
+    assert_eq!(second_ev.total(), 0, "{:?}", second_ev.calls());
+    assert_eq!(second.evaluations, 0);
+    assert_eq!(second.resumed, first.evaluations);
+    assert_eq!(second.spec, first.spec);
+    assert_eq!(second.achieved, first.achieved);
+    assert_eq!(lines(&log), first.evaluations, "nothing appended");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn torn_last_line_is_ignored_and_only_the_lost_simulation_reruns() {
+    let spec = fixture("glass_beads");
+    let dir = temp_dir("torn");
+    let first = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("first run");
+    let log = dir.join("evaluations.jsonl");
+    let text = std::fs::read_to_string(&log).expect("read");
+
+    // A kill -9 while appending a record past the last complete one: ignored, nothing reruns.
+    std::fs::write(&log, format!("{text}{{\"test\":\"slide\",\"stage\":\"sl")).expect("write");
+    let ev = Counting::new();
+    let again = calibrate_with(&spec, &options(&dir), &ev).expect("torn tail is not an error");
+    assert_eq!(ev.total(), 0);
+    assert_eq!(again.spec, first.spec);
+    assert!(again.warnings.iter().any(|w| w.contains("unreadable")));
+
+    // A kill -9 while writing the last record itself: that one simulation runs again.
+    let text = std::fs::read_to_string(&log).expect("read");
+    let complete: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with('{') && l.ends_with('}'))
+        .collect();
+    let last = complete.last().expect("records");
+    let mut torn = complete[..complete.len() - 1].join("\n");
+    torn.push('\n');
+    torn.push_str(&last[..last.len() / 2]);
+    std::fs::write(&log, torn).expect("write");
+    let ev = Counting::new();
+    let third = calibrate_with(&spec, &options(&dir), &ev).expect("resumes");
+    assert_eq!(ev.total(), 1, "{:?}", ev.calls());
+    assert_eq!(third.evaluations, 1);
+    assert_eq!(third.spec, first.spec);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unreachable_target_reports_range_and_measurements_and_keeps_the_log() {
+    let mut spec = fixture("glass_beads");
+    // atan(1.5) = 56.3 deg: 60 deg is out of reach.
+    spec.targets.slide_angle.insert("steel".into(), 60.0);
+    let dir = temp_dir("unreachable");
+    let ev = Counting::new();
+    let err = calibrate_with(&spec, &options(&dir), &ev).expect_err("must fail");
+    let msg = err.to_string();
+    match &err {
+        Error::Unreachable {
+            stage,
+            explored,
+            measured,
+            target,
+            ..
+        } => {
+            assert_eq!(stage, "slide:steel");
+            assert_eq!(*explored, (0.02, 1.5));
+            assert_eq!(*target, 60.0);
+            assert!(measured.len() >= 2, "{measured:?}");
+            assert!(
+                measured.iter().any(|&(x, _)| x == 1.5),
+                "the upper bound was tried"
+            );
+            assert!(measured.iter().all(|&(_, v)| v < 60.0));
+        }
+        other => panic!("expected Unreachable, got {other:?}"),
+    }
+    assert!(msg.contains("slide:steel"), "{msg}");
+    assert!(msg.contains("not reachable"), "{msg}");
+    assert!(msg.contains("[0.02, 1.50]"), "{msg}");
+    assert!(msg.contains("at 1.500"), "{msg}");
+    assert!(ev.calls()["slide:steel"] <= 4, "{:?}", ev.calls());
+    assert!(
+        !ev.calls().contains_key("repose"),
+        "later stages do not run"
+    );
+    let log = dir.join("evaluations.jsonl");
+    assert_eq!(lines(&log), ev.total(), "every simulation is on disk");
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("partial report");
+    assert!(report.contains("PARTIAL"), "{report}");
+    assert!(report.contains("not reachable"));
+    assert!(dir.join("report.html").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn only_listed_surfaces_and_present_targets_are_evaluated() {
+    let mut spec = fixture("plastic_pellets");
+    assert!(spec.surfaces.contains_key("pvc"));
+    spec.targets.slide_angle.remove("pvc");
+    spec.targets.angle_of_repose = None;
+    let dir = temp_dir("only-listed");
+    let ev = Counting::new();
+    let cal = calibrate_with(&spec, &options(&dir), &ev).expect("calibrates");
+    let calls = ev.calls();
+    assert!(
+        calls.get("slide:steel").copied().unwrap_or(0) >= 1,
+        "{calls:?}"
+    );
+    assert!(!calls.contains_key("slide:pvc"), "{calls:?}");
+    assert!(!calls.contains_key("repose"), "{calls:?}");
+    assert!(cal.achieved.angle_of_repose.is_none());
+    assert_eq!(
+        cal.spec.surfaces["pvc"], spec.surfaces["pvc"],
+        "pvc untouched"
+    );
+    assert_eq!(cal.spec.particle.friction, spec.particle.friction);
+
+    let mut none = fixture("plastic_pellets");
+    none.targets = Default::default();
+    let dir2 = temp_dir("no-targets");
+    let ev = Counting::new();
+    let cal = calibrate_with(&none, &options(&dir2), &ev).expect("nothing to do");
+    assert_eq!(ev.total(), 0);
+    assert_eq!(cal.spec, none);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&dir2);
+}
+
+#[test]
+fn outputs_exist_and_calibrated_toml_loads_with_the_calibrated_values() {
+    let spec = fixture("dry_sand");
+    let dir = temp_dir("outputs");
+    let cal = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("calibrates");
+    for f in [
+        "calibrated.toml",
+        "evaluations.jsonl",
+        "report.md",
+        "report.html",
+        "convergence.png",
+        "convergence.svg",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let loaded = MaterialSpec::from_path(&dir.join("calibrated.toml"), &[]).expect("loads");
+    assert_eq!(loaded, cal.spec);
+    assert_ne!(loaded.particle.density, spec.particle.density);
+    assert_ne!(
+        loaded.surfaces["steel"].friction,
+        spec.surfaces["steel"].friction
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).expect("md");
+    assert!(md.contains(&spec.name));
+    assert!(md.contains("slide:steel") && md.contains("repose") && md.contains("volume"));
+    let html = std::fs::read_to_string(dir.join("report.html")).expect("html");
+    assert!(
+        html.contains("data:image/png;base64,iVBORw0KGgo"),
+        "PNG embedded"
+    );
+    assert!(!html.contains("src=\"convergence.png\""), "self-contained");
+    // Every log line is a JSON record with the contract's fields.
+    let log = std::fs::read_to_string(dir.join("evaluations.jsonl")).expect("log");
+    for line in log.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).expect("json");
+        for key in [
+            "test",
+            "stage",
+            "parameters",
+            "seed",
+            "fidelity",
+            "measurement",
+            "scatter",
+            "wall_s",
+            "sim_s",
+            "particles",
+            "timestamp",
+        ] {
+            assert!(v.get(key).is_some(), "{key} missing in {line}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn several_seeds_per_step_run_in_parallel_and_report_their_scatter() {
+    let spec = fixture("glass_beads");
+    let dir = temp_dir("seeds");
+    let ev = Counting::new();
+    let opts = CalibrateOptions {
+        seeds_per_step: 3,
+        rolling_coupling: RollingCoupling::Ratio(0.5),
+        ..options(&dir)
+    };
+    let cal = calibrate_with(&spec, &opts, &ev).expect("calibrates");
+    for st in &cal.stages {
+        for step in &st.steps {
+            assert_eq!(step.seeds, vec![1, 2, 3]);
+            let mean = step.values.iter().sum::<f64>() / 3.0;
+            let sd = (step.values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 2.0).sqrt();
+            assert!((step.value - mean).abs() < 1e-12);
+            assert!((step.scatter - sd).abs() < 1e-12 && sd > 0.0);
+        }
+    }
+    assert_eq!(cal.evaluations % 3, 0);
+    let p = &cal.spec.particle;
+    assert!((p.rolling_friction - 0.5 * p.friction).abs() < 1e-12);
+    let _ = std::fs::remove_dir_all(&dir);
+}
