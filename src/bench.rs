@@ -99,15 +99,6 @@ pub fn box_pour(n: usize, seed: u64) -> World {
     world
 }
 
-/// Which of the two runs of a measurement is in progress.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Phase {
-    /// demcal stepping: rolling resistance and guard on.
-    Demcal,
-    /// Bare rapier stepping of the same scene: both off.
-    Bare,
-}
-
 /// One measured size: the same scene stepped by demcal and by bare rapier.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRun {
@@ -147,33 +138,21 @@ impl BenchRun {
     }
 }
 
-/// Steps `world` to `sim_seconds`, calling `progress(steps done, steps total)` after each
-/// step; returns the wall-clock time, s.
-fn run_timed(
-    world: &mut World,
-    sim_seconds: f64,
-    mut progress: impl FnMut(u64, u64),
-) -> Result<f64> {
-    let total = (sim_seconds / world.dt()).round().max(1.0) as u64;
-    let start = Instant::now();
-    while world.time() + 0.5 * world.dt() < sim_seconds {
-        world.step()?;
-        progress(world.steps(), total);
-    }
-    Ok(start.elapsed().as_secs_f64())
-}
-
-/// Measures a pour of `n` balls over `sim_seconds`, demcal stepping then bare stepping.
+/// Measures a pour of `n` balls over `sim_seconds`: demcal stepping and bare stepping.
 pub fn measure(n: usize, sim_seconds: f64, seed: u64) -> Result<BenchRun> {
-    measure_with_progress(n, sim_seconds, seed, |_, _, _| {})
+    measure_with_progress(n, sim_seconds, seed, |_, _| {})
 }
 
-/// [`measure`], calling `progress(phase, steps done, steps total)` after every step.
+/// [`measure`], calling `progress(steps done, steps total)` after every step of both runs.
+///
+/// The two worlds are stepped alternately, one step each (in alternating order), and each
+/// step is timed on its own: both runs see the same machine load and cache pressure, so the
+/// ratio holds on a shared machine where back-to-back runs differ by tens of percent.
 pub fn measure_with_progress(
     n: usize,
     sim_seconds: f64,
     seed: u64,
-    mut progress: impl FnMut(Phase, u64, u64),
+    mut progress: impl FnMut(u64, u64),
 ) -> Result<BenchRun> {
     if n == 0 {
         return Err(Error::Invalid {
@@ -192,14 +171,28 @@ pub fn measure_with_progress(
     let mut demcal = box_pour(n, seed);
     demcal.set_rolling_resistance(true);
     demcal.set_guard_enabled(true);
-    let wall_demcal = run_timed(&mut demcal, sim_seconds, |d, t| {
-        progress(Phase::Demcal, d, t)
-    })?;
-
     let mut bare = box_pour(n, seed);
     bare.set_rolling_resistance(false);
     bare.set_guard_enabled(false);
-    let wall_bare = run_timed(&mut bare, sim_seconds, |d, t| progress(Phase::Bare, d, t))?;
+
+    let dt = demcal.dt();
+    let total = (sim_seconds / dt).round().max(1.0) as u64;
+    let timed_step = |w: &mut World| -> Result<f64> {
+        let t = Instant::now();
+        w.step()?;
+        Ok(t.elapsed().as_secs_f64())
+    };
+    let (mut wall_demcal, mut wall_bare) = (0.0, 0.0);
+    while demcal.time() + 0.5 * dt < sim_seconds {
+        if demcal.steps().is_multiple_of(2) {
+            wall_demcal += timed_step(&mut demcal)?;
+            wall_bare += timed_step(&mut bare)?;
+        } else {
+            wall_bare += timed_step(&mut bare)?;
+            wall_demcal += timed_step(&mut demcal)?;
+        }
+        progress(demcal.steps(), total);
+    }
 
     let steps = demcal.steps();
     let sim_s = demcal.time();

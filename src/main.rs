@@ -265,7 +265,7 @@ fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
 
 /// `demcal bench`: demcal vs bare rapier stepping of the same box pour, one row a size.
 fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
-    use demcal::bench::{self, BenchReport, Phase, TARGET_OVERHEAD_PCT};
+    use demcal::bench::{self, BenchReport, TARGET_OVERHEAD_PCT};
     if args.sizes.is_empty() || args.sizes.contains(&0) {
         return Err(invalid_input(anyhow::anyhow!(
             "--sizes {:?}: every size must be a number of balls >= 1",
@@ -286,7 +286,7 @@ fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             let bar = indicatif::ProgressBar::new(0);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
-                    "{prefix:>12} {msg:<7} [{bar:30}] {pos}/{len} steps, {elapsed}",
+                    "{prefix:>12} {msg} [{bar:30}] {pos}/{len} steps, {elapsed}",
                 )
                 .context("progress bar template")?
                 .progress_chars("=> "),
@@ -294,21 +294,12 @@ fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             bar.set_prefix(format!("{n} balls"));
             bar
         };
-        let run = bench::measure_with_progress(n, s, args.seed, |phase, done, total| {
-            let offset = match phase {
-                Phase::Demcal => 0,
-                Phase::Bare => total,
-            };
-            if bar.length() != Some(2 * total) {
-                bar.set_length(2 * total);
+        let run = bench::measure_with_progress(n, s, args.seed, |done, total| {
+            if bar.length() != Some(total) {
+                bar.set_length(total);
+                bar.set_message("demcal + bare, alternating");
             }
-            if done == 1 {
-                bar.set_message(match phase {
-                    Phase::Demcal => "demcal",
-                    Phase::Bare => "bare",
-                });
-            }
-            bar.set_position(offset + done);
+            bar.set_position(done);
         })
         .with_context(|| format!("benchmark of {n} balls"))?;
         bar.finish_and_clear();
@@ -370,10 +361,11 @@ fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         }
     );
     println!(
-        "note: overhead compares whole runs; the two runs diverge physically (rolling resistance \
-         changes the packing and sleeping), so rapier's own time differs between them too. \
-         \"rapier\" is the share of the demcal run spent in rapier's step, \"own/rap\" demcal's \
-         own time over that rapier time."
+        "note: the two worlds are stepped alternately, one step each, so both see the same \
+         machine load; they still diverge physically (rolling resistance changes the packing), \
+         so rapier's own time can differ between them. \"rapier\" is the share of the demcal \
+         run spent in rapier's step, \"own/rap\" demcal's own time over that rapier time; \
+         \"bare own\" is what World::step still does around rapier with both features off."
     );
     Ok(())
 }

@@ -104,3 +104,54 @@ fn without_rolling_resistance_a_ball_rolls_on_forever() {
     let v = w.particle(id).expect("p").velocity.x;
     assert!(v > 0.45, "a free ball lost speed: {v}");
 }
+
+#[test]
+fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
+    // Rolling blocked (mu_r = 5): the ball is a rigid block; it slides once tan(theta) > mu.
+    let mu = 0.4f32;
+    for (factor, slides) in [(0.8f32, false), (0.9, false), (1.1, true), (1.3, true)] {
+        let theta = (factor * mu).atan();
+        let grain = Grain {
+            density: 2500.0,
+            friction: mu,
+            restitution: 0.0,
+            rolling_friction: 5.0,
+            rolling_model: RollingModel::Constant,
+        };
+        let settings = SimSettings {
+            sleeping: false,
+            ..SimSettings::for_particles(R as f64, R as f64, 0.5)
+        };
+        let mut w = World::new(grain, settings);
+        let tilt = Rotation::from_axis_angle(Vector::Y, theta);
+        w.add_fixture(
+            FixtureBuilder::new("incline", Surface::new(mu, 5.0, 0.0))
+                .parts(shapes::plate(2.0, 0.2, 0.01))
+                .pose(Pose::from_rotation(tilt)),
+        )
+        .expect("fixture");
+        let id = w.add_particle(tilt * Vector::new(0.0, 0.0, R), R);
+        let start = w.particle(id).expect("p").position;
+        w.run_until(1.0).expect("stable");
+        let p = w.particle(id).expect("p");
+        let d = (p.position - start).dot(tilt * Vector::X);
+        // Sliding: s = g (sin - mu cos) t^2 / 2 (no 5/7: nothing rolls).
+        let expected = 0.5 * G * (theta.sin() - mu * theta.cos());
+        if slides {
+            assert!(
+                (d - expected).abs() < 0.15 * expected,
+                "tan = {factor} mu: slid {d} m, block {expected} m"
+            );
+            assert!(
+                p.angvel.length() * R < 0.05 * p.velocity.length(),
+                "it slid without rolling"
+            );
+        } else {
+            // Known limit of resisting rolling outside rapier's solver: a grain that cannot roll
+            // creeps about 0.1-0.2 radii a second below the sliding threshold (the angular
+            // warm start reaches the contact through rapier's friction one substep late).
+            // Sliding above it covers 36 radii in the same second.
+            assert!(d.abs() < 0.25 * R, "tan = {factor} mu: moved {d} m");
+        }
+    }
+}

@@ -28,7 +28,7 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 /// Median displacement along the chute, in diameters, that marks the onset.
-pub const ONSET_DIAMETERS: f64 = 0.05;
+pub const ONSET_DIAMETERS: f64 = 0.2;
 /// Median displacement, in diameters, at which the slide is certain and the test stops.
 pub const CONFIRM_DIAMETERS: f64 = 0.5;
 /// Steepest angle tried before giving up, deg.

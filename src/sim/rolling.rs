@@ -54,6 +54,9 @@ pub struct RollingContact {
     pub mu: f32,
     /// Normal impulse of this step, N s.
     pub normal_impulse: f32,
+    /// Friction impulse rapier's solver applied this step, N s: the tangential impulse added
+    /// to keep a sticking contact sticking shares the cone `mu N` with it.
+    pub friction_impulse: f32,
 }
 
 /// Parameters of the EPSD spring (type C).
@@ -121,7 +124,7 @@ fn coupling(c: &RollingContact, b1: &BodyVel, b2: &BodyVel, sticking: bool) -> C
 }
 
 /// Applies angular impulse `j` to body 1 (`-j` to body 2), with the tangential impulse that
-/// keeps a sticking contact sticking (bounded by the friction cone).
+/// keeps a sticking contact sticking (within what rapier's friction left of `mu N`).
 fn apply_impulse(
     c: &RollingContact,
     b1: &mut BodyVel,
@@ -134,7 +137,7 @@ fn apply_impulse(
     let mut p = Vector::ZERO;
     if sticking && k.lin > 0.0 {
         p = -j.cross(n) * (k.lever / k.lin);
-        let cap = c.mu * c.normal_impulse;
+        let cap = (c.mu * c.normal_impulse - c.friction_impulse).max(0.0);
         let pl = p.length();
         if pl > cap && pl > 0.0 {
             p *= cap / pl;
@@ -176,8 +179,12 @@ pub fn warm_start(
     if len > limit && len > 0.0 {
         state.impulse *= limit / len;
     }
+    // Angular part only: inside the step rapier's friction supplies the tangential impulse
+    // that goes with it, within its own cone. Adding ours too (even capped by what last step's
+    // friction left of `mu N`) let a grain that cannot roll hold on at tan(theta) = 1.1 mu;
+    // without it such a grain creeps ~0.15 radii/s below the threshold (tests/rolling.rs).
     if state.impulse != Vector::ZERO {
-        apply_impulse(c, b1, b2, state.impulse * fraction, state.sticking);
+        apply_impulse(c, b1, b2, state.impulse * fraction, false);
     }
 }
 

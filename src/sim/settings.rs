@@ -105,6 +105,10 @@ impl SimSettings {
         p.normalized_prediction_distance = self.prediction_distance / self.length_unit;
         p.normalized_max_linear_velocity = self.max_velocity / self.length_unit;
         p.normalized_contact_recycle_distance = self.contact_recycle_distance / self.length_unit;
+        // One Coulomb cone per contact point, with the friction impulse reported per point: the
+        // rolling model shares that cone (the default "simplified" model adds an unreported
+        // twist constraint and reports no friction impulse).
+        p.friction_model = rapier3d::prelude::FrictionModel::Coulomb;
     }
 }
 

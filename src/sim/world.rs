@@ -569,8 +569,10 @@ impl World {
         a: &Particle,
         other: Other,
         n: Vector,
-        impulse: f32,
+        impulses: (f32, f32),
     ) -> Option<(RollingContact, BodyVel, f32)> {
+        // The step's (normal, friction) impulses.
+        let (impulse, friction_impulse) = impulses;
         match other {
             Other::Particle(b) => {
                 let pb = self.particles[b].as_ref()?;
@@ -582,6 +584,7 @@ impl World {
                     mu_r: self.grain.rolling_friction,
                     mu: self.grain.friction,
                     normal_impulse: impulse,
+                    friction_impulse,
                 };
                 let body = &self.physics.bodies[pb.body];
                 let bv = BodyVel {
@@ -604,6 +607,7 @@ impl World {
                     mu_r: fx.surface.rolling_friction,
                     mu: fx.surface.friction,
                     normal_impulse: impulse,
+                    friction_impulse,
                 };
                 Some((
                     c,
@@ -635,7 +639,7 @@ impl World {
         a: usize,
         other: Other,
         n: Vector,
-        impulse: f32,
+        impulse: (f32, f32),
         f: impl FnOnce(&Self, &RollingContact, &mut BodyVel, &mut BodyVel, f32),
     ) {
         let Some(pa) = self.particles[a].clone() else {
@@ -677,9 +681,13 @@ impl World {
             self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
         for (key, sc) in stored {
             let mut state = sc.state;
-            self.with_pair(sc.a, sc.other, sc.n, sc.impulse, |_, c, b1, b2, _| {
-                rolling::warm_start(c, b1, b2, &mut state, fraction)
-            });
+            self.with_pair(
+                sc.a,
+                sc.other,
+                sc.n,
+                (sc.impulse, 0.0),
+                |_, c, b1, b2, _| rolling::warm_start(c, b1, b2, &mut state, fraction),
+            );
             if let Some(e) = self.rolling.get_mut(&key) {
                 e.state = state;
             }
@@ -693,18 +701,20 @@ impl World {
         let mut todo = Vec::new();
         for pair in self.physics.narrow_phase.contact_pairs() {
             let mut impulse = 0.0;
+            let mut friction = 0.0;
             let mut normal = Vector::ZERO;
             for m in pair.solver_manifolds() {
                 for pt in &m.points {
                     max_overlap = max_overlap.max(-pt.dist);
                     impulse += pt.data.impulse;
+                    friction += pt.data.tangent_impulse.norm();
                 }
                 if normal == Vector::ZERO {
                     normal = m.data.normal;
                 }
             }
             if impulse > 0.0 {
-                todo.push((pair.collider1, pair.collider2, impulse, normal));
+                todo.push((pair.collider1, pair.collider2, (impulse, friction), normal));
             }
         }
         self.max_overlap = max_overlap;
@@ -768,7 +778,7 @@ impl World {
                     a,
                     other,
                     n,
-                    impulse,
+                    impulse: impulse.0,
                     stamp,
                 },
             );
