@@ -314,6 +314,7 @@ mod tests {
             mu_r,
             mu: 0.5,
             normal_impulse: n_imp,
+            friction_impulse: 0.0,
         }
     }
 
@@ -372,6 +373,7 @@ mod tests {
             mu_r: 0.1,
             mu: 0.5,
             normal_impulse: 1.0,
+            friction_impulse: 0.0,
         };
         let mut state = ContactState::default();
         correct(
