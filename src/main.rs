@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod cli_calibrate;
 mod cli_run;
 
 use anyhow::Context as _;
@@ -31,6 +32,8 @@ enum Command {
     Bench(BenchArgs),
     /// Run one calibration test (volume, slide, repose) at given parameters, with its plots.
     Run(cli_run::RunArgs),
+    /// Calibrate a material: volume, surface friction and internal friction tests in order.
+    Calibrate(cli_calibrate::CalibrateArgs),
 }
 
 /// Arguments of `demcal check`.
@@ -109,6 +112,7 @@ fn main() -> ExitCode {
         Command::Timestep(args) => timestep_cmd(&args),
         Command::Bench(args) => bench_cmd(&args),
         Command::Run(args) => cli_run::run_cmd(&args),
+        Command::Calibrate(args) => cli_calibrate::calibrate_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

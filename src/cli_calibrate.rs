@@ -1,0 +1,111 @@
+//! `demcal calibrate`: the paper's three tests in order, then a report and a calibrated spec.
+use std::path::PathBuf;
+
+use demcal::calibrate::{self, CalibrateOptions};
+
+use crate::cli_run::FidelityArg;
+
+/// Arguments of `demcal calibrate`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Material spec (TOML) with a `[targets]` table.
+    pub file: PathBuf,
+    /// Output directory; rerunning with the same one resumes.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override a spec value, e.g. `--set particle.friction=0.4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Speed/accuracy preset of every simulation.
+    #[arg(long, value_enum, default_value_t = FidelityArg::Quick)]
+    pub fidelity: FidelityArg,
+    /// First seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulations (seeds) averaged per step, run in parallel.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
+    /// Tolerance on slide angles, deg.
+    #[arg(long, default_value_t = 0.5)]
+    pub slide_tolerance: f64,
+    /// Tolerance on the angle of repose, deg.
+    #[arg(long, default_value_t = 1.0)]
+    pub repose_tolerance: f64,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the calibration and prints the outcome.
+pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
+    let spec = crate::load_spec(&args.file, &args.set)?;
+    if args.seeds == 0 {
+        return Err(crate::invalid_input(anyhow::anyhow!(
+            "--seeds 0: at least one simulation per step"
+        )));
+    }
+    for (flag, v) in [
+        ("--slide-tolerance", args.slide_tolerance),
+        ("--repose-tolerance", args.repose_tolerance),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(crate::invalid_input(anyhow::anyhow!(
+                "{flag} {v}: must be a positive number of degrees"
+            )));
+        }
+    }
+    let options = CalibrateOptions {
+        fidelity: args.fidelity.into(),
+        seed: args.seed,
+        out_dir: args.out.clone(),
+        seeds_per_step: args.seeds,
+        slide_tolerance_deg: args.slide_tolerance,
+        repose_tolerance_deg: args.repose_tolerance,
+        quiet: args.quiet || args.json,
+        ..CalibrateOptions::default()
+    };
+    let cal = calibrate::calibrate(&spec, &options)?;
+    if args.json {
+        let parameters = serde_json::json!({
+            "particle": {
+                "density": cal.spec.particle.density,
+                "friction": cal.spec.particle.friction,
+                "rolling_friction": cal.spec.particle.rolling_friction,
+            },
+            "surfaces": cal.spec.surfaces,
+        });
+        let out = serde_json::json!({
+            "parameters": parameters,
+            "achieved": cal.achieved,
+            "evaluations": cal.evaluations,
+            "wall_s": cal.wall_s,
+            "out_dir": args.out,
+        });
+        println!("{}", serde_json::to_string(&out)?);
+    } else if !args.quiet {
+        println!(
+            "calibrated '{}' in {:.0} s ({} simulations)",
+            cal.spec.name, cal.wall_s, cal.evaluations
+        );
+        println!(
+            "  particle density {:.1} kg/m^3, friction {:.3}, rolling friction {:.3}",
+            cal.spec.particle.density,
+            cal.spec.particle.friction,
+            cal.spec.particle.rolling_friction
+        );
+        for (name, s) in &cal.spec.surfaces {
+            println!(
+                "  surface {name}: friction {:.3}, rolling friction {:.3}",
+                s.friction, s.rolling_friction
+            );
+        }
+        for w in &cal.warnings {
+            println!("  warning: {w}");
+        }
+        println!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl", args.out.display());
+    }
+    Ok(())
+}
