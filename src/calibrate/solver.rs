@@ -115,15 +115,26 @@ impl IllinoisSecant {
         };
         let raw = if raw.is_finite() { raw } else { xb };
         let x = raw.clamp(self.lo, self.hi);
-        if self.points.iter().any(|p| p.0 == x) {
-            // Only a bound can be proposed twice without a bracket: the target lies beyond it.
-            let fallback = self.model.step(xb, fb).clamp(self.lo, self.hi);
-            if (x == self.lo || x == self.hi) || self.points.iter().any(|p| p.0 == fallback) {
+        let seen = |x: f64| self.points.iter().any(|p| p.0 == x);
+        if !seen(x) {
+            return Some(x);
+        }
+        // The measurement did not respond to the last step (a flat or noisy stretch): widen the
+        // model's step, doubling, until it reaches a new point. A bound proposed again means
+        // the target lies beyond it.
+        let dir = self.model.step(xb, fb) - xb;
+        let mut k = 2.0;
+        while dir != 0.0 && k < 1e6 {
+            let x = (xb + dir * k).clamp(self.lo, self.hi);
+            if !seen(x) {
+                return Some(x);
+            }
+            if x == self.lo || x == self.hi {
                 return None;
             }
-            return Some(fallback);
+            k *= 2.0;
         }
-        Some(x)
+        None
     }
 
     /// Records a new point and updates the bracket.
@@ -263,6 +274,38 @@ mod tests {
         assert_eq!(
             res.state().get_termination_reason(),
             Some(&TerminationReason::SolverExit(UNREACHABLE.into()))
+        );
+    }
+
+    #[test]
+    fn a_flat_stretch_in_the_measurement_is_not_taken_for_an_unreachable_target() {
+        // Regression: the slide onset is quantised (one sampling interval); two nearby frictions
+        // measured the same angle, the secant slope was zero, and the solver gave up.
+        struct Stepped;
+        impl CostFunction for Stepped {
+            type Param = f64;
+            type Output = f64;
+            fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
+                let angle = if *x < 0.33 {
+                    11.2
+                } else {
+                    11.2 + 20.0 * (x - 0.33)
+                };
+                Ok(angle - 12.0)
+            }
+        }
+        let res = Executor::new(Stepped, IllinoisSecant::new(0.02, 1.5, StepModel::Atan))
+            .configure(|s| s.param(0.3).max_iters(8).target_cost(0.5))
+            .run()
+            .expect("runs");
+        assert_ne!(
+            res.state().get_termination_reason(),
+            Some(&TerminationReason::SolverExit(UNREACHABLE.into()))
+        );
+        let best = res.state().get_best_param().copied().unwrap_or(f64::NAN);
+        assert!(
+            (Stepped.cost(&best).unwrap_or(f64::NAN)).abs() <= 0.5,
+            "best {best}"
         );
     }
 }

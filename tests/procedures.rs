@@ -1,0 +1,148 @@
+//! The three calibration tests as a user runs them: physics checks on the quick preset with
+//! 5 mm-radius beads (larger grains allow larger steps: fast scenes).
+use demcal::procedures::{self, Fidelity, Measurement, RunOptions, TestKind};
+use demcal::MaterialSpec;
+use std::path::Path;
+
+fn beads(overrides: &[&str]) -> MaterialSpec {
+    let mut set: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    set.extend(overrides.iter().map(|s| s.to_string()));
+    MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), &set)
+        .expect("shipped spec")
+}
+
+fn run(kind: TestKind, spec: &MaterialSpec) -> Measurement {
+    let opts = RunOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        ..RunOptions::default()
+    };
+    procedures::run(kind, spec, &opts).expect("a stable run")
+}
+
+/// Runs two specs on two threads (the machine has two cores).
+fn run_pair(kind: TestKind, a: MaterialSpec, b: MaterialSpec) -> (Measurement, Measurement) {
+    std::thread::scope(|s| {
+        let ha = s.spawn(|| run(kind, &a));
+        let mb = run(kind, &b);
+        (ha.join().expect("thread"), mb)
+    })
+}
+
+#[test]
+fn volume_test_packs_in_the_poured_range_and_denser_when_frictionless() {
+    let (rough, smooth) = run_pair(
+        TestKind::Volume,
+        beads(&["particle.friction=0.4"]),
+        beads(&[
+            "particle.friction=0",
+            "particle.rolling_friction=0",
+            "surfaces.steel.friction=0",
+            "surfaces.steel.rolling_friction=0",
+        ]),
+    );
+    let phi = |m: &Measurement| m.value / 2500.0;
+    // Poured frictional spheres: 0.57-0.62 (Silbert 2010); the 8-diameter box of the quick preset
+    // loses ~2 % to the looser layer along its walls (0.578 in the 10-diameter standard box).
+    assert!(
+        (0.54..=0.62).contains(&phi(&rough)),
+        "mu 0.4: solid fraction {}",
+        phi(&rough)
+    );
+    assert!(
+        phi(&smooth) > phi(&rough) + 0.02,
+        "frictionless {} vs mu 0.4 {}",
+        phi(&smooth),
+        phi(&rough)
+    );
+    for m in [&rough, &smooth] {
+        assert!(
+            !m.warnings.iter().any(|w| w.contains("above the rim")),
+            "{:?}",
+            m.warnings
+        );
+        assert!(
+            !m.warnings.iter().any(|w| w.starts_with("sizing rule")),
+            "{:?}",
+            m.warnings
+        );
+        assert_eq!(m.unit, "kg/m^3");
+    }
+}
+
+#[test]
+fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_rolling() {
+    let low = |mu: f64| {
+        beads(&[
+            "particle.friction=0.5",
+            "particle.rolling_friction=0.1",
+            &format!("surfaces.steel.friction={mu}"),
+            &format!("surfaces.steel.rolling_friction={mu}"),
+        ])
+    };
+    let (a, b) = run_pair(TestKind::Slide, low(0.25), low(0.6));
+    assert!(
+        b.value > a.value + 1.5,
+        "onset {} deg at mu 0.25, {} deg at mu 0.6",
+        a.value,
+        b.value
+    );
+    // The rolling regime: surface rolling 0.05 under sliding 0.3: the bottom layer rolls at
+    // about atan(0.05) = 2.9 deg, long before atan(0.3) = 16.7 deg.
+    let rolling = run(
+        TestKind::Slide,
+        &beads(&[
+            "surfaces.steel.friction=0.3",
+            "surfaces.steel.rolling_friction=0.05",
+        ]),
+    );
+    assert!(
+        rolling.value < 6.0,
+        "rolling regime onset {} deg",
+        rolling.value
+    );
+    assert!(
+        rolling
+            .warnings
+            .iter()
+            .any(|w| w.contains("once the bulk slid")),
+        "stopped early: {:?}",
+        rolling.warnings
+    );
+}
+
+#[test]
+fn a_seed_reproduces_a_run_exactly() {
+    let spec = beads(&[
+        "surfaces.steel.friction=0.3",
+        "surfaces.steel.rolling_friction=0.3",
+    ]);
+    let (a, b) = run_pair(TestKind::Slide, spec.clone(), spec);
+    assert_eq!(a.value, b.value);
+    assert_eq!(a.particles, b.particles);
+    assert_eq!(a.sim_s, b.sim_s);
+}
+
+#[test]
+fn repose_angle_rises_with_particle_friction() {
+    let pile = |mu: f64| {
+        beads(&[
+            &format!("particle.friction={mu}"),
+            &format!("particle.rolling_friction={mu}"),
+            "surfaces.steel.friction=0.5",
+            "surfaces.steel.rolling_friction=0.5",
+        ])
+    };
+    let (low, high) = run_pair(TestKind::Repose, pile(0.1), pile(0.6));
+    assert!(
+        high.value > low.value,
+        "repose {} deg at mu 0.1, {} deg at mu 0.6",
+        low.value,
+        high.value
+    );
+    assert!(low.value > 3.0 && high.value < 45.0);
+    assert!(high.scatter >= 0.0 && high.trace.profile.len() > 20);
+}
