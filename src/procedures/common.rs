@@ -3,7 +3,7 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::Surface;
 use crate::material::MaterialSpec;
-use crate::sim::{Grain, World};
+use crate::sim::{Grain, Injector, Region, Stop, World};
 use std::time::Instant;
 
 /// One row of a test's stage table: a named interval of simulated time, s.
@@ -160,4 +160,35 @@ pub fn pick<T: Copy>(f: Fidelity, values: (T, T, T)) -> T {
         Fidelity::Standard => values.1,
         Fidelity::Precise => values.2,
     }
+}
+
+/// An injector releasing `mass` of the spec's particles into `region` evenly over `stage`.
+pub fn injector(
+    spec: &MaterialSpec,
+    sz: &Sizes,
+    region: Region,
+    stage: Stage,
+    mass: f64,
+    seed: u64,
+) -> Injector {
+    let rate = mass / (stage.end - stage.start);
+    Injector::new(
+        region,
+        rate,
+        (sz.r_min as f32, sz.r_max as f32),
+        spec.particle.density as f32,
+        Stop::Mass(mass),
+        seed,
+    )
+    .start_at(stage.start)
+}
+
+/// The particles in a slab one diameter either side of the plane `y = 0`, as side-view circles
+/// `(x, z, r)`.
+pub fn side_slab(world: &World, d: f64) -> Vec<(f64, f64, f64)> {
+    world
+        .particles()
+        .filter(|p| p.position.y.abs() < p.radius + d as f32)
+        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
+        .collect()
 }

@@ -20,7 +20,7 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
 use std::time::Instant;
 
 /// Azimuthal sectors the angle is fitted in.
@@ -122,17 +122,14 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             half: Vector::new(half, half, 0.0),
         }
     };
-    let injector = world.add_injector(
-        Injector::new(
-            region_at(0.0),
-            mass / (inj.end - inj.start),
-            (sz.r_min as f32, sz.r_max as f32),
-            spec.particle.density as f32,
-            Stop::Mass(mass),
-            opts.seed,
-        )
-        .start_at(inj.start),
-    );
+    let injector = world.add_injector(common::injector(
+        spec,
+        &sz,
+        region_at(0.0),
+        inj,
+        mass,
+        opts.seed,
+    ));
 
     let mut lost = 0;
     let mut ke = Vec::new();
@@ -203,11 +200,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         label: format!("{:.1} deg", fit.angle_deg),
     });
     trace.series.push(("kinetic energy".into(), ke));
-    trace.side_view = world
-        .particles()
-        .filter(|p| p.position.y.abs() < p.radius + d as f32)
-        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
-        .collect();
+    trace.side_view = common::side_slab(&world, d);
     trace
         .outlines
         .push(("plate".into(), vec![(-plate_r, 0.0), (plate_r, 0.0)]));

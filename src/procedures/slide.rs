@@ -21,9 +21,7 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
 use crate::material::MaterialSpec;
-use crate::sim::{
-    GuardSettings, Injector, ParticleId, Pose, Region, SimSettings, Stop, Vector, World,
-};
+use crate::sim::{GuardSettings, ParticleId, Pose, Region, SimSettings, Vector, World};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -164,17 +162,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         center: Vector::new((0.5 * gate_x) as f32, 0.0, drop as f32),
         half: Vector::new((0.5 * gate_x - sz.r_max) as f32, hw - sz.r_max as f32, 0.0),
     };
-    world.add_injector(
-        Injector::new(
-            region,
-            mass / (inj.end - inj.start),
-            (sz.r_min as f32, sz.r_max as f32),
-            spec.particle.density as f32,
-            Stop::Mass(mass),
-            opts.seed,
-        )
-        .start_at(inj.start),
-    );
+    world.add_injector(common::injector(spec, &sz, region, inj, mass, opts.seed));
 
     common::dump(&world, opts, TestKind::Slide, "start")?;
     world.run_until(common::find(&table, "settling").end)?;
@@ -266,11 +254,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         ("p95 displacement".into(), p95_s),
     ];
     let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
-    trace.side_view = world
-        .particles()
-        .filter(|p| p.position.y.abs() < p.radius + d as f32)
-        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
-        .collect();
+    trace.side_view = common::side_slab(&world, d);
     let floor: Vec<(f64, f64)> = [
         Vector::new(0.0, 0.0, wall_h),
         Vector::ZERO,

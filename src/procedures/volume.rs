@@ -18,7 +18,7 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
 use std::time::Instant;
 
 /// The stage table of a preset (times in s).
@@ -99,19 +99,9 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             0.0,
         ),
     };
-    let rate = fill_mass / (inj.end - inj.start);
-    let radius = (sz.r_min as f32, sz.r_max as f32);
     world.add_injector(
-        Injector::new(
-            region,
-            rate,
-            radius,
-            spec.particle.density as f32,
-            Stop::Mass(fill_mass),
-            opts.seed,
-        )
-        .velocity(Vector::new(0.0, 0.0, -0.3))
-        .start_at(inj.start),
+        common::injector(spec, &sz, region, inj, fill_mass, opts.seed)
+            .velocity(Vector::new(0.0, 0.0, -0.3)),
     );
 
     let mut trace = Trace::default();
@@ -198,11 +188,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         ));
     }
     let density = mass_inside(&world, h) / volume;
-    trace.side_view = world
-        .particles()
-        .filter(|p| p.position.y.abs() < p.radius + d as f32)
-        .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
-        .collect();
+    trace.side_view = common::side_slab(&world, d);
     trace.outlines.push((
         "box".into(),
         vec![(-half, h), (-half, 0.0), (half, 0.0), (half, h)],
