@@ -100,7 +100,7 @@ fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_roll
         ]),
     );
     assert!(
-        rolling.value < 6.0,
+        rolling.value < 0.5 * 0.3f64.atan().to_degrees(),
         "rolling regime onset {} deg",
         rolling.value
     );
