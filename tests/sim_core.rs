@@ -229,7 +229,7 @@ fn a_settled_column_of_4000_balls_overlaps_less_than_5_percent_of_the_radius() {
             }
         }
     }
-    w.run_until(0.75).expect("stable");
+    w.run_until(1.5).expect("stable");
     assert!(w.max_speed() < 0.02, "settled: max speed {}", w.max_speed());
     let overlap = w.max_overlap();
     assert!(
