@@ -146,3 +146,27 @@ fn repose_angle_rises_with_particle_friction() {
     assert!(low.value > 3.0 && high.value < 45.0);
     assert!(high.scatter >= 0.0 && high.trace.profile.len() > 20);
 }
+
+#[test]
+fn without_rolling_resistance_on_a_smooth_plate_the_heap_spreads() {
+    // rapier alone has no rolling resistance: frictional balls on a smooth plate roll apart.
+    let spec = beads(&[
+        "particle.friction=0.5",
+        "particle.rolling_friction=0",
+        "surfaces.steel.friction=0.1",
+        "surfaces.steel.rolling_friction=0",
+    ]);
+    let opts = RunOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        ..RunOptions::default()
+    };
+    match procedures::run(TestKind::Repose, &spec, &opts) {
+        Ok(m) => assert!(
+            m.value < 12.0,
+            "a free-rolling heap stood at {} deg",
+            m.value
+        ),
+        Err(e) => assert!(e.to_string().contains("no pile"), "{e}"),
+    }
+}

@@ -9,9 +9,9 @@
 //!
 //! | stage          | paper (s) | quick (s)  |
 //! |----------------|-----------|------------|
-//! | injection      | 0 - 7     | 0 - 2.5    |
-//! | cone movement  | 5 - 15    | 1.5 - 4    |
-//! | settling       | 7 - 18    | 2.5 - 6    |
+//! | injection      | 0 - 7     | 0 - 1.5    |
+//! | cone movement  | 5 - 15    | 0.75 - 2.25 |
+//! | settling       | 7 - 18    | 1.5 - 4    |
 //!
 //! Sizing rules: opening at least 8 diameters wide, pile at least 15 diameters high at the
 //! standard preset (the quick preset's pile is lower, and says so).
@@ -32,9 +32,9 @@ pub const FLANK: (f64, f64) = (0.2, 0.8);
 pub fn stages(f: Fidelity) -> [Stage; 3] {
     match f {
         Fidelity::Quick => [
-            stage("injection", 0.0, 2.5),
-            stage("cone movement", 1.5, 4.0),
-            stage("settling", 2.5, 6.0),
+            stage("injection", 0.0, 1.5),
+            stage("cone movement", 0.75, 2.25),
+            stage("settling", 1.5, 4.0),
         ],
         Fidelity::Standard | Fidelity::Precise => [
             stage("injection", 0.0, 7.0),
@@ -46,7 +46,7 @@ pub fn stages(f: Fidelity) -> [Stage; 3] {
 
 /// Pile height aimed at, in diameters, for a preset.
 pub fn pile_height(f: Fidelity) -> f64 {
-    common::pick(f, (7.0, 15.0, 20.0))
+    common::pick(f, (6.0, 15.0, 20.0))
 }
 
 /// Funnel geometry in diameters: (opening diameter, top diameter, height).
@@ -81,9 +81,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         common::grain(spec),
         SimSettings::for_scene(sz.r_min, sz.r_max, v_max, pile_height(opts.fidelity)),
     );
+    // Grains rolling off the plate are removed every 0.05 s once below it; the bounds leave them
+    // room to fall meanwhile.
     let reach = (2.0 * plate_r + h_pile) as f32;
     world.set_guard(GuardSettings {
-        bounds: Some(([-reach, -reach, (-4.0 * d) as f32], [reach; 3])),
+        bounds: Some(([-reach; 3], [reach; 3])),
         ..GuardSettings::default()
     });
     world.add_fixture(FixtureBuilder::new("plate", plate).parts(shapes::plate(
@@ -280,6 +282,18 @@ pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
         }
     }
     if angles.len() < SECTORS / 2 {
+        // A heap that spread to a layer or two has no flank to fit: its angle is the slope from
+        // its top to its rim, a few degrees (what a free-rolling bulk does on a smooth plate).
+        if height < 3.0 * d && r_max > 0.0 {
+            let angle_deg = (height / r_max).atan().to_degrees();
+            return Ok(PileFit {
+                angle_deg,
+                scatter_deg: 0.0,
+                height,
+                intercept: height,
+                profile,
+            });
+        }
         return Err(Error::Setup(format!(
             "no pile to fit: only {} of {SECTORS} sectors have a flank of 3 bins or more (pile {:.1} diameters high)",
             angles.len(),
