@@ -183,7 +183,10 @@ pub fn warm_start(
     // that goes with it, within its own cone. Adding ours too (even capped by what last step's
     // friction left of `mu N`) let a grain that cannot roll hold on at tan(theta) = 1.1 mu;
     // without it such a grain creeps ~0.15 radii/s below the threshold (tests/rolling.rs).
-    if state.impulse != Vector::ZERO {
+    // Only contacts that were sticking: a sliding contact's impulse is no guide to the next
+    // step, and re-applying it kicked settling beds (mean spin of a 1000-ball bed 0.29 rad/s at
+    // 2 s with every contact warm-started, 0.02 rad/s like bare rapier with sticking ones only).
+    if state.impulse != Vector::ZERO && state.sticking {
         apply_impulse(c, b1, b2, state.impulse * fraction, false);
     }
 }
