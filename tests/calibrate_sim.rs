@@ -1,0 +1,90 @@
+//! Calibration against real simulations (quick preset, 5 mm-radius beads): targets produced by
+//! the forward tests at known parameters are reproduced by the calibrated parameters.
+use demcal::calibrate::{calibrate, CalibrateOptions};
+use demcal::procedures::{self, Fidelity, RunOptions, TestKind};
+use demcal::MaterialSpec;
+use std::path::Path;
+
+fn beads(set: &[String]) -> MaterialSpec {
+    MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), set)
+        .expect("shipped spec")
+}
+
+#[test]
+fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
+    let base: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    // Forward runs at the "true" parameters: particle density 2500, steel friction 0.45.
+    let truth = {
+        let mut s = base.clone();
+        s.extend([
+            "surfaces.steel.friction=0.45".to_string(),
+            "surfaces.steel.rolling_friction=0.45".to_string(),
+        ]);
+        beads(&s)
+    };
+    let opts = RunOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        ..RunOptions::default()
+    };
+    let (bulk, slide) = std::thread::scope(|s| {
+        let v = s.spawn(|| procedures::run(TestKind::Volume, &truth, &opts).expect("volume"));
+        let sl = procedures::run(TestKind::Slide, &truth, &opts).expect("slide");
+        (v.join().expect("thread"), sl)
+    });
+
+    // Start elsewhere and calibrate against those measurements (no repose target: skipped).
+    let mut start = base;
+    start.extend([
+        "particle.density=2000".to_string(),
+        "surfaces.steel.friction=0.3".to_string(),
+        "surfaces.steel.rolling_friction=0.3".to_string(),
+        format!("targets.bulk_density={}", bulk.value),
+        format!("targets.slide_angle.steel={}", slide.value),
+    ]);
+    let mut spec = beads(&start);
+    spec.targets.angle_of_repose = None;
+    let dir = std::env::temp_dir().join(format!("demcal-calsim-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let options = CalibrateOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        out_dir: dir.clone(),
+        quiet: true,
+        ..CalibrateOptions::default()
+    };
+    let cal = calibrate(&spec, &options).expect("calibration");
+
+    let achieved = cal.achieved.bulk_density.expect("volume stage ran");
+    assert!(
+        (achieved - bulk.value).abs() <= 0.01 * bulk.value,
+        "bulk density {achieved} vs target {}",
+        bulk.value
+    );
+    // Particle density scales bulk density one to one: the calibrated value is near the truth.
+    assert!(
+        (cal.spec.particle.density - 2500.0).abs() < 0.03 * 2500.0,
+        "density {}",
+        cal.spec.particle.density
+    );
+    let angle = cal.achieved.slide_angle["steel"];
+    assert!(
+        (angle - slide.value).abs() <= 0.5 + 1e-9,
+        "slide {angle} deg vs target {} deg",
+        slide.value
+    );
+    assert!(
+        cal.iterations.values().all(|&n| n <= 6),
+        "{:?}",
+        cal.iterations
+    );
+    assert!(
+        cal.iterations.get("angle_of_repose").is_none()
+            && !cal.iterations.keys().any(|k| k.contains("repose"))
+    );
+    assert!(dir.join("calibrated.toml").exists() && dir.join("evaluations.jsonl").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
