@@ -88,3 +88,56 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
     assert!(dir.join("calibrated.toml").exists() && dir.join("evaluations.jsonl").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_forward_angle_of_repose_is_recovered_by_the_internal_friction_stage() {
+    let base: Vec<String> = [
+        "particle.radius=0.005",
+        "particle.restitution=0.3",
+        "particle.friction=0.5",
+        "particle.rolling_friction=0.5",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let opts = RunOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        ..RunOptions::default()
+    };
+    let pile = procedures::run(TestKind::Repose, &beads(&base), &opts).expect("repose");
+
+    // Start at friction = rolling friction 0.3 and calibrate back to the measured angle.
+    let mut start = base;
+    start.extend([
+        "particle.friction=0.3".to_string(),
+        "particle.rolling_friction=0.3".to_string(),
+        format!("targets.angle_of_repose={}", pile.value),
+    ]);
+    let mut spec = beads(&start);
+    spec.targets.bulk_density = None;
+    spec.targets.slide_angle.clear();
+    let dir = std::env::temp_dir().join(format!("demcal-calsim-repose-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let options = CalibrateOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        out_dir: dir.clone(),
+        quiet: true,
+        ..CalibrateOptions::default()
+    };
+    let cal = calibrate(&spec, &options).expect("calibration");
+    let angle = cal.achieved.angle_of_repose.expect("repose stage ran");
+    assert!(
+        (angle - pile.value).abs() <= 1.0 + 1e-9,
+        "repose {angle} deg vs target {} deg ({:?})",
+        pile.value,
+        cal.warnings
+    );
+    // Sliding = rolling, as the paper calibrates.
+    assert_eq!(
+        cal.spec.particle.friction,
+        cal.spec.particle.rolling_friction
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
