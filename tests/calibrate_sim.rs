@@ -81,9 +81,11 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
         "{:?}",
         cal.iterations
     );
+    // No repose target: no repose stage (model only what the scene requires).
     assert!(
-        cal.iterations.get("angle_of_repose").is_none()
-            && !cal.iterations.keys().any(|k| k.contains("repose"))
+        !cal.iterations.keys().any(|k| k.contains("repose")),
+        "{:?}",
+        cal.iterations
     );
     assert!(dir.join("calibrated.toml").exists() && dir.join("evaluations.jsonl").exists());
     let _ = std::fs::remove_dir_all(&dir);
