@@ -681,6 +681,7 @@ impl World {
             self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
         for (key, sc) in stored {
             let mut state = sc.state;
+            // The warm start is angular only, so no friction budget is needed (0.0).
             self.with_pair(
                 sc.a,
                 sc.other,
