@@ -1,7 +1,34 @@
 //! `demcal calibrate`: the paper's three tests in order, then a report and a calibrated spec.
 use std::path::PathBuf;
 
-use demcal::calibrate::{self, CalibrateOptions};
+use demcal::calibrate::{self, CalibrateOptions, Evaluator, SimEvaluator};
+use demcal::material::MaterialSpec;
+use demcal::procedures::{Measurement, RunOptions, TestKind};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Runs the real simulations and writes each one's plots into `dir/runs/`, as `demcal run`
+/// does (only for simulations actually run: resumed ones have no trace).
+struct PlottingEvaluator {
+    dir: PathBuf,
+    count: AtomicUsize,
+}
+
+impl Evaluator for PlottingEvaluator {
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> demcal::Result<Measurement> {
+        let m = SimEvaluator.evaluate(kind, spec, opts)?;
+        let n = self.count.fetch_add(1, Ordering::SeqCst);
+        let dir = self
+            .dir
+            .join(format!("{:02}_{}_seed{}", n, kind.name(), opts.seed));
+        demcal::report::run_plots::write_run_plots(&m, &dir)?;
+        Ok(m)
+    }
+}
 
 use crate::cli_run::FidelityArg;
 
@@ -67,7 +94,11 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         quiet: args.quiet || args.json,
         ..CalibrateOptions::default()
     };
-    let cal = calibrate::calibrate(&spec, &options)?;
+    let evaluator = PlottingEvaluator {
+        dir: args.out.join("runs"),
+        count: AtomicUsize::new(0),
+    };
+    let cal = calibrate::calibrate_with(&spec, &options, &evaluator)?;
     if args.json {
         let parameters = serde_json::json!({
             "particle": {
@@ -105,7 +136,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         for w in &cal.warnings {
             println!("  warning: {w}");
         }
-        println!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl", args.out.display());
+        println!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl, runs/ (plots of each simulation)", args.out.display());
     }
     Ok(())
 }

@@ -1,0 +1,106 @@
+//! `demcal calibrate` as a user runs it: bad input exits 2; a volume-only calibration prints the
+//! JSON contract and leaves every output on disk.
+use std::process::Command;
+
+fn demcal() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_demcal"))
+}
+
+#[test]
+fn bad_arguments_exit_2_with_a_message() {
+    let out = demcal()
+        .args(["calibrate", "fixtures/materials/glass_beads.toml", "--out"])
+        .arg(std::env::temp_dir().join("demcal-cli-cal-bad"))
+        .args(["--seeds", "0"])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seeds"));
+    let out = demcal()
+        .args([
+            "calibrate",
+            "fixtures/materials/glass_beads.toml",
+            "--out",
+            "/tmp/x",
+            "--set",
+            "particle.poisson_ratio=0.7",
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("poisson_ratio"));
+}
+
+#[test]
+fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
+    let dir = std::env::temp_dir().join(format!("demcal-cli-cal-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Only a bulk-density target: the surface and internal friction stages are skipped.
+    let out = demcal()
+        .args([
+            "calibrate",
+            "fixtures/materials/glass_beads.toml",
+            "--json",
+            "--out",
+        ])
+        .arg(&dir)
+        .args([
+            "--set",
+            "particle.radius=0.005",
+            "--set",
+            "particle.restitution=0.3",
+        ])
+        .args(["--set", "targets={ bulk_density = 1400.0 }"])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    for key in ["parameters", "achieved", "evaluations", "wall_s"] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    let bulk = v["achieved"]["bulk_density"]
+        .as_f64()
+        .expect("bulk density achieved");
+    assert!((bulk - 1400.0).abs() <= 14.0, "{bulk}");
+    assert!(v["achieved"]["angle_of_repose"].is_null());
+    for f in [
+        "calibrated.toml",
+        "report.md",
+        "report.html",
+        "evaluations.jsonl",
+    ] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let runs = std::fs::read_dir(dir.join("runs"))
+        .expect("per-run plots")
+        .count();
+    assert!(runs >= 1);
+    // Rerunning resumes: no new simulations.
+    let again = demcal()
+        .args([
+            "calibrate",
+            "fixtures/materials/glass_beads.toml",
+            "--json",
+            "--out",
+        ])
+        .arg(&dir)
+        .args([
+            "--set",
+            "particle.radius=0.005",
+            "--set",
+            "particle.restitution=0.3",
+            "--set",
+            "targets={ bulk_density = 1400.0 }",
+        ])
+        .output()
+        .expect("runs");
+    let v2: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&again.stdout).trim()).expect("json");
+    assert_eq!(v2["evaluations"].as_u64(), Some(0), "{v2}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
