@@ -36,30 +36,35 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
     let dir = std::env::temp_dir().join(format!("demcal-cli-cal-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     // Only a bulk-density target: the surface and internal friction stages are skipped.
-    let out = demcal()
-        .args([
-            "calibrate",
-            "fixtures/materials/glass_beads.toml",
-            "--json",
-            "--out",
-        ])
-        .arg(&dir)
-        .args([
-            "--set",
-            "particle.radius=0.005",
-            "--set",
-            "particle.restitution=0.3",
-        ])
-        .args(["--set", "targets={ bulk_density = 1400.0 }"])
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    let calibrate = || {
+        let out = demcal()
+            .args([
+                "calibrate",
+                "fixtures/materials/glass_beads.toml",
+                "--json",
+                "--out",
+            ])
+            .arg(&dir)
+            .args([
+                "--set",
+                "particle.radius=0.005",
+                "--set",
+                "particle.restitution=0.3",
+            ])
+            .args(["--set", "targets={ bulk_density = 1400.0 }"])
+            .output()
+            .expect("runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim())
+                .expect("one JSON object");
+        v
+    };
+    let v = calibrate();
     for key in ["parameters", "achieved", "evaluations", "wall_s"] {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
@@ -81,26 +86,7 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
         .count();
     assert!(runs >= 1);
     // Rerunning resumes: no new simulations.
-    let again = demcal()
-        .args([
-            "calibrate",
-            "fixtures/materials/glass_beads.toml",
-            "--json",
-            "--out",
-        ])
-        .arg(&dir)
-        .args([
-            "--set",
-            "particle.radius=0.005",
-            "--set",
-            "particle.restitution=0.3",
-            "--set",
-            "targets={ bulk_density = 1400.0 }",
-        ])
-        .output()
-        .expect("runs");
-    let v2: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&again.stdout).trim()).expect("json");
-    assert_eq!(v2["evaluations"].as_u64(), Some(0), "{v2}");
+    let again = calibrate();
+    assert_eq!(again["evaluations"].as_u64(), Some(0), "{again}");
     let _ = std::fs::remove_dir_all(&dir);
 }
