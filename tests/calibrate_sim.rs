@@ -1,13 +1,27 @@
 //! Calibration against real simulations (quick preset, 5 mm-radius beads): targets produced by
 //! the forward tests at known parameters are reproduced by the calibrated parameters.
-use demcal::calibrate::{calibrate, CalibrateOptions};
+use demcal::calibrate::{calibrate, CalibrateOptions, Calibration};
 use demcal::procedures::{self, Fidelity, RunOptions, TestKind};
 use demcal::MaterialSpec;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 fn beads(set: &[String]) -> MaterialSpec {
     MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), set)
         .expect("shipped spec")
+}
+
+/// Calibrates `spec` on the quick preset, seed 1, quietly, in a fresh temporary directory.
+fn calibrate_quick(spec: &MaterialSpec, name: &str) -> (Calibration, PathBuf) {
+    let dir = std::env::temp_dir().join(format!("demcal-calsim-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let options = CalibrateOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        out_dir: dir.clone(),
+        quiet: true,
+        ..CalibrateOptions::default()
+    };
+    (calibrate(spec, &options).expect("calibration"), dir)
 }
 
 #[test]
@@ -47,16 +61,7 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
     ]);
     let mut spec = beads(&start);
     spec.targets.angle_of_repose = None;
-    let dir = std::env::temp_dir().join(format!("demcal-calsim-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let options = CalibrateOptions {
-        fidelity: Fidelity::Quick,
-        seed: 1,
-        out_dir: dir.clone(),
-        quiet: true,
-        ..CalibrateOptions::default()
-    };
-    let cal = calibrate(&spec, &options).expect("calibration");
+    let (cal, dir) = calibrate_quick(&spec, "volume-slide");
 
     let achieved = cal.achieved.bulk_density.expect("volume stage ran");
     assert!(
@@ -119,16 +124,7 @@ fn a_forward_angle_of_repose_is_recovered_by_the_internal_friction_stage() {
     let mut spec = beads(&start);
     spec.targets.bulk_density = None;
     spec.targets.slide_angle.clear();
-    let dir = std::env::temp_dir().join(format!("demcal-calsim-repose-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let options = CalibrateOptions {
-        fidelity: Fidelity::Quick,
-        seed: 1,
-        out_dir: dir.clone(),
-        quiet: true,
-        ..CalibrateOptions::default()
-    };
-    let cal = calibrate(&spec, &options).expect("calibration");
+    let (cal, dir) = calibrate_quick(&spec, "repose");
     let angle = cal.achieved.angle_of_repose.expect("repose stage ran");
     assert!(
         (angle - pile.value).abs() <= 1.0 + 1e-9,

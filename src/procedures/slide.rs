@@ -245,8 +245,6 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         world.time(),
         angle_at(world.time())
     ));
-    let escaped = p95_s.last().map_or(0.0, |p| p.1);
-    let _ = escaped;
     trace.event_time = Some(t_on);
     trace.series = vec![
         ("chute angle".into(), angle_s),
