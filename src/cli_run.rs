@@ -44,6 +44,10 @@ pub enum TestArg {
     Slide,
     /// Internal friction test: angle of repose.
     Repose,
+    /// Rotating drum: dynamic angle of repose.
+    Drum,
+    /// Jenike shear cell: internal friction angle from the yield locus.
+    Shear,
 }
 
 /// Presets on the command line.
@@ -63,6 +67,8 @@ impl From<TestArg> for TestKind {
             TestArg::Volume => TestKind::Volume,
             TestArg::Slide => TestKind::Slide,
             TestArg::Repose => TestKind::Repose,
+            TestArg::Drum => TestKind::Drum,
+            TestArg::Shear => TestKind::Shear,
         }
     }
 }

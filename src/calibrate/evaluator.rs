@@ -72,6 +72,9 @@ impl AnalyticEvaluator {
                 mu.atan().to_degrees()
             }
             TestKind::Repose => (15.0 + 30.0 * spec.particle.friction).clamp(15.0, 60.0),
+            // Stand-ins that rise with particle friction like the real tests.
+            TestKind::Drum => (20.0 + 30.0 * spec.particle.friction).clamp(20.0, 65.0),
+            TestKind::Shear => spec.particle.friction.atan().to_degrees() + 10.0,
         }
     }
 }
@@ -96,11 +99,11 @@ impl Evaluator for AnalyticEvaluator {
         let n = unit_noise(opts.seed);
         let value = match kind {
             TestKind::Volume => exact * (1.0 + self.noise_rel * n),
-            TestKind::Slide | TestKind::Repose => exact + self.noise_deg * n,
+            _ => exact + self.noise_deg * n,
         };
         let scatter = match kind {
             TestKind::Volume => exact * self.noise_rel,
-            TestKind::Slide | TestKind::Repose => self.noise_deg,
+            _ => self.noise_deg,
         };
         Ok(Measurement {
             test: kind,

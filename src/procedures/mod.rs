@@ -4,7 +4,9 @@
 //! Every test takes a material spec and [`RunOptions`] and returns a [`Measurement`]; a run the
 //! stability guard stops is an error, never a number.
 pub mod common;
+pub mod drum;
 pub mod repose;
+pub mod shear;
 pub mod slide;
 pub mod volume;
 
@@ -23,6 +25,10 @@ pub enum TestKind {
     Slide,
     /// Internal friction test: poured angle of repose.
     Repose,
+    /// Rotating drum: dynamic angle of repose.
+    Drum,
+    /// Jenike shear cell: yield locus and internal friction angle.
+    Shear,
 }
 
 impl TestKind {
@@ -32,6 +38,8 @@ impl TestKind {
             TestKind::Volume => "volume",
             TestKind::Slide => "slide",
             TestKind::Repose => "repose",
+            TestKind::Drum => "drum",
+            TestKind::Shear => "shear",
         }
     }
 
@@ -39,7 +47,7 @@ impl TestKind {
     pub fn unit(self) -> &'static str {
         match self {
             TestKind::Volume => "kg/m^3",
-            TestKind::Slide | TestKind::Repose => "deg",
+            TestKind::Slide | TestKind::Repose | TestKind::Drum | TestKind::Shear => "deg",
         }
     }
 }
@@ -144,6 +152,8 @@ pub fn run(kind: TestKind, spec: &MaterialSpec, opts: &RunOptions) -> Result<Mea
         TestKind::Volume => volume::run(spec, opts),
         TestKind::Slide => slide::run(spec, opts),
         TestKind::Repose => repose::run(spec, opts),
+        TestKind::Drum => drum::run(spec, opts),
+        TestKind::Shear => shear::run(spec, opts),
     }
 }
 

@@ -63,6 +63,8 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
             }
             files.extend(c.save(&dir.join(format!("{name}_profile")))?);
         }
+        TestKind::Drum => {}
+        TestKind::Shear => {}
     }
     if !t.side_view.is_empty() {
         let mut v = SideView::new(&format!("{}: side view (slab through the centre)", name))
