@@ -115,6 +115,29 @@ fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_roll
 }
 
 #[test]
+fn when_grains_cannot_roll_the_bed_slides_at_atan_mu_like_a_block() {
+    // The analytic limit: a bed that cannot roll is a rigid block on the chute floor, which
+    // slides once tan(theta) = mu_surface (side walls and tipping add a little).
+    let locked = |mu: f64| {
+        beads(&[
+            "particle.friction=0.8",
+            "particle.rolling_friction=5",
+            &format!("surfaces.steel.friction={mu}"),
+            "surfaces.steel.rolling_friction=5",
+        ])
+    };
+    let (a, b) = run_pair(TestKind::Slide, locked(0.25), locked(0.4));
+    for (m, mu) in [(a, 0.25f64), (b, 0.4)] {
+        let block = mu.atan().to_degrees();
+        assert!(
+            (m.value - block).abs() <= 2.0,
+            "mu {mu}: onset {:.1} deg, atan(mu) = {block:.1} deg",
+            m.value
+        );
+    }
+}
+
+#[test]
 fn a_seed_reproduces_a_run_exactly() {
     let spec = beads(&[
         "surfaces.steel.friction=0.3",

@@ -107,15 +107,21 @@ fn without_rolling_resistance_a_ball_rolls_on_forever() {
 
 #[test]
 fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
-    // Rolling blocked (mu_r = 5): the ball is a rigid block; it slides once tan(theta) > mu.
+    // Rolling resisted beyond every slope tried (mu_r = 0.9 > 1.3 mu: the correction) or
+    // blocked (mu_r = 5: rotation locked): the ball is a rigid block; it slides once
+    // tan(theta) > mu.
     let mu = 0.4f32;
-    for (factor, slides) in [(0.8f32, false), (0.9, false), (1.1, true), (1.3, true)] {
+    let cases = [(0.8f32, false), (0.9, false), (1.1, true), (1.3, true)];
+    for (mu_r, (factor, slides)) in [0.9f32, 5.0]
+        .into_iter()
+        .flat_map(|m| cases.map(|c| (m, c)))
+    {
         let theta = (factor * mu).atan();
         let grain = Grain {
             density: 2500.0,
             friction: mu,
             restitution: 0.0,
-            rolling_friction: 5.0,
+            rolling_friction: mu_r,
             rolling_model: RollingModel::Constant,
         };
         let settings = SimSettings {
@@ -125,7 +131,7 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
         let mut w = World::new(grain, settings);
         let tilt = Rotation::from_axis_angle(Vector::Y, theta);
         w.add_fixture(
-            FixtureBuilder::new("incline", Surface::new(mu, 5.0, 0.0))
+            FixtureBuilder::new("incline", Surface::new(mu, mu_r, 0.0))
                 .parts(shapes::plate(2.0, 0.2, 0.01))
                 .pose(Pose::from_rotation(tilt)),
         )
@@ -140,18 +146,25 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
         if slides {
             assert!(
                 (d - expected).abs() < 0.15 * expected,
-                "tan = {factor} mu: slid {d} m, block {expected} m"
+                "mu_r {mu_r}, tan = {factor} mu: slid {d} m, block {expected} m"
             );
             assert!(
                 p.angvel.length() * R < 0.05 * p.velocity.length(),
-                "it slid without rolling"
+                "mu_r {mu_r}, tan = {factor} mu: it slid while rolling: w R = {}, v = {}",
+                p.angvel.length() * R,
+                p.velocity.length()
             );
         } else {
             // Known limit of resisting rolling outside rapier's solver: a grain that cannot roll
             // creeps about 0.1-0.2 radii a second below the sliding threshold (the angular
             // warm start reaches the contact through rapier's friction one substep late).
-            // Sliding above it covers 36 radii in the same second.
-            assert!(d.abs() < 0.25 * R, "tan = {factor} mu: moved {d} m");
+            // Sliding above it covers 36 radii in the same second. A locked grain does not
+            // creep.
+            let bound = if mu_r >= 1.0 { 0.02 } else { 0.25 };
+            assert!(
+                d.abs() < bound * R,
+                "mu_r {mu_r}, tan = {factor} mu: moved {d} m"
+            );
         }
     }
 }

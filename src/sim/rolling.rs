@@ -149,6 +149,16 @@ fn apply_impulse(
     b2.w += (-j + (n * c.r2).cross(p)) * b2.inv_i;
 }
 
+/// Rolling friction from which a grain's rotation is locked instead of resisted.
+///
+/// A lever arm `mu_r R` of a whole radius or more is no contact patch but a grain that cannot
+/// roll, and that limit is exact only inside the solver: the correction after each step holds
+/// a single ball (tests/rolling.rs) but lets a bed two layers deep roll over itself a little
+/// every step, and on a tilted chute that bed then slid at 12.7 deg instead of atan(0.4) =
+/// 21.8 deg. With rotations locked the same bed slides at 22.8 deg. A locked grain cannot
+/// roll on any surface either, whatever the surface's own rolling friction.
+pub const LOCKED_ROLLING_FRICTION: f32 = 1.0;
+
 /// Share of last step's rolling impulse re-applied before the next step, for `substeps`
 /// solver substeps: `(n + 1) / (2 n)`.
 ///
@@ -226,6 +236,8 @@ pub fn correct(
     let slip = tangential(u1 - u2).length();
     let speed_scale = (b1.v - b2.v).length() + c.r1 * b1.w.length() + c.r2 * b2.w.length();
     let sticking = slip <= 0.05 * speed_scale + 1e-6;
+    // The warm start ran this step only if the contact was sticking in the last one.
+    let warm_started = state.sticking;
     state.sticking = sticking;
 
     let k = coupling(c, b1, b2, sticking);
@@ -236,8 +248,13 @@ pub fn correct(
     let limit = c.mu_r * r_eff * c.normal_impulse;
     // The impulse that would stop the relative rolling left after this step.
     let stop = -w_rel / k.k_eff;
-    // What the warm start already applied this step.
-    let old = tangential(state.impulse) * fraction;
+    // What the warm start already applied this step (nothing on a contact that was sliding:
+    // counting it anyway left a sliding grain less than half its resisting torque).
+    let old = if warm_started {
+        tangential(state.impulse) * fraction
+    } else {
+        Vector::ZERO
+    };
     let mut delta = match model {
         RollingModel::Constant => stop,
         RollingModel::Epsd => {

@@ -50,6 +50,12 @@ impl Grain {
             rolling_model: p.rolling_model,
         }
     }
+
+    /// Whether the grain cannot roll at all: its rolling friction is at least
+    /// [`rolling::LOCKED_ROLLING_FRICTION`], so its rotation is locked (see there).
+    pub fn cannot_roll(&self) -> bool {
+        self.rolling_friction >= rolling::LOCKED_ROLLING_FRICTION
+    }
 }
 
 /// A snapshot of one particle.
@@ -234,11 +240,14 @@ impl World {
         velocity: Vector,
     ) -> ParticleId {
         let id = self.particles.len() as u32;
-        let body = RigidBodyBuilder::dynamic()
+        let mut body = RigidBodyBuilder::dynamic()
             .translation(position)
             .linvel(velocity)
-            .can_sleep(self.settings.sleeping)
-            .build();
+            .can_sleep(self.settings.sleeping);
+        if self.grain.cannot_roll() {
+            body = body.lock_rotations();
+        }
+        let body = body.build();
         let collider = ColliderBuilder::ball(radius)
             .density(self.grain.density)
             .friction(self.grain.friction)
@@ -673,7 +682,7 @@ impl World {
 
     /// Before the step: re-applies each contact's rolling impulse from the last step.
     fn warm_start_rolling(&mut self) {
-        if !self.rolling_enabled {
+        if !self.rolling_enabled || self.grain.cannot_roll() {
             return;
         }
         let fraction = rolling::warm_start_fraction(self.settings.substeps);
@@ -719,7 +728,7 @@ impl World {
             }
         }
         self.max_overlap = max_overlap;
-        if !self.rolling_enabled {
+        if !self.rolling_enabled || self.grain.cannot_roll() {
             return;
         }
         let stamp = self.step;
