@@ -92,6 +92,7 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
         seed: args.seed,
         surface: args.surface.clone(),
         dump_dir: args.dump.clone(),
+        tuning: Default::default(),
     };
     if let Some(name) = &opts.surface {
         spec.surface(name).map_err(crate::invalid_input)?;

@@ -116,6 +116,8 @@ impl Evaluator for AnalyticEvaluator {
             seed: opts.seed,
             fidelity: opts.fidelity,
             warnings: Vec::new(),
+            extra: Default::default(),
+            cost: Default::default(),
             trace: Trace::default(),
         })
     }

@@ -156,6 +156,7 @@ impl<'a> Session<'a> {
             seed,
             surface: surface.map(str::to_string),
             dump_dir: None,
+            tuning: Default::default(),
         };
         let m = self.evaluator.evaluate(kind, spec, &opts)?;
         self.new_runs.fetch_add(1, Ordering::SeqCst);

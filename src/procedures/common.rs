@@ -149,6 +149,8 @@ pub fn measurement(
         seed: opts.seed,
         fidelity: opts.fidelity,
         warnings,
+        extra: Default::default(),
+        cost: super::Cost::of(world),
         trace,
     }
 }

@@ -8,11 +8,13 @@ pub mod drum;
 pub mod repose;
 pub mod shear;
 pub mod slide;
+pub mod tuning;
 pub mod volume;
 
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 /// The tests demcal can run.
@@ -88,6 +90,8 @@ pub struct RunOptions {
     pub surface: Option<String>,
     /// Where to write particle snapshots (legacy VTK) at stage boundaries, if anywhere.
     pub dump_dir: Option<PathBuf>,
+    /// Knobs turned away from the preset (the speed/accuracy study); default: none.
+    pub tuning: tuning::Tuning,
 }
 
 /// The result of one test run.
@@ -113,9 +117,57 @@ pub struct Measurement {
     pub fidelity: Fidelity,
     /// Warnings (broken sizing rules, early stops, lost particles).
     pub warnings: Vec<String>,
+    /// Test-specific results by name (e.g. the drum's `froude` and `regime`); empty for most
+    /// tests, and then left out of the JSON.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
+    /// Where the run's time went.
+    #[serde(default)]
+    pub cost: Cost,
     /// Time series and pictures the test's plots are drawn from.
     #[serde(skip)]
     pub trace: Trace,
+}
+
+/// Where a run's time went: stepping work and its split between rapier and demcal.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Cost {
+    /// Steps taken.
+    pub steps: u64,
+    /// Particles advanced, summed over the steps.
+    pub particle_steps: u64,
+    /// Wall time inside rapier's step, s.
+    pub rapier_s: f64,
+    /// Wall time in demcal's own per-step work (fixtures, injection, rolling resistance,
+    /// guard), s.
+    pub demcal_s: f64,
+}
+
+impl Cost {
+    /// The cost of a world's stepping so far.
+    pub fn of(world: &crate::sim::World) -> Self {
+        let t = world.timings();
+        Self {
+            steps: world.steps(),
+            particle_steps: t.particle_steps,
+            rapier_s: t.rapier.as_secs_f64(),
+            demcal_s: t.demcal.as_secs_f64(),
+        }
+    }
+}
+
+/// The sum of two costs (a test made of several worlds, a calibration of many runs).
+impl std::ops::Add for Cost {
+    type Output = Self;
+
+    fn add(self, o: Self) -> Self {
+        Self {
+            steps: self.steps + o.steps,
+            particle_steps: self.particle_steps + o.particle_steps,
+            rapier_s: self.rapier_s + o.rapier_s,
+            demcal_s: self.demcal_s + o.demcal_s,
+        }
+    }
 }
 
 /// A labelled straight line between two points `(x, z)`, m.

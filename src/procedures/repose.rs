@@ -69,7 +69,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     };
     let (open_d, top_d, funnel_h) = (FUNNEL.0 * d, FUNNEL.1 * d, FUNNEL.2 * d);
     common::check_opening(&mut warnings, "cone opening", open_d, d);
-    let h_pile = pile_height(opts.fidelity) * d;
+    let h_pile = pile_height(opts.fidelity) * opts.tuning.size * d;
     // Pile volume for a nominal 30 deg cone, at a solid fraction of 0.6.
     let r_pile = h_pile / 30f64.to_radians().tan();
     let mass = std::f64::consts::PI / 3.0 * r_pile * r_pile * h_pile * 0.6 * spec.particle.density;
@@ -79,7 +79,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let v_max = (2.0 * 9.81 * (funnel_h + 2.0 * d)).sqrt() + 0.3;
     let mut world = World::new(
         common::grain(spec),
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, pile_height(opts.fidelity)),
+        opts.tuning.sim(
+            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, h_pile / d),
+            sz.r_min,
+            v_max,
+        ),
     );
     // Grains rolling off the plate are removed every 0.05 s once below it; the bounds leave them
     // room to fall meanwhile.
@@ -149,7 +153,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     advance(&mut world, inj.end.max(cone.end), &mut lost)?;
     common::dump(&world, opts, TestKind::Repose, "poured")?;
     let settle = common::find(&table, "settling");
-    let v_rest = common::settle_speed(d);
+    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     while world.time() < settle.end && !common::settled(&world, v_rest) {
         let t = world.time() + 0.1;
         advance(&mut world, t, &mut lost)?;

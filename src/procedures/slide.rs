@@ -29,6 +29,8 @@ use std::time::Instant;
 pub const ONSET_DIAMETERS: f64 = 0.2;
 /// Median displacement, in diameters, at which the slide is certain and the test stops.
 pub const CONFIRM_DIAMETERS: f64 = 0.5;
+/// The paper's vibration amplitude during filling and settling, m (at 10 Hz).
+pub const VIBRATION_M: f64 = 0.002;
 /// Steepest angle tried before giving up, deg.
 pub const MAX_ANGLE_DEG: f64 = 75.0;
 
@@ -78,6 +80,9 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let sz = Sizes::of(spec);
     let d = sz.d;
     let (ln, wn, gn, hn) = chute_size(opts.fidelity);
+    // The size knob scales the chute's plan (more grains), not the bed's depth.
+    let k = opts.tuning.size;
+    let (ln, wn, gn) = (ln * k, wn * k, gn * k);
     let (len, width, gate_x, layer) = (ln * d, wn * d, gn * d, hn * d);
     let surface_name = super::surface_name(spec, opts)?;
     let surface = common::surface(spec, &surface_name)?;
@@ -88,7 +93,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
     let mut world = World::new(
         common::grain(spec),
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn + 1.0),
+        opts.tuning.sim(
+            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn + 1.0),
+            sz.r_min,
+            v_max,
+        ),
     );
     let reach = (2.0 * len) as f32;
     world.set_guard(GuardSettings {
@@ -121,8 +130,10 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let tip = common::find(&table, "surface tipping");
     let rate = tipping_rate_deg(opts.fidelity).to_radians();
     let pivot = Vector::new(l, 0.0, 0.0);
-    // The paper's vibration is 0.002 m for its grains; scaled here to 0.4 diameters.
-    let amplitude = (0.4 * d) as f32;
+    // The paper's vibration: 0.002 m at 10 Hz, a peak of 0.8 g that settles without lifting
+    // the bed; at most 0.4 diameters for fine grains. (Scaled with the grain instead, 1 cm
+    // grains were shaken at 1.6 g and some hopped over the side walls.)
+    let amplitude = VIBRATION_M.min(0.4 * d) as f32;
     let chute_motion = Motion::fixed()
         .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
         .then(Curve::rotate(
@@ -170,7 +181,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     // Second settling: after the gate has gone, until at rest.
     let second = common::find(&table, "second settling");
     world.run_until(gate_stage.end)?;
-    let v_rest = common::settle_speed(d);
+    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     while world.time() < second.end && !common::settled(&world, v_rest) {
         world.run_until(world.time() + 0.05)?;
     }

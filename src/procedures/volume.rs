@@ -10,7 +10,7 @@
 //! | injection  | 0 - 2     | 0 - 1     |
 //! | vibration  | 0 - 2.5   | 0 - 1.2   |
 //! | settling   | 2 - 3     | 1 - 1.6   |
-//! | scraping   | 3 - 10    | 1.6 - 2.6 |
+//! | scraping   | 3 - 10    | 1.6 - 3.1 |
 //!
 //! Settling ends early once every particle is slower than [`common::settle_speed`].
 use super::common::{self, stage, Sizes, Stage};
@@ -28,7 +28,7 @@ pub fn stages(f: Fidelity) -> [Stage; 4] {
             stage("injection", 0.0, 1.0),
             stage("vibration", 0.0, 1.2),
             stage("settling", 1.0, 1.6),
-            stage("scraping", 1.6, 2.6),
+            stage("scraping", 1.6, 3.1),
         ],
         Fidelity::Standard | Fidelity::Precise => [
             stage("injection", 0.0, 2.0),
@@ -44,6 +44,14 @@ pub fn box_size(f: Fidelity) -> (f64, f64) {
     common::pick(f, ((8.0, 6.0), (10.0, 8.0), (14.0, 10.0)))
 }
 
+/// Height of the scraper's lower edge above the rim, in smallest radii. A grain lying wholly
+/// above the rim has its centre a radius above it, so the edge meets it below the centre and
+/// pushes it off. A grain poking up from the rim layer is met above its centre and pressed
+/// down into the bulk: the lower the edge, the more such grains. At the rim itself grains were
+/// crushed between the kinematic blade and the bed; at 0.8 radii a grain was left lying on
+/// the rim.
+pub const SCRAPER_EDGE_RADII: f64 = 0.5;
+
 /// Vibration during filling: amplitude in diameters and frequency, Hz (peak acceleration
 /// `A omega^2 = 0.3 g` for 5 mm grains: gentle, below lift-off).
 const VIBRATION: (f64, f64) = (0.05, 25.0);
@@ -54,13 +62,18 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let table = stages(opts.fidelity);
     let sz = Sizes::of(spec);
     let (wn, hn) = box_size(opts.fidelity);
+    let (wn, hn) = (wn * opts.tuning.size, hn * opts.tuning.size);
     let (w, h, d) = (wn * sz.d, hn * sz.d, sz.d);
     let mut warnings = Vec::new();
     common::check_opening(&mut warnings, "box width", w, d);
 
     let drop = h + 3.0 * d;
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
-    let settings = SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * 1.3);
+    let settings = opts.tuning.sim(
+        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * 1.3),
+        sz.r_min,
+        v_max,
+    );
     let mut world = World::new(common::grain(spec), settings);
     world.set_guard(GuardSettings {
         bounds: Some((
@@ -129,7 +142,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     step_to(&mut world, settle.start.max(vib.end), &mut trace, &mut lost)?;
     common::dump(&world, opts, TestKind::Volume, "filled")?;
     // Settling: until at rest, at most to the table's end.
-    let v_rest = common::settle_speed(d);
+    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     while world.time() < settle.end && !common::settled(&world, v_rest) {
         let t = world.time() + 0.05;
         step_to(&mut world, t, &mut trace, &mut lost)?;
@@ -139,38 +152,30 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     }
     common::dump(&world, opts, TestKind::Volume, "settled")?;
 
-    // Scraping: a blade whose lower edge runs half a radius above the rim sweeps across the box,
-    // stops one diameter short of the far wall and lifts away. Any grain lying wholly above the
-    // rim reaches higher than the blade's edge and is pushed off; running the edge exactly along
-    // the rim, or into the far wall, pinches grains between two kinematic bodies (infinite mass)
-    // and crushes them.
+    // Scraping: a blade whose lower edge runs [`SCRAPER_EDGE_RADII`] above the rim sweeps across
+    // the box and stops one diameter short of the far wall (running into it pinched grains
+    // between the blade and the wall top). It stays there: lifted, it let the heap piled
+    // against its face roll back onto the levelled surface. The heap in the strip ahead of it
+    // counts like any grain, by its volume below the rim.
     let scrape = common::find(&table, "scraping");
     let t0 = world.time();
     let duration = scrape.end - scrape.start;
     let blade_half = Vector::new((0.5 * d) as f32, (half + 2.0 * d) as f32, (4.0 * d) as f32);
     let (x_start, x_stop) = (-half - 2.5 * d, half - 1.5 * d);
-    let edge = h + 0.5 * sz.r_min;
+    let edge = h + SCRAPER_EDGE_RADII * sz.r_min;
     let blade = FixtureBuilder::new("scraper", walls)
         .parts([shapes::cuboid(
             Vector::new(0.0, 0.0, blade_half.z),
             blade_half,
         )])
         .pose(Pose::translation(x_start as f32, 0.0, edge as f32))
-        .motion(
-            Motion::fixed()
-                .then(Curve::ramp(
-                    Vector::new((x_stop - x_start) as f32, 0.0, 0.0),
-                    t0,
-                    t0 + 0.85 * duration,
-                ))
-                .then(Curve::ramp(
-                    Vector::new(0.0, 0.0, (10.0 * d) as f32),
-                    t0 + 0.85 * duration,
-                    t0 + duration,
-                )),
-        );
+        .motion(Motion::fixed().then(Curve::ramp(
+            Vector::new((x_stop - x_start) as f32, 0.0, 0.0),
+            t0,
+            t0 + 0.85 * duration,
+        )));
     world.add_fixture(blade)?;
-    step_to(&mut world, t0 + duration + 0.1, &mut trace, &mut lost)?;
+    step_to(&mut world, t0 + duration, &mut trace, &mut lost)?;
     common::dump(&world, opts, TestKind::Volume, "scraped")?;
 
     if lost > 0 {
@@ -178,9 +183,14 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             "{lost} particle(s) left the box (bounced out while filling, or scraped off)"
         ));
     }
+    // Grains wholly above the rim over the levelled part of the opening (behind the blade).
+    let swept = (x_stop - 0.5 * d) as f32;
     let above = world
         .particles()
-        .filter(|p| (p.position.z - p.radius) as f64 > h + 1e-4)
+        .filter(|p| {
+            let over = p.position.x < swept && (p.position.y as f64).abs() < half;
+            over && (p.position.z - p.radius) as f64 > h + 1e-4
+        })
         .count();
     if above > 0 {
         warnings.push(format!(

@@ -63,10 +63,91 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
             }
             files.extend(c.save(&dir.join(format!("{name}_profile")))?);
         }
-        TestKind::Drum => {}
-        TestKind::Shear => {}
+        TestKind::Drum => {
+            // The angle against time: the transient, the steady flow and its mean +- scatter.
+            let get = |k: &str| {
+                t.series
+                    .iter()
+                    .find(|(n, _)| n == k)
+                    .map(|(_, p)| p.clone())
+                    .unwrap_or_default()
+            };
+            let mut c = Chart::new(
+                "Rotating drum: angle of the free surface",
+                "time [s]",
+                "surface angle [deg]",
+            )
+            .series(Series::line_points("fitted surface", get("dynamic angle")).color(0))
+            .series(Series::line("from the bed's centroid", get("centroid angle")).color(2))
+            .hband(
+                m.value - m.scatter,
+                m.value + m.scatter,
+                &format!("mean +- scatter ({:.1} deg)", m.scatter),
+            )
+            .hline(m.value, &format!("dynamic angle {:.1} deg", m.value));
+            if let Some(te) = t.event_time {
+                c = c.vline(te, "steady flow");
+            }
+            files.extend(c.save(&dir.join(format!("{name}_angle")))?);
+            // The cross-section looking along the axis, with the last fitted surface line.
+            let mut v = SideView::new("Rotating drum: cross-section (looking along the axis)")
+                .particles(t.side_view.clone());
+            for (label, line) in &t.outlines {
+                v = v.outline(line.clone(), label);
+            }
+            if let Some(f) = &t.fit {
+                v = v.fit_line(f.a, f.b, &f.label);
+            }
+            files.extend(v.save(&dir.join(format!("{name}_section")))?);
+        }
+        TestKind::Shear => {
+            // Shear force against displacement, one curve per normal load (m -> mm).
+            let mut force = Chart::new(
+                "Jenike shear cell: shear force against displacement",
+                "shear displacement [mm]",
+                "shear force on the base [N]",
+            );
+            let curves = t
+                .series
+                .iter()
+                .filter_map(|(n, p)| n.strip_prefix("shear force @ ").map(|load| (load, p)));
+            for (i, (load, pts)) in curves.enumerate() {
+                let mm: Vec<(f64, f64)> = pts.iter().map(|&(s, f)| (1e3 * s, f)).collect();
+                force = force.series(Series::line(&format!("normal load {load}"), mm).color(i));
+            }
+            files.extend(force.save(&dir.join(format!("{name}_force")))?);
+            // The yield locus: steady (sigma, tau) per load and the least-squares line (Pa -> kPa).
+            let kpa = |p: &(f64, f64)| (1e-3 * p.0, 1e-3 * p.1);
+            let locus: Vec<(f64, f64)> = t
+                .series
+                .iter()
+                .find(|(n, _)| n == "yield locus")
+                .map(|(_, p)| p.iter().map(kpa).collect())
+                .unwrap_or_default();
+            let s_max = locus.iter().map(|p| p.0).fold(0.0, f64::max);
+            let t_max = locus.iter().map(|p| p.1).fold(0.0, f64::max);
+            let mut c = Chart::new(
+                "Yield locus",
+                "normal stress on the shear plane [kPa]",
+                "steady shear stress [kPa]",
+            )
+            .series(Series::points("steady shear, one run per load", locus).color(0));
+            let mut t_min = 0.0f64;
+            if let Some(f) = &t.fit {
+                let line = vec![kpa(&f.a), kpa(&f.b)];
+                t_min = t_min.min(line[0].1);
+                c = c.series(Series::line(&f.label, line).color(1).highlight());
+            }
+            if s_max > 0.0 && t_max > 0.0 {
+                c = c
+                    .x_range(0.0, 1.15 * s_max)
+                    .y_range(t_min - 0.05 * t_max, 1.15 * t_max);
+            }
+            files.extend(c.save(&dir.join(format!("{name}_locus")))?);
+        }
     }
-    if !t.side_view.is_empty() {
+    // The drum drew its own cross-section above.
+    if !t.side_view.is_empty() && m.test != TestKind::Drum {
         let mut v = SideView::new(&format!("{}: side view (slab through the centre)", name))
             .particles(t.side_view.clone());
         for (label, line) in &t.outlines {

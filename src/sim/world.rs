@@ -108,6 +108,8 @@ struct Fixture {
     base: Pose,
     motion: Motion,
     surface: Surface,
+    /// A loaded lid (see [`World::add_loaded_lid`]): the constant force on it, N.
+    load: Option<Vector>,
 }
 
 /// Where the wall-clock time of the steps went.
@@ -117,6 +119,8 @@ pub struct StepTimings {
     pub rapier: Duration,
     /// Time in demcal's own per-step work (fixtures, injection, rolling resistance, guard).
     pub demcal: Duration,
+    /// Particles advanced, summed over the steps (the work done).
+    pub particle_steps: u64,
 }
 
 /// The simulation world.
@@ -243,7 +247,10 @@ impl World {
         let mut body = RigidBodyBuilder::dynamic()
             .translation(position)
             .linvel(velocity)
-            .can_sleep(self.settings.sleeping);
+            .can_sleep(self.settings.sleeping)
+            // rapier caps a body's spin at a quarter turn a step (for CCD of rotating shapes);
+            // a ball is round, and the cap braked balls rolling faster than 0.79 v_max.
+            .allow_fast_rotation(true);
         if self.grain.cannot_roll() {
             body = body.lock_rotations();
         }
@@ -326,13 +333,100 @@ impl World {
 
     /// Adds a kinematic fixture; its colliders carry its surface's exact contact properties.
     pub fn add_fixture(&mut self, f: FixtureBuilder) -> Result<FixtureId> {
-        let id = self.fixtures.len() as u32;
         let pose0 = f.motion.displacement_at(self.time) * f.pose;
         let body = self.physics.insert_body(
             RigidBodyBuilder::kinematic_position_based()
                 .pose(pose0)
                 .build(),
         );
+        self.attach_fixture(f, body, None)
+    }
+
+    /// Adds a loaded lid (a shear-cell cover, a press plate): a dynamic body of `mass` kg made
+    /// of the fixture's parts, free only to translate along z, pressed by the constant `force`
+    /// (N; gravity does not act on it, so `force` is the whole load). Horizontally it follows
+    /// the fixture's [`Motion`] exactly (its x, y velocity is set each step to reach the
+    /// prescribed position); rotations are locked. Contacts with particles count as with any
+    /// fixture: the surface's exact properties, [`World::fixture_contact_force`]. Loaded lids
+    /// touch particles and kinematic fixtures, never each other.
+    pub fn add_loaded_lid(
+        &mut self,
+        f: FixtureBuilder,
+        force: Vector,
+        mass: f32,
+    ) -> Result<FixtureId> {
+        if !(mass.is_finite() && mass > 0.0 && force.is_finite()) {
+            return Err(Error::Setup(format!(
+                "loaded lid '{}': mass {mass} kg and force {force:?} N must be finite, mass > 0",
+                f.name
+            )));
+        }
+        let pose0 = f.motion.displacement_at(self.time) * f.pose;
+        let mut body = RigidBodyBuilder::dynamic()
+            .pose(pose0)
+            .lock_rotations()
+            .enabled_translations(false, false, true)
+            .gravity_scale(0.0)
+            .additional_mass(mass)
+            .can_sleep(false)
+            .build();
+        body.add_force(force, true);
+        let body = self.physics.insert_body(body);
+        self.attach_fixture(f, body, Some(force))
+    }
+
+    /// Replaces the constant force on a loaded lid, N (no effect on other fixtures).
+    pub fn set_lid_force(&mut self, id: FixtureId, force: Vector) {
+        if let Some(f) = self.fixtures.get_mut(id.0 as usize) {
+            if f.load.is_some() {
+                f.load = Some(force);
+                let b = &mut self.physics.bodies[f.body];
+                b.reset_forces(true);
+                b.add_force(force, true);
+            }
+        }
+    }
+
+    /// The force the particles exerted on a fixture during the last step, N: the sum over its
+    /// contacts of the normal and friction impulses (summed over the substeps) divided by `dt`.
+    pub fn fixture_contact_force(&self, id: FixtureId) -> Vector {
+        use rapier3d::utils::OrthonormalBasis;
+        let mut impulse = Vector::ZERO;
+        for pair in self.physics.narrow_phase.contact_pairs() {
+            let (Some(o1), Some(o2)) = (self.owner(pair.collider1), self.owner(pair.collider2))
+            else {
+                continue;
+            };
+            // The fixture's side: +1 if it is collider 1, -1 if collider 2.
+            let sign = match (o1, o2) {
+                (Err(f), Ok(_)) if f == id.0 as usize => 1.0,
+                (Ok(_), Err(f)) if f == id.0 as usize => -1.0,
+                _ => continue,
+            };
+            for m in pair.solver_manifolds() {
+                // rapier's solver pushes body 1 along `dir = -normal` and spans friction with
+                // the deterministic basis `(t1, dir x t1)`, t1 = dir.orthonormal_vector()
+                // (`compute_tangent_contact_directions`); impulses act on body 1.
+                let dir = -m.data.normal;
+                let t1 = dir.orthonormal_vector();
+                let t2 = dir.cross(t1);
+                for pt in &m.points {
+                    let ti = pt.data.tangent_impulse;
+                    impulse += sign * (dir * pt.data.impulse + t1 * ti[0] + t2 * ti[1]);
+                }
+            }
+        }
+        impulse / self.settings.dt as f32
+    }
+
+    /// Attaches a fixture's parts to `body` and records the fixture.
+    fn attach_fixture(
+        &mut self,
+        f: FixtureBuilder,
+        body: RigidBodyHandle,
+        load: Option<Vector>,
+    ) -> Result<FixtureId> {
+        let id = self.fixtures.len() as u32;
         // Exact pair properties through rapier's combine rules, so contact recycling stays on:
         // a particle collider holds the grain's value with the `Average` rule (grain-grain pairs
         // average two equal values), a fixture holds `surface / grain` with `Multiply`, which
@@ -378,6 +472,19 @@ impl World {
                     })?
                 }
             };
+            // A lid's mass is its `additional_mass` alone, and lids do not collide with each
+            // other (a shear cell's lid inside its floating ring).
+            let builder = if load.is_some() {
+                builder
+                    .density(0.0)
+                    .collision_groups(InteractionGroups::new(
+                        Group::GROUP_2,
+                        Group::ALL.difference(Group::GROUP_2),
+                        InteractionTestMode::And,
+                    ))
+            } else {
+                builder
+            };
             let collider = builder
                 .friction(fr)
                 .friction_combine_rule(fr_rule)
@@ -393,6 +500,7 @@ impl World {
             base: f.pose,
             motion: f.motion,
             surface: f.surface,
+            load,
         });
         Ok(FixtureId(id))
     }
@@ -432,6 +540,11 @@ impl World {
         if let Some(inj) = self.injectors.get_mut(index) {
             inj.region = region;
         }
+    }
+
+    /// Removes every injector (e.g. once a container is full: nothing more falls in).
+    pub fn clear_injectors(&mut self) {
+        self.injectors.clear();
     }
 
     /// Whether any injector is still releasing.
@@ -482,6 +595,7 @@ impl World {
         let t3 = Instant::now();
         self.timings.rapier += t2 - t1;
         self.timings.demcal += (t1 - t0) + (t3 - t2);
+        self.timings.particle_steps += self.live as u64;
         result
     }
 
@@ -517,9 +631,19 @@ impl World {
     }
 
     fn drive_fixtures(&mut self, t: f64) {
+        let dt = self.settings.dt as f32;
         for f in &self.fixtures {
             let pose = f.motion.displacement_at(t) * f.base;
-            self.physics.bodies[f.body].set_next_kinematic_position(pose);
+            let body = &mut self.physics.bodies[f.body];
+            if f.load.is_some() {
+                // A loaded lid: x and y are locked against contacts, so the velocity set here
+                // is the one it moves with; z stays free under its load.
+                let gap = pose.translation - body.translation();
+                let v = body.linvel();
+                body.set_linvel(Vector::new(gap.x / dt, gap.y / dt, v.z), true);
+            } else {
+                body.set_next_kinematic_position(pose);
+            }
         }
     }
 
@@ -838,7 +962,12 @@ impl World {
                 step,
             ));
         }
-        let input = self.injecting() || self.fixtures.iter().any(|f| f.motion.is_moving_at(time));
+        // A loaded lid does work on the bulk as it settles: an energy input.
+        let input = self.injecting()
+            || self
+                .fixtures
+                .iter()
+                .any(|f| f.load.is_some() || f.motion.is_moving_at(time));
         if input || self.live == 0 {
             self.energy.reset();
             return Ok(());
