@@ -23,6 +23,7 @@ pub mod procedures;
 pub mod report;
 pub mod sim;
 pub mod timestep;
+pub mod tradeoff;
 
 pub use error::{Error, Result};
 pub use material::MaterialSpec;

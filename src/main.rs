@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 mod cli_calibrate;
 mod cli_run;
+mod cli_tradeoff;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
@@ -34,6 +35,8 @@ enum Command {
     Run(cli_run::RunArgs),
     /// Calibrate a material: volume, surface friction and internal friction tests in order.
     Calibrate(cli_calibrate::CalibrateArgs),
+    /// Measure speed against accuracy: each test over a grid of fidelity knobs and seeds.
+    Tradeoff(cli_tradeoff::TradeoffArgs),
 }
 
 /// Arguments of `demcal check`.
@@ -85,6 +88,60 @@ struct BenchArgs {
     /// Print exactly one JSON object on stdout instead of the table (and no progress).
     #[arg(long)]
     json: bool,
+    /// Instead of the pour: time one repose evaluation and one whole calibration of a
+    /// material (`--material`) at a preset (`--fidelity`, default standard).
+    #[arg(long)]
+    throughput: bool,
+    /// Material spec for `--throughput`.
+    #[arg(long, requires = "throughput")]
+    material: Option<PathBuf>,
+    /// Preset for `--throughput`.
+    #[arg(long, value_enum, default_value_t = cli_run::FidelityArg::Standard, requires = "throughput")]
+    fidelity: cli_run::FidelityArg,
+}
+
+/// `demcal bench --throughput`: one repose evaluation and one whole calibration.
+fn throughput_cmd(args: &BenchArgs) -> anyhow::Result<()> {
+    let path = args.material.as_ref().ok_or_else(|| {
+        invalid_input(anyhow::anyhow!(
+            "--throughput needs --material FILE (e.g. fixtures/materials/glass_beads.toml)"
+        ))
+    })?;
+    let spec = load_spec(path, &[])?;
+    let fidelity: demcal::procedures::Fidelity = args.fidelity.into();
+    let scratch = std::env::temp_dir().join(format!("demcal-throughput-{}", std::process::id()));
+    if !args.json {
+        eprintln!(
+            "timing one repose evaluation and one whole calibration of '{}' ({} preset)...",
+            spec.name,
+            fidelity.name()
+        );
+    }
+    let result = demcal::bench::throughput::measure(&spec, fidelity, &scratch);
+    // The scratch calibration is only a means to time it.
+    let _ = std::fs::remove_dir_all(&scratch);
+    let jobs = result?;
+    if args.json {
+        println!("{}", serde_json::to_string(&jobs)?);
+        return Ok(());
+    }
+    println!(
+        "  {:<40} {:>8} {:>5} {:>9} {:>8} {:>12} {:>7}",
+        "job", "wall s", "sims", "particles", "sim s", "part-steps/s", "rapier"
+    );
+    for j in &jobs {
+        println!(
+            "  {:<40} {:>8.1} {:>5} {:>9} {:>8.2} {:>12.3e} {:>6.1}%",
+            j.job,
+            j.wall_s,
+            j.simulations,
+            j.particles,
+            j.sim_s,
+            j.particle_steps_per_s,
+            100.0 * j.rapier_share
+        );
+    }
+    Ok(())
 }
 
 /// Marks an error as caused by the user's input (exit code 2).
@@ -113,6 +170,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench_cmd(&args),
         Command::Run(args) => cli_run::run_cmd(&args),
         Command::Calibrate(args) => cli_calibrate::calibrate_cmd(&args),
+        Command::Tradeoff(args) => cli_tradeoff::tradeoff_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -270,6 +328,9 @@ fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
 /// `demcal bench`: demcal vs bare rapier stepping of the same box pour, one row a size.
 fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
     use demcal::bench::{self, BenchReport, TARGET_OVERHEAD_PCT};
+    if args.throughput {
+        return throughput_cmd(args);
+    }
     if args.sizes.is_empty() || args.sizes.contains(&0) {
         return Err(invalid_input(anyhow::anyhow!(
             "--sizes {:?}: every size must be a number of balls >= 1",

@@ -2,7 +2,10 @@
 //! (rolling resistance and the stability guard) and once as bare rapier stepping of the same
 //! scene, to measure what demcal's own per-step work costs on top of rapier.
 //!
-//! Timing goals live here and in `demcal bench`, never in tests.
+//! Timing goals live here and in `demcal bench`, never in tests. [`throughput`] measures
+//! whole jobs instead: a repose evaluation and a calibration.
+pub mod throughput;
+
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, FixtureBuilder, Surface};
 use crate::material::RollingModel;

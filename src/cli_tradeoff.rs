@@ -1,0 +1,129 @@
+//! `demcal tradeoff`: each test over a grid of fidelity knobs, error against wall time.
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use demcal::procedures::TestKind;
+use demcal::tradeoff;
+
+/// Arguments of `demcal tradeoff`.
+#[derive(Debug, clap::Args)]
+pub struct TradeoffArgs {
+    /// Material spec (TOML).
+    #[arg(long)]
+    pub material: PathBuf,
+    /// Which test, or all three.
+    #[arg(long, value_enum, default_value_t = StudyTest::All)]
+    pub test: StudyTest,
+    /// Seeds a setting (the seed scatter needs at least 2).
+    #[arg(long, default_value_t = 2)]
+    pub seeds: u64,
+    /// Directory for tradeoff.png/.svg, tradeoff.json and tradeoff.md.
+    #[arg(long, default_value = "out/tradeoff")]
+    pub out: PathBuf,
+    /// Only these knobs, comma-separated (size, dt, substeps, iterations, stiffness, settle).
+    #[arg(long, value_delimiter = ',')]
+    pub knobs: Vec<String>,
+    /// Also run the standard preset for these tests, comma-separated (minutes a run; hours
+    /// for the repose pile).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub standard: Vec<StudyTest>,
+    /// Surface for the slide test (default: the spec's first).
+    #[arg(long)]
+    pub surface: Option<String>,
+    /// Override a spec value, e.g. `--set particle.friction=0.4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Print exactly one JSON object (the study) on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Tests on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StudyTest {
+    /// Volume test.
+    Volume,
+    /// Surface friction test.
+    Slide,
+    /// Internal friction test.
+    Repose,
+    /// The three in order.
+    All,
+}
+
+impl StudyTest {
+    fn kinds(self) -> Vec<TestKind> {
+        match self {
+            StudyTest::Volume => vec![TestKind::Volume],
+            StudyTest::Slide => vec![TestKind::Slide],
+            StudyTest::Repose => vec![TestKind::Repose],
+            StudyTest::All => vec![TestKind::Volume, TestKind::Slide, TestKind::Repose],
+        }
+    }
+}
+
+/// Runs the study, prints the table (or JSON), writes the plot and the files.
+pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
+    let spec = crate::load_spec(&args.material, &args.set)?;
+    if let Some(name) = &args.surface {
+        spec.surface(name).map_err(crate::invalid_input)?;
+    }
+    let tests = args.test.kinds();
+    let standard: Vec<TestKind> = args.standard.iter().flat_map(|t| t.kinds()).collect();
+    let grids: Vec<(TestKind, Vec<tradeoff::Setting>)> = tests
+        .iter()
+        .map(|&t| {
+            tradeoff::grid(&args.knobs, standard.contains(&t))
+                .map(|g| (t, g))
+                .map_err(crate::invalid_input)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if args.seeds == 0 {
+        return Err(crate::invalid_input(anyhow::anyhow!(
+            "--seeds: 0 is not allowed: at least 1"
+        )));
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let total = grids.iter().map(|(_, g)| g.len() as u64).sum::<u64>() * args.seeds;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "tradeoff [{bar:30}] {pos}/{len} runs, {elapsed} (eta {eta}) {msg}",
+        )
+        .context("progress bar template")?
+        .progress_chars("=> "),
+    );
+    let progress = |done: usize, _total: usize, what: &str| {
+        bar.set_position(done as u64);
+        bar.set_message(what.to_string());
+    };
+    let study = tradeoff::run(
+        &spec,
+        &grids,
+        args.seeds,
+        args.surface.as_deref(),
+        &progress,
+    )?;
+    bar.finish_and_clear();
+    let mut files = tradeoff::plot(&study, &args.out.join("tradeoff"))?;
+    let table = tradeoff::markdown(&study);
+    let md = args.out.join("tradeoff.md");
+    std::fs::write(&md, &table).with_context(|| format!("writing {}", md.display()))?;
+    let json_path = args.out.join("tradeoff.json");
+    let json = serde_json::to_string_pretty(&study)?;
+    std::fs::write(&json_path, &json)
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    files.extend([md, json_path]);
+    if args.json {
+        let mut v = serde_json::to_value(&study)?;
+        v["files"] = serde_json::json!(files);
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        print!("{table}");
+        for f in &files {
+            println!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
