@@ -404,3 +404,51 @@ fn several_seeds_per_step_run_in_parallel_and_report_their_scatter() {
     assert!((p.rolling_friction - 0.5 * p.friction).abs() < 1e-12);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn extension_targets_run_only_when_asked_and_calibrate_friction_without_a_repose_target() {
+    // The stand-in's drum angle is 20 + 30 mu: a dynamic angle of 35 deg means mu = 0.5.
+    let mut spec = fixture("glass_beads");
+    spec.targets.angle_of_repose = None;
+    spec.targets.dynamic_angle = Some(35.0);
+    let dir = temp_dir("drum-target");
+    let eval = Counting::new();
+    let cal = calibrate_with(&spec, &options(&dir), &eval).expect("calibrates");
+    let calls = eval.calls();
+    assert!(
+        !calls.contains_key("repose") && !calls.contains_key("shear"),
+        "{calls:?}"
+    );
+    let drum = cal
+        .stages
+        .iter()
+        .find(|s| s.stage == "drum")
+        .expect("a drum stage");
+    assert!(drum.converged, "{drum:?}");
+    assert!(
+        (cal.spec.particle.friction - 0.5).abs() < 0.05,
+        "mu {}",
+        cal.spec.particle.friction
+    );
+    assert!((cal.achieved.dynamic_angle.expect("achieved") - 35.0).abs() <= 1.0);
+
+    // With a repose target too, the repose stage sets the friction and the shear cell only
+    // checks it: one evaluation, and a warning when the check misses.
+    let mut spec = fixture("glass_beads");
+    spec.targets.internal_friction_angle = Some(60.0);
+    let dir = temp_dir("shear-check");
+    let eval = Counting::new();
+    let cal = calibrate_with(&spec, &options(&dir), &eval).expect("calibrates");
+    assert_eq!(eval.calls().get("shear"), Some(&1), "{:?}", eval.calls());
+    let shear = cal
+        .stages
+        .iter()
+        .find(|s| s.stage == "shear")
+        .expect("a shear stage");
+    assert!(!shear.converged);
+    assert!(
+        cal.warnings.iter().any(|w| w.starts_with("shear:")),
+        "{:?}",
+        cal.warnings
+    );
+}

@@ -95,6 +95,12 @@ pub struct Achieved {
     pub slide_angle: BTreeMap<String, f64>,
     /// Angle of repose, deg.
     pub angle_of_repose: Option<f64>,
+    /// Dynamic angle of repose in the rotating drum, deg.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dynamic_angle: Option<f64>,
+    /// Internal friction angle from the shear cell's yield locus, deg.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub internal_friction_angle: Option<f64>,
 }
 
 /// One step of a stage: a parameter value and what it measured (mean over seeds).
@@ -123,7 +129,7 @@ pub struct Step {
 /// What one stage did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StageReport {
-    /// Stage name: `volume`, `slide:<surface>` or `repose`.
+    /// Stage name: `volume`, `slide:<surface>`, `repose`, `drum` or `shear`.
     pub stage: String,
     /// Test run.
     pub test: TestKind,

@@ -197,7 +197,91 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
         )?;
         run.achieved.angle_of_repose = Some(achieved);
     }
+    extensions(session, run, o)
+}
+
+/// The extension tests, only when the spec names their targets. Particle friction is set by
+/// the first of repose, drum and shear cell that has a target; the others then check the
+/// calibrated material with one measurement each, as the paper uses them.
+fn extensions(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<()> {
+    let t = &run.spec.targets;
+    let wanted = [
+        ("drum", TestKind::Drum, t.dynamic_angle),
+        ("shear", TestKind::Shear, t.internal_friction_angle),
+    ];
+    let mut friction_set = t.angle_of_repose.is_some();
+    for (stage, kind, target) in wanted {
+        let Some(target) = target else { continue };
+        let value = if friction_set {
+            check(session, run, o, kind, stage, target)?
+        } else {
+            friction_set = true;
+            iterate(
+                session,
+                run,
+                o,
+                kind,
+                stage,
+                Parameter::ParticleFriction(o.rolling_coupling),
+                target,
+                o.repose_tolerance_deg,
+                StepModel::Linear {
+                    slope: REPOSE_SLOPE_DEG,
+                },
+                None,
+            )?
+        };
+        match kind {
+            TestKind::Drum => run.achieved.dynamic_angle = Some(value),
+            _ => run.achieved.internal_friction_angle = Some(value),
+        }
+    }
     Ok(())
+}
+
+/// A check stage: one measurement of the calibrated material against a target; a miss is a
+/// warning (the parameters stay as the earlier stages set them).
+fn check(
+    session: &Session<'_>,
+    run: &mut Run,
+    o: &CalibrateOptions,
+    kind: TestKind,
+    stage: &str,
+    target: f64,
+) -> Result<f64> {
+    session.progress().set_message(format!(
+        "{stage}: check against {target:.1} {}",
+        kind.unit()
+    ));
+    let parameter = Parameter::ParticleFriction(o.rolling_coupling);
+    let x = parameter.get(&run.spec);
+    let step = session.measure(kind, stage, &run.spec, None, parameter.short(), x)?;
+    let tolerance = o.repose_tolerance_deg;
+    let converged = (step.value - target).abs() <= tolerance;
+    if !converged {
+        run.warnings.push(format!(
+            "{stage}: the calibrated material measures {:.2} {u} against the target {target:.2}              {u} (check only: particle friction was set by an earlier stage)",
+            step.value,
+            u = kind.unit()
+        ));
+    }
+    run.stages.push(StageReport {
+        stage: stage.into(),
+        test: kind,
+        parameter: parameter.name(),
+        unit: kind.unit().into(),
+        target,
+        tolerance,
+        bounds: (x, x),
+        trace: Vec::new(),
+        converged,
+        result: x,
+        achieved: step.value,
+        scatter: step.scatter,
+        note: "check of the calibrated material (one measurement)".into(),
+        steps: vec![step.clone()],
+    });
+    Ok(step.value)
 }
 
 /// Volume stage: scale the grain density by target / measured until a run confirms it.

@@ -152,6 +152,24 @@ fn summary_rows(cal: &Calibration) -> Vec<[String; 5]> {
             "deg".into(),
         ]);
     }
+    if let Some(a) = t.dynamic_angle {
+        rows.push([
+            "dynamic angle (drum)".into(),
+            format!("{a:.2}"),
+            fmt_opt(cal.achieved.dynamic_angle, 2),
+            scatter("drum"),
+            "deg".into(),
+        ]);
+    }
+    if let Some(a) = t.internal_friction_angle {
+        rows.push([
+            "internal friction angle (shear cell)".into(),
+            format!("{a:.2}"),
+            fmt_opt(cal.achieved.internal_friction_angle, 2),
+            scatter("shear"),
+            "deg".into(),
+        ]);
+    }
     rows
 }
 
