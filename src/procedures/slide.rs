@@ -215,13 +215,19 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let (mut angle_s, mut median_s, mut p95_s) = (Vec::new(), Vec::new(), Vec::new());
     let angle_at = |t: f64| (rate * (t - t_tip)).to_degrees();
     let mut onset: Option<(f64, f64)> = None;
+    let mut fell_off = 0;
     loop {
         world.run_until(world.time() + 0.02)?;
+        // Grains that slid off the open end fall below the pivot (the chute floor is above it
+        // everywhere): remove them before they leave the guard's bounds, and count them as
+        // having moved all the way.
+        fell_off += world.remove_particles_where(|p| (p.position.z as f64) < -3.0 * d);
         let x = along(&world);
         let mut disp: Vec<f64> = x0
             .iter()
             .filter_map(|(id, x0)| x.get(id).map(|x| (x - x0) / d))
             .collect();
+        disp.extend(std::iter::repeat_n(ln, fell_off));
         disp.sort_by(|a, b| a.total_cmp(b));
         let q = |f: f64| {
             disp.get(((disp.len() as f64 - 1.0) * f).round() as usize)
@@ -250,6 +256,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         }
     }
     common::dump(&world, opts, TestKind::Slide, "onset")?;
+    if fell_off > 0 {
+        warnings.push(format!(
+            "{fell_off} particle(s) slid off the open end before the bulk moved"
+        ));
+    }
     let (t_on, angle) = onset.unwrap_or((world.time(), angle_at(world.time())));
     warnings.push(format!(
         "stopped at t = {:.2} s, {:.1} deg, once the bulk slid",
