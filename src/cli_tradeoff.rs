@@ -9,8 +9,8 @@ use demcal::tradeoff;
 #[derive(Debug, clap::Args)]
 pub struct TradeoffArgs {
     /// Material spec (TOML).
-    #[arg(long)]
-    pub material: PathBuf,
+    #[arg(long, required_unless_present = "replot")]
+    pub material: Option<PathBuf>,
     /// Which test, or all three.
     #[arg(long, value_enum, default_value_t = StudyTest::All)]
     pub test: StudyTest,
@@ -36,6 +36,10 @@ pub struct TradeoffArgs {
     /// Print exactly one JSON object (the study) on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Redraw the plot and the table of an earlier study (its tradeoff.json) into `--out`
+    /// instead of running one.
+    #[arg(long, value_name = "TRADEOFF_JSON", conflicts_with_all = ["knobs", "standard"])]
+    pub replot: Option<PathBuf>,
 }
 
 /// Tests on the command line.
@@ -64,7 +68,21 @@ impl StudyTest {
 
 /// Runs the study, prints the table (or JSON), writes the plot and the files.
 pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
-    let spec = crate::load_spec(&args.material, &args.set)?;
+    if let Some(path) = &args.replot {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading {}", path.display()))
+            .map_err(crate::invalid_input)?;
+        let study: tradeoff::Study = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a tradeoff.json", path.display()))
+            .map_err(crate::invalid_input)?;
+        return write_outputs(&study, args);
+    }
+    let Some(material) = &args.material else {
+        return Err(crate::invalid_input(anyhow::anyhow!(
+            "--material FILE is needed"
+        )));
+    };
+    let spec = crate::load_spec(material, &args.set)?;
     if let Some(name) = &args.surface {
         spec.surface(name).map_err(crate::invalid_input)?;
     }
@@ -94,9 +112,16 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
         .context("progress bar template")?
         .progress_chars("=> "),
     );
-    let progress = |done: usize, _total: usize, what: &str| {
-        bar.set_position(done as u64);
-        bar.set_message(what.to_string());
+    // A bar on a terminal; one line a finished run otherwise (a log, CI), so long studies
+    // still show progress.
+    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let progress = |done: usize, total: usize, what: &str| {
+        if terminal {
+            bar.set_position(done as u64);
+            bar.set_message(what.to_string());
+        } else {
+            eprintln!("tradeoff: {done}/{total} runs done ({what})");
+        }
     };
     let study = tradeoff::run(
         &spec,
@@ -106,17 +131,24 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
         &progress,
     )?;
     bar.finish_and_clear();
-    let mut files = tradeoff::plot(&study, &args.out.join("tradeoff"))?;
-    let table = tradeoff::markdown(&study);
+    write_outputs(&study, args)
+}
+
+/// Writes the plot, the markdown table and the JSON of a study, and prints them.
+fn write_outputs(study: &tradeoff::Study, args: &TradeoffArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut files = tradeoff::plot(study, &args.out.join("tradeoff"))?;
+    let table = tradeoff::markdown(study);
     let md = args.out.join("tradeoff.md");
     std::fs::write(&md, &table).with_context(|| format!("writing {}", md.display()))?;
     let json_path = args.out.join("tradeoff.json");
-    let json = serde_json::to_string_pretty(&study)?;
+    let json = serde_json::to_string_pretty(study)?;
     std::fs::write(&json_path, &json)
         .with_context(|| format!("writing {}", json_path.display()))?;
     files.extend([md, json_path]);
     if args.json {
-        let mut v = serde_json::to_value(&study)?;
+        let mut v = serde_json::to_value(study)?;
         v["files"] = serde_json::json!(files);
         println!("{}", serde_json::to_string(&v)?);
     } else {

@@ -2,7 +2,10 @@
 //! seeds, error against the finest setting, the Pareto front, and where the presets fall.
 //!
 //! The grid turns one knob at a time away from the quick preset (coarser and finer), adds the
-//! presets themselves, and a reference with every knob at its finest. A setting the stability
+//! presets themselves, and a reference with every knob at its finest. Cost is the CPU time of
+//! the thread that ran the simulation (Linux `schedstat`; wall time elsewhere): on a shared
+//! machine the wall time of identical runs scattered by a factor of two, their CPU time does
+//! not, and on an idle core the two are the same. A setting the stability
 //! guard stops is kept as a row with its error message: the envelope is part of the answer.
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
@@ -10,7 +13,7 @@ use crate::procedures::tuning::Tuning;
 use crate::procedures::{self, Fidelity, RunOptions, TestKind};
 use crate::report::plot::{save_stacked, Chart, Series};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The knobs of the study, by the names `--knobs` takes.
@@ -24,7 +27,7 @@ pub const KNOBS: [&str; 6] = [
 ];
 
 /// One point of the grid.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Setting {
     /// Short label ("quick", "dt x0.5", "reference").
     pub label: String,
@@ -148,7 +151,7 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
 }
 
 /// The result of one setting of one test over the seeds.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     /// Test.
     pub test: TestKind,
@@ -156,6 +159,10 @@ pub struct Row {
     pub setting: Setting,
     /// Mean wall time of a run, s.
     pub wall_s: f64,
+    /// Mean CPU time of a run, s (the cost the study compares; the wall time where the system
+    /// does not report it).
+    #[serde(default)]
+    pub cpu_s: f64,
     /// Mean particle count.
     pub particles: f64,
     /// Mean simulated time, s.
@@ -175,7 +182,7 @@ pub struct Row {
 }
 
 /// A whole study.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Study {
     /// Material name.
     pub material: String,
@@ -225,7 +232,7 @@ pub fn run(
         preset * t.size.powi(3) / t.dt * t.substeps * t.iterations as f64
     };
     order.sort_by(|&a, &b| cost(&jobs[b]).total_cmp(&cost(&jobs[a])));
-    let results: Vec<(usize, std::result::Result<procedures::Measurement, String>)> = order
+    let results: Vec<(usize, RunResult)> = order
         .par_iter()
         .map(|&k| {
             let (g, _, seed) = jobs[k];
@@ -238,7 +245,16 @@ pub fn run(
                 dump_dir: None,
                 tuning: s.tuning,
             };
-            let r = procedures::run(test, spec, &opts).map_err(|e| e.to_string());
+            let cpu0 = thread_cpu_s();
+            let r = procedures::run(test, spec, &opts)
+                .map(|m| {
+                    let cpu = match (cpu0, thread_cpu_s()) {
+                        (Some(a), Some(b)) => b - a,
+                        _ => m.wall_s,
+                    };
+                    (m, cpu)
+                })
+                .map_err(|e| e.to_string());
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             progress(
                 n,
@@ -248,8 +264,7 @@ pub fn run(
             (k, r)
         })
         .collect();
-    let mut by_job: Vec<Option<std::result::Result<procedures::Measurement, String>>> =
-        (0..total).map(|_| None).collect();
+    let mut by_job: Vec<Option<RunResult>> = (0..total).map(|_| None).collect();
     for (k, r) in results {
         by_job[k] = Some(r);
     }
@@ -258,7 +273,7 @@ pub fn run(
         let test = *test;
         let mut test_rows = Vec::new();
         for (i, s) in settings.iter().enumerate() {
-            let runs: Vec<&std::result::Result<procedures::Measurement, String>> = jobs
+            let runs: Vec<&RunResult> = jobs
                 .iter()
                 .zip(&by_job)
                 .filter(|((gj, j, _), _)| *gj == g && *j == i)
@@ -286,12 +301,25 @@ pub fn run(
     })
 }
 
-fn summarise(
-    test: TestKind,
-    setting: Setting,
-    runs: &[&std::result::Result<procedures::Measurement, String>],
-) -> Row {
-    let ok: Vec<&procedures::Measurement> = runs.iter().filter_map(|r| r.as_ref().ok()).collect();
+/// One run: its measurement and CPU time, or the error that stopped it.
+type RunResult = std::result::Result<(procedures::Measurement, f64), String>;
+
+/// CPU time of the calling thread so far, s (Linux; `None` elsewhere).
+fn thread_cpu_s() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+fn summarise(test: TestKind, setting: Setting, runs: &[&RunResult]) -> Row {
+    let cpu: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| r.as_ref().ok().map(|(_, c)| *c))
+        .collect();
+    let ok: Vec<&procedures::Measurement> = runs
+        .iter()
+        .filter_map(|r| r.as_ref().ok().map(|(m, _)| m))
+        .collect();
     let failure = runs.iter().find_map(|r| r.as_ref().err().cloned());
     let n = ok.len().max(1) as f64;
     let mean =
@@ -310,6 +338,7 @@ fn summarise(
         test,
         setting,
         wall_s: mean(&|m| m.wall_s),
+        cpu_s: cpu.iter().sum::<f64>() / n,
         particles: mean(&|m| m.particles as f64),
         sim_s: mean(&|m| m.sim_s),
         value,
@@ -321,12 +350,10 @@ fn summarise(
     }
 }
 
-/// Marks the rows no other row dominates (at most as slow and at most as wrong, better in one).
+/// Marks the rows no other row dominates (at most as costly in CPU time and at most as wrong,
+/// better in one).
 pub fn mark_pareto(rows: &mut [Row]) {
-    let pts: Vec<Option<(f64, f64)>> = rows
-        .iter()
-        .map(|r| r.error.map(|e| (r.wall_s, e)))
-        .collect();
+    let pts: Vec<Option<(f64, f64)>> = rows.iter().map(|r| r.error.map(|e| (r.cpu_s, e))).collect();
     for (i, r) in rows.iter_mut().enumerate() {
         r.pareto = match pts[i] {
             None => false,
@@ -352,7 +379,7 @@ pub fn plot(study: &Study, stem: &Path) -> Result<Vec<PathBuf>> {
         let pts = |f: &dyn Fn(&&Row) -> bool| -> Vec<(f64, f64)> {
             rows.iter()
                 .filter(|r| f(r))
-                .filter_map(|r| r.error.map(|e| (r.wall_s, e)))
+                .filter_map(|r| r.error.map(|e| (r.cpu_s, e)))
                 .collect()
         };
         let mut front = pts(&|r| r.pareto);
@@ -363,7 +390,7 @@ pub fn plot(study: &Study, stem: &Path) -> Result<Vec<PathBuf>> {
                 test.name(),
                 study.seeds
             ),
-            "wall time of one run [s] (log)",
+            "CPU time of one run [s] (log; = wall time on an idle core)",
             &format!("|mean - reference| [{}]", test.unit()),
         )
         .log_x(true)
@@ -373,16 +400,16 @@ pub fn plot(study: &Study, stem: &Path) -> Result<Vec<PathBuf>> {
                 .color(1)
                 .highlight(),
         );
+        // Labels on the presets, the reference and the front; the rest are in the table.
         for r in &rows {
-            if let Some(e) = r.error {
-                let name = r
-                    .setting
-                    .preset
-                    .clone()
-                    .or_else(|| r.setting.reference.then(|| "reference".to_string()));
-                let text = name.unwrap_or_else(|| r.setting.label.clone());
-                c = c.annotate(r.wall_s, e, &text);
-            }
+            let Some(e) = r.error else { continue };
+            let name = match (&r.setting.preset, r.setting.reference, r.pareto) {
+                (Some(p), _, _) => p.clone(),
+                (None, true, _) => "reference".into(),
+                (None, false, true) => r.setting.label.clone(),
+                _ => continue,
+            };
+            c = c.annotate(r.cpu_s, e, &name);
         }
         charts.push(c);
     }
@@ -393,7 +420,7 @@ pub fn plot(study: &Study, stem: &Path) -> Result<Vec<PathBuf>> {
 /// The study as a markdown table (the README's).
 pub fn markdown(study: &Study) -> String {
     let mut s = String::from(
-        "| test | setting | particles | wall s / run | mean | seed scatter | error | Pareto |\n|---|---|---|---|---|---|---|---|\n",
+        "| test | setting | particles | CPU s / run | wall s / run | mean | seed scatter | error | Pareto |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &study.rows {
         let num = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |v| format!("{v:.p$}"));
@@ -404,10 +431,11 @@ pub fn markdown(study: &Study) -> String {
             _ => r.setting.label.clone(),
         };
         s.push_str(&format!(
-            "| {} | {} | {:.0} | {:.1} | {} | {} | {} | {} |\n",
+            "| {} | {} | {:.0} | {:.1} | {:.1} | {} | {} | {} | {} |\n",
             r.test.name(),
             label,
             r.particles,
+            r.cpu_s,
             r.wall_s,
             num(r.value, p),
             num(r.scatter, p + 1),
@@ -439,6 +467,7 @@ mod tests {
             test: TestKind::Slide,
             setting: grid(&[], false).expect("grid")[0].clone(),
             wall_s: wall,
+            cpu_s: wall,
             particles: 0.0,
             sim_s: 0.0,
             value: err,

@@ -72,7 +72,7 @@ fn a_settle_study_of_the_slide_test_reports_a_pareto_front_against_its_reference
         .collect();
     assert_eq!(reference.len(), 1);
     assert_eq!(reference[0]["error"].as_f64(), Some(0.0));
-    let point = |r: &serde_json::Value| (r["wall_s"].as_f64(), r["error"].as_f64());
+    let point = |r: &serde_json::Value| (r["cpu_s"].as_f64(), r["error"].as_f64());
     for r in rows {
         let (Some(t), Some(e)) = point(r) else {
             panic!("every run finished: {r}");
