@@ -386,7 +386,7 @@ pub fn plot(study: &Study, stem: &Path) -> Result<Vec<PathBuf>> {
         front.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut c = Chart::new(
             &format!(
-                "{} test: error against wall time ({} seeds a setting)",
+                "{} test: error against CPU time ({} seeds a setting)",
                 test.name(),
                 study.seeds
             ),
