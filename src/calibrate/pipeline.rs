@@ -260,7 +260,8 @@ fn check(
     let converged = (step.value - target).abs() <= tolerance;
     if !converged {
         run.warnings.push(format!(
-            "{stage}: the calibrated material measures {:.2} {u} against the target {target:.2}              {u} (check only: particle friction was set by an earlier stage)",
+            "{stage}: the calibrated material measures {:.2} {u} against the target {target:.2} \
+             {u} (check only: particle friction was set by an earlier stage)",
             step.value,
             u = kind.unit()
         ));
