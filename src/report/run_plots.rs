@@ -9,6 +9,7 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
     let name = m.test.name();
     let mut files = Vec::new();
     let t = &m.trace;
+    let get = |k: &str| named_series(t, k);
     match m.test {
         TestKind::Volume => {
             let mut c = Chart::new(
@@ -23,13 +24,6 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
             files.extend(c.save(&dir.join(format!("{name}_density")))?);
         }
         TestKind::Slide => {
-            let get = |k: &str| {
-                t.series
-                    .iter()
-                    .find(|(n, _)| n == k)
-                    .map(|(_, p)| p.clone())
-                    .unwrap_or_default()
-            };
             let mut angle = Chart::new("Surface friction test", "time [s]", "chute angle [deg]")
                 .series(Series::line("chute angle", get("chute angle")).color(0));
             let mut disp = Chart::new(
@@ -65,13 +59,6 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
         }
         TestKind::Drum => {
             // The angle against time: the transient, the steady flow and its mean +- scatter.
-            let get = |k: &str| {
-                t.series
-                    .iter()
-                    .find(|(n, _)| n == k)
-                    .map(|(_, p)| p.clone())
-                    .unwrap_or_default()
-            };
             let mut c = Chart::new(
                 "Rotating drum: angle of the free surface",
                 "time [s]",
@@ -159,4 +146,13 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
         files.extend(v.save(&dir.join(format!("{name}_side")))?);
     }
     Ok(files)
+}
+
+/// The trace's time series called `name` (empty if the test did not record it).
+fn named_series(t: &crate::procedures::Trace, name: &str) -> Vec<(f64, f64)> {
+    t.series
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, p)| p.clone())
+        .unwrap_or_default()
 }
