@@ -3,17 +3,9 @@
 use demcal::procedures::drum::{self, DrumConfig, Regime};
 use demcal::procedures::{Fidelity, Measurement, RunOptions, TestKind};
 use demcal::MaterialSpec;
-use std::path::Path;
 
-fn beads(overrides: &[&str]) -> MaterialSpec {
-    let mut set: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    set.extend(overrides.iter().map(|s| s.to_string()));
-    MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), &set)
-        .expect("shipped spec")
-}
+mod common;
+use common::beads;
 
 fn run(spec: &MaterialSpec, seed: u64, cfg: &DrumConfig) -> Measurement {
     let opts = RunOptions {

@@ -4,19 +4,10 @@
 use demcal::procedures::shear::{self, CellSize, ShearConfig};
 use demcal::procedures::{Fidelity, Measurement, RunOptions};
 use demcal::{Error, MaterialSpec};
-use std::path::Path;
 use std::sync::OnceLock;
 
-/// 1 cm glass beads, restitution 0.3 (large grains allow larger steps: fast scenes).
-fn beads(overrides: &[&str]) -> MaterialSpec {
-    let mut set: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    set.extend(overrides.iter().map(|s| s.to_string()));
-    MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), &set)
-        .expect("shipped spec")
-}
+mod common;
+use common::beads;
 
 /// A small cell (8 diameters across, 3 + 3 high, about 300 grains) at the quick preset's three
 /// lightest loads.
