@@ -27,3 +27,4 @@ pub mod tradeoff;
 
 pub use error::{Error, Result};
 pub use material::MaterialSpec;
+pub use sim::rolling::RollingResistance;

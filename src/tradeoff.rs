@@ -98,11 +98,16 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
         finest.substeps = 2.0;
     }
     if on("iterations") {
+        let finer = 2 * crate::sim::settings::PGS_ITERATIONS;
         variants.push(Tuning {
-            iterations: 2,
+            iterations: 1,
             ..base
         });
-        finest.iterations = 2;
+        variants.push(Tuning {
+            iterations: finer,
+            ..base
+        });
+        finest.iterations = finer;
     }
     if on("stiffness") {
         // Softer only: stiffer contacts need more substeps to stay stable (omega dt_sub <= 2).

@@ -108,17 +108,19 @@ fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_roll
 
 #[test]
 fn when_grains_cannot_roll_the_bed_slides_at_atan_mu_like_a_block() {
-    // The analytic limit: a bed that cannot roll is a rigid block on the chute floor, which
-    // slides once tan(theta) = mu_surface (side walls and tipping add a little).
-    let locked = |mu: f64| {
+    // The analytic limit: a bed whose grains resist rolling more than the slope can drive
+    // (rolling friction 0.5 > tan 21.8 deg, no rotation locked) is a rigid block on the chute
+    // floor, which slides once tan(theta) = mu_surface (side walls and tipping add a little).
+    // With rolling resisted after rapier's solve instead of inside it, this bed slid at 2-3 deg.
+    let unrollable = |mu: f64| {
         beads(&[
             "particle.friction=0.8",
-            "particle.rolling_friction=5",
+            "particle.rolling_friction=0.5",
             &format!("surfaces.steel.friction={mu}"),
-            "surfaces.steel.rolling_friction=5",
+            "surfaces.steel.rolling_friction=0.5",
         ])
     };
-    let (a, b) = run_pair(TestKind::Slide, locked(0.25), locked(0.4));
+    let (a, b) = run_pair(TestKind::Slide, unrollable(0.25), unrollable(0.4));
     for (m, mu) in [(a, 0.25f64), (b, 0.4)] {
         let block = mu.atan().to_degrees();
         assert!(

@@ -107,9 +107,9 @@ fn without_rolling_resistance_a_ball_rolls_on_forever() {
 
 #[test]
 fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
-    // Rolling resisted beyond every slope tried (mu_r = 0.9 > 1.3 mu: the correction) or
-    // blocked (mu_r = 5: rotation locked): the ball is a rigid block; it slides once
-    // tan(theta) > mu.
+    // Rolling resisted beyond every slope tried (mu_r = 0.9 > 1.3 mu, and mu_r = 5): the
+    // joint motors hold the rotation inside rapier's solve, no rotation is locked, and the ball
+    // is a rigid block; it slides once tan(theta) > mu.
     let mu = 0.4f32;
     let cases = [(0.8f32, false), (0.9, false), (1.1, true), (1.3, true)];
     for (mu_r, (factor, slides)) in [0.9f32, 5.0]
@@ -137,13 +137,14 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
         )
         .expect("fixture");
         let id = w.add_particle(tilt * Vector::new(0.0, 0.0, R), R);
-        let start = w.particle(id).expect("p").position;
-        w.run_until(1.0).expect("stable");
-        let p = w.particle(id).expect("p");
-        let d = (p.position - start).dot(tilt * Vector::X);
-        // Sliding: s = g (sin - mu cos) t^2 / 2 (no 5/7: nothing rolls).
-        let expected = 0.5 * G * (theta.sin() - mu * theta.cos());
+        let downhill = tilt * Vector::X;
         if slides {
+            let start = w.particle(id).expect("p").position;
+            w.run_until(1.0).expect("stable");
+            let p = w.particle(id).expect("p");
+            let d = (p.position - start).dot(downhill);
+            // Sliding: s = g (sin - mu cos) t^2 / 2 (no 5/7: nothing rolls).
+            let expected = 0.5 * G * (theta.sin() - mu * theta.cos());
             assert!(
                 (d - expected).abs() < 0.15 * expected,
                 "mu_r {mu_r}, tan = {factor} mu: slid {d} m, block {expected} m"
@@ -155,15 +156,15 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
                 p.velocity.length()
             );
         } else {
-            // Known limit of resisting rolling outside rapier's solver: a grain that cannot roll
-            // creeps about 0.1-0.2 radii a second below the sliding threshold (the angular
-            // warm start reaches the contact through rapier's friction one substep late).
-            // Sliding above it covers 36 radii in the same second. A locked grain does not
-            // creep.
-            let bound = if mu_r >= 1.0 { 0.02 } else { 0.25 };
+            // The contact (and its rolling joint) forms in the first steps, while the ball
+            // moves about 3 % of a radius; from then on it must rest.
+            w.run_until(0.1).expect("stable");
+            let start = w.particle(id).expect("p").position;
+            w.run_until(1.1).expect("stable");
+            let d = (w.particle(id).expect("p").position - start).dot(downhill);
             assert!(
-                d.abs() < bound * R,
-                "mu_r {mu_r}, tan = {factor} mu: moved {d} m"
+                d.abs() < 0.02 * R,
+                "mu_r {mu_r}, tan = {factor} mu: crept {d} m in a second"
             );
         }
     }

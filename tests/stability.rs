@@ -435,11 +435,10 @@ fn extreme_contact_properties_run_cleanly() {
         // Elastic grains keep bouncing for a while: no settling asked, energy still checked.
         cell!("restitution 1", CleanUnsettled, restitution: 1.0),
         cell!("rolling resistance 0", Clean, rolling: 0.0),
-        // Just below the lock (LOCKED_ROLLING_FRICTION): the stiffest EPSD rolling spring.
+        // Rolling joints with clamps from a tenth of a radius to five radii of lever arm.
         cell!("rolling resistance 0.9 (EPSD)", Clean, rolling: 0.9),
         cell!("rolling resistance 0.9 (constant)", Clean, rolling: 0.9,
             model: RollingModel::Constant),
-        // Locked rotations from mu_r 1 on.
         cell!("rolling resistance 5 (EPSD)", Clean, rolling: 5.0),
         cell!("rolling resistance 5 (constant)", Clean, rolling: 5.0,
             model: RollingModel::Constant),

@@ -9,11 +9,15 @@
 //!   for a frictionless grain it holds the surface value with `Max` (`max(0, s) = s`).
 //!
 //! Rolling resistance is **not** part of rapier: `rolling_friction` cannot be set on a collider.
-//! The calibrated values assume demcal's rolling resistance model (see [`crate::sim`]); a scene
-//! without it behaves as if `rolling_friction` were 0, so grains roll more freely, piles are
-//! flatter and slide angles lower. Use demcal's world, port its rolling model, or recalibrate
-//! with `rolling_friction = 0` and accept what that does to the bulk.
+//! The calibrated values assume demcal's rolling resistance, a joint motor per contact that
+//! rapier solves with the contacts ([`RollingResistance`]). Take one from
+//! [`rolling_resistance`], register your grain and surface colliders with it and call its
+//! `before_step` before every rapier step (`examples/user_scene.rs` does exactly that). A scene
+//! without it behaves as if `rolling_friction` were 0: grains roll freely, piles are flatter and
+//! slide angles lower.
 use rapier3d::prelude::{CoefficientCombineRule, ColliderBuilder, Real};
+
+pub use crate::sim::rolling::RollingResistance;
 
 use crate::error::Result;
 use crate::material::MaterialSpec;
@@ -74,6 +78,13 @@ pub fn surface_collider(
         .friction_combine_rule(fr_rule)
         .restitution(re)
         .restitution_combine_rule(re_rule))
+}
+
+/// Rolling resistance of the spec's model, for a user's rapier scene: register each grain
+/// collider with `add_grain(handle, radius, spec.particle.rolling_friction)` and each surface
+/// with `add_surface(handle, spec.surface(name)?.rolling_friction)`.
+pub fn rolling_resistance(spec: &MaterialSpec) -> RollingResistance {
+    RollingResistance::new(spec.particle.rolling_model)
 }
 
 /// The value and rule a surface collider holds so that its pair with a grain gets `surface`.

@@ -1,6 +1,7 @@
 //! The fidelity knobs one run can turn away from its preset, for the speed/accuracy study
 //! (`demcal tradeoff`): fixture size in particle diameters, time step, substeps, solver
 //! iterations, contact stiffness and the settle criterion.
+use crate::sim::settings::PGS_ITERATIONS;
 use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
 
@@ -27,7 +28,7 @@ impl Default for Tuning {
             size: 1.0,
             dt: 1.0,
             substeps: 1.0,
-            iterations: 1,
+            iterations: PGS_ITERATIONS,
             stiffness: 1.0,
             settle: 1.0,
         }

@@ -1,410 +1,542 @@
-//! Rolling resistance, which rapier does not have.
+//! Rolling resistance inside rapier's solve, for demcal's world and for any user's rapier scene.
 //!
-//! After each rapier step, every touching contact gets (and before the next step, again as a
-//! warm start) an angular impulse `J` (on the first body,
-//! `-J` on the second) that opposes the relative rolling `w = (w1 - w2)` projected on the contact
-//! plane. `|J|` never exceeds `mu_r * R_eff * N` (`N` the step's normal impulse), and never
-//! exceeds what stops the relative rolling: the model can slow rolling, never reverse it. This is
-//! the clamped form recommended by Catto (box3d `contact_solver.c`); a plain constant torque
-//! overshoots zero every step and makes piles creep and oscillate.
+//! rapier 0.36 has no rolling resistance. A torque applied after its solve is too weak inside a
+//! bed: within each step rapier's friction lets upper grains roll over lower ones (a two-layer
+//! bed that should slide at atan(0.4) = 21.8 deg failed at 2-3 deg). [`RollingResistance`]
+//! instead gives every loaded contact pair an [`ImpulseJoint`] that rapier solves with its
+//! contacts:
+//! - a [`GenericJoint`] with **no locked axes** (the pair's contacts stay enabled), whose frame
+//!   has its x axis along the contact normal, so `AngY` and `AngZ` are the two rolling axes;
+//! - velocity motors on `AngY` and `AngZ` with target 0 and factor 0: rapier then builds a rigid
+//!   velocity row (`MotorModel::combine_coefficients` gives zero compliance) whose impulse is
+//!   clamped to `max_force * dt_substep` in every substep;
+//! - `max_force = mu_r R_eff N / dt`, `N` the pair's normal impulse of the last step, so the
+//!   rolling torque over a step is at most `mu_r R_eff N` (type A, constant directional torque,
+//!   Ai et al. 2011). The row can stop the relative rolling, never reverse it: that is the
+//!   clamped form of box3d's rolling resistance (Catto), and no plain constant torque.
 //!
-//! When the contact is sticking (no slip at the contact point), the angular impulse comes with
-//! the tangential impulse friction would supply to keep it sticking. Without it a ball on an
-//! incline below the threshold would still creep, because a pure torque stops its spin but not
-//! its centre. With it, a ball on a floor decelerates as a whole at `(5/7) mu_r g` and a ball on a
-//! slope stays put while `tan(theta) < mu_r`: the analytic results `tests/rolling.rs` checks.
+//! [`RollingModel::Epsd`] (type C) rides on the clamp: a rotational spring of stiffness
+//! `k_r = 2.25 k_n mu_r^2 R_eff^2` (`k_n = m_eff omega^2` of rapier's soft contact) mobilises the
+//! resisting torque with the accumulated relative rotation `theta`, `|M| <= min(k_r |theta|,
+//! mu_r R_eff F_n)`; `theta` is capped at the plastic limit. Unlike a true spring it never pushes
+//! a grain back (no stored energy is returned), so it dissipates a little more than EPSD.
+//! Twisting (spin about the normal, `AngX`) is not resisted, as in LIGGGHTS' `cdt` and `epsd2`.
 //!
-//! Two models (Ai, Chen, Rotter & Ooi 2011, Powder Technology 206, 269-282):
-//! - [`RollingModel::Constant`] (type A): the full limit `mu_r R_eff F_n` acts at once.
-//! - [`RollingModel::Epsd`] (type C, elastic-plastic spring-dashpot): a rotational spring
-//!   `k_r = 2.25 k_n mu_r^2 R_eff^2` mobilises the torque with the accumulated relative rotation,
-//!   with viscous damping `eta_r * 2 sqrt(I_r k_r)` while elastic; the spring torque is capped at
-//!   the same plastic limit.
+//! Joints follow contacts: created when a pair carries load, removed when it parts, processed in
+//! the order of the pairs' collider handles (never rapier's narrow-phase order or a hash map's),
+//! so the same scene and seed give a bit-identical run. A joint is touched only when its frame
+//! drifted from the contact normal, its clamp moved by more than [`FORCE_TOLERANCE`], or the
+//! rolling direction turned: a resting heap modifies nothing and may sleep.
 pub use crate::material::RollingModel;
-use rapier3d::math::Vector;
+use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
+use rapier3d::prelude::{
+    ColliderHandle, ColliderSet, GenericJointBuilder, ImpulseJointHandle, ImpulseJointSet,
+    IntegrationParameters, JointAxesMask, JointAxis, NarrowPhase, RigidBodyHandle, RigidBodySet,
+};
+use rustc_hash::FxHashMap;
+use std::collections::BTreeMap;
 
-/// Velocity state of one body taking part in a contact (inverse mass 0 for a kinematic fixture).
+/// `user_data` of the joints [`RollingResistance`] creates, so a scene can tell them apart.
+pub const ROLLING_JOINT_TAG: u128 = 0xD3CA_1000_0000_0000_0000_0000_0000_0001;
+
+/// A joint's frame is re-aligned once its x axis is this far from the contact normal, rad
+/// (2.9 deg: the rolling clamp then leaks at most sin(0.05) = 5 % into twisting).
+pub const FRAME_TOLERANCE: Real = 0.05;
+
+/// A joint's clamp is re-set once the wanted clamp differs by this fraction (a resting contact's
+/// load jitters by a few per cent; re-setting it every step would keep the heap awake).
+pub const FORCE_TOLERANCE: Real = 0.05;
+
+/// What a collider is to the rolling resistance.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BodyVel {
-    /// Linear velocity of the centre, m/s.
-    pub v: Vector,
-    /// Angular velocity, rad/s.
-    pub w: Vector,
-    /// Inverse mass, 1/kg.
-    pub inv_m: f32,
-    /// Inverse (isotropic) moment of inertia, 1/(kg m^2).
-    pub inv_i: f32,
+pub enum Role {
+    /// A ball of `radius` m whose grain-grain rolling friction is `rolling_friction`.
+    Grain {
+        /// Ball radius, m.
+        radius: Real,
+        /// Grain-grain rolling friction (lever arm `mu_r R_eff`); pairs of two grains use the
+        /// mean of their values.
+        rolling_friction: Real,
+    },
+    /// A surface (floor, wall, fixture) whose grain-surface rolling friction is
+    /// `rolling_friction`.
+    Surface {
+        /// Grain-surface rolling friction.
+        rolling_friction: Real,
+    },
 }
 
-/// One touching contact as the rolling model sees it.
+/// One contact pair's joint and what it was last set to.
 #[derive(Clone, Copy, Debug)]
-pub struct RollingContact {
-    /// Unit normal from body 1 towards body 2.
-    pub n: Vector,
-    /// Distance from body 1's centre to the contact point, m.
-    pub r1: f32,
-    /// Distance from body 2's centre to the contact point, m (any value for a fixture).
-    pub r2: f32,
-    /// Velocity of the fixture's material at the contact point when body 2 is a fixture
-    /// (its linear velocity otherwise).
-    pub v2_at_contact: Option<Vector>,
-    /// Rolling friction coefficient (dimensionless; lever arm `mu_r * R_eff`).
-    pub mu_r: f32,
-    /// Sliding friction coefficient, bounding the tangential impulse added while sticking.
-    pub mu: f32,
-    /// Normal impulse of this step, N s.
-    pub normal_impulse: f32,
-    /// Friction impulse rapier's solver applied this step, N s: the tangential impulse added
-    /// to keep a sticking contact sticking shares the cone `mu N` with it.
-    pub friction_impulse: f32,
+struct ContactJoint {
+    joint: ImpulseJointHandle,
+    body1: RigidBodyHandle,
+    body2: RigidBodyHandle,
+    /// The joint frame in body 1's local space (x = contact normal when it was set).
+    local_rot1: Rotation,
+    /// The motors' clamp, N m.
+    max_force: Real,
+    /// EPSD: accumulated relative rotation, rad (world axes, tangential).
+    theta: Vector,
+    /// Step at which the pair was last seen loaded.
+    seen: u64,
 }
 
-/// Parameters of the EPSD spring (type C).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EpsdParams {
-    /// Normal contact stiffness `k_n`, N/m.
-    pub normal_stiffness: f32,
-    /// Viscous damping ratio `eta_r` of the rolling dashpot (0.3 after Ai et al.).
-    pub damping_ratio: f32,
+/// A loaded contact pair as seen after the last step.
+#[derive(Clone, Copy, Debug)]
+struct Loaded {
+    key: (u64, u64),
+    body1: RigidBodyHandle,
+    body2: RigidBodyHandle,
+    normal: Vector,
+    normal_impulse: Real,
+    mu_r: Real,
+    r_eff: Real,
+    m_eff: Real,
 }
 
-impl RollingContact {
-    /// Effective rolling radius `R_eff = r1 r2 / (r1 + r2)` (the radius itself against a wall).
-    pub fn effective_radius(&self) -> f32 {
-        if self.v2_at_contact.is_some() {
-            self.r1
-        } else {
-            self.r1 * self.r2 / (self.r1 + self.r2)
+/// Rolling resistance for the ball colliders of a rapier scene (see the module docs).
+///
+/// Register every grain and every surface collider once, then call [`Self::before_step`] before
+/// each `PhysicsPipeline::step` (or `PhysicsWorld::step`) with the scene's sets, and set
+/// `integration_parameters.warmstart_joints = true`. Colliders that were never registered take
+/// no part (their contacts roll freely).
+///
+/// ```
+/// use demcal::sim::rolling::{RollingModel, RollingResistance};
+/// use rapier3d::prelude::*;
+/// let mut world = PhysicsWorld::new();
+/// world.integration_parameters.warmstart_joints = true;
+/// let mut rolling = RollingResistance::new(RollingModel::Constant);
+/// let floor = world.insert_collider(ColliderBuilder::cuboid(1.0, 1.0, 0.01).build(), None);
+/// rolling.add_surface(floor, 0.1);
+/// let (_, ball) = world.insert(
+///     RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.0, 0.0125)).build(),
+///     ColliderBuilder::ball(0.0025).build(),
+/// );
+/// rolling.add_grain(ball, 0.0025, 0.1);
+/// for _ in 0..10 {
+///     let PhysicsWorld { integration_parameters, bodies, colliders, narrow_phase, impulse_joints, .. } = &mut world;
+///     rolling.before_step(integration_parameters, bodies, colliders, narrow_phase, impulse_joints);
+///     world.step();
+/// }
+/// ```
+#[derive(Clone, Debug)]
+pub struct RollingResistance {
+    model: RollingModel,
+    roles: FxHashMap<ColliderHandle, Role>,
+    contacts: BTreeMap<(u64, u64), ContactJoint>,
+    step: u64,
+    /// Frames and clamps set since creation (a diagnostic: how much the joints are touched).
+    updates: u64,
+}
+
+fn key_of(h: ColliderHandle) -> u64 {
+    let (i, g) = h.into_raw_parts();
+    ((i as u64) << 32) | g as u64
+}
+
+/// A rotation whose x axis is `n` and whose y axis is `hint` made orthogonal to it.
+fn frame(n: Vector, hint: Vector) -> Rotation {
+    let mut y = hint - n * hint.dot(n);
+    if y.length_squared() < 1e-12 {
+        y = n.any_orthonormal_vector();
+    }
+    let y = y.normalize();
+    Rotation::from_mat3(&Matrix::from_cols(n, y, n.cross(y)))
+}
+
+impl RollingResistance {
+    /// Rolling resistance of the given model, with no colliders registered yet.
+    pub fn new(model: RollingModel) -> Self {
+        Self {
+            model,
+            roles: FxHashMap::default(),
+            contacts: BTreeMap::new(),
+            step: 0,
+            updates: 0,
         }
     }
-}
 
-/// The rolling state one contact carries from step to step.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ContactState {
-    /// Accumulated angular impulse on body 1 over one step (`-impulse` on body 2), N m s.
-    pub impulse: Vector,
-    /// Whether friction held the contact point at the last step.
-    pub sticking: bool,
-}
+    /// The model in use.
+    pub fn model(&self) -> RollingModel {
+        self.model
+    }
 
-/// What the correction needs to know about the step and the model.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct StepParams {
-    /// Rolling resistance model.
-    pub model: RollingModel,
-    /// EPSD spring parameters (ignored by the constant model).
-    pub epsd: EpsdParams,
-    /// Step length, s.
-    pub dt: f32,
-    /// Share of the impulse the warm start applied before the step ([`warm_start_fraction`]).
-    pub warm_fraction: f32,
-}
+    /// Registers a ball collider of `radius` m with grain-grain rolling friction `mu_r`.
+    pub fn add_grain(&mut self, collider: ColliderHandle, radius: Real, mu_r: Real) {
+        self.roles.insert(
+            collider,
+            Role::Grain {
+                radius,
+                rolling_friction: mu_r,
+            },
+        );
+    }
 
-/// Mass-like coefficients of one contact.
-struct Coupling {
-    /// Inverse rolling inertia: change of relative rolling per unit angular impulse.
-    k_eff: f32,
-    /// `r1 / I1 - r2 / I2`, coupling of the angular impulse into the contact slip.
-    lever: f32,
-    /// Inverse effective mass of the contact slip.
-    lin: f32,
-}
+    /// Registers a surface collider with grain-surface rolling friction `mu_r`.
+    pub fn add_surface(&mut self, collider: ColliderHandle, mu_r: Real) {
+        self.roles.insert(
+            collider,
+            Role::Surface {
+                rolling_friction: mu_r,
+            },
+        );
+    }
 
-fn coupling(c: &RollingContact, b1: &BodyVel, b2: &BodyVel, sticking: bool) -> Coupling {
-    let inv_i = b1.inv_i + b2.inv_i;
-    let lever = c.r1 * b1.inv_i - c.r2 * b2.inv_i;
-    let lin = b1.inv_m + b2.inv_m + c.r1 * c.r1 * b1.inv_i + c.r2 * c.r2 * b2.inv_i;
-    let k_eff = if sticking && lin > 0.0 {
-        inv_i - lever * lever / lin
-    } else {
-        inv_i
-    };
-    Coupling { k_eff, lever, lin }
-}
+    /// Forgets a collider (call it when you remove one; its joints go at the next step).
+    pub fn remove_collider(&mut self, collider: ColliderHandle) {
+        self.roles.remove(&collider);
+    }
 
-/// Applies angular impulse `j` to body 1 (`-j` to body 2), with the tangential impulse that
-/// keeps a sticking contact sticking (within what rapier's friction left of `mu N`).
-fn apply_impulse(
-    c: &RollingContact,
-    b1: &mut BodyVel,
-    b2: &mut BodyVel,
-    j: Vector,
-    sticking: bool,
-) {
-    let k = coupling(c, b1, b2, sticking);
-    let n = c.n;
-    let mut p = Vector::ZERO;
-    if sticking && k.lin > 0.0 {
-        p = -j.cross(n) * (k.lever / k.lin);
-        let cap = (c.mu * c.normal_impulse - c.friction_impulse).max(0.0);
-        let pl = p.length();
-        if pl > cap && pl > 0.0 {
-            p *= cap / pl;
+    /// The role a collider was registered with.
+    pub fn role(&self, collider: ColliderHandle) -> Option<Role> {
+        self.roles.get(&collider).copied()
+    }
+
+    /// Number of rolling joints alive (one per loaded contact pair).
+    pub fn joint_count(&self) -> usize {
+        self.contacts.len()
+    }
+
+    /// Joint frames and clamps set so far (creations excluded): how often joints were touched.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Removes every rolling joint from `joints` (e.g. to switch rolling resistance off).
+    pub fn clear(&mut self, joints: &mut ImpulseJointSet) {
+        for c in std::mem::take(&mut self.contacts).into_values() {
+            joints.remove(c.joint, true);
         }
     }
-    b1.v += p * b1.inv_m;
-    b1.w += (j + (n * c.r1).cross(p)) * b1.inv_i;
-    b2.v -= p * b2.inv_m;
-    b2.w += (-j + (n * c.r2).cross(p)) * b2.inv_i;
-}
 
-/// Rolling friction from which a grain's rotation is locked instead of resisted.
-///
-/// A lever arm `mu_r R` of a whole radius or more is no contact patch but a grain that cannot
-/// roll, and that limit is exact only inside the solver: the correction after each step holds
-/// a single ball (tests/rolling.rs) but lets a bed two layers deep roll over itself a little
-/// every step, and on a tilted chute that bed then slid at 12.7 deg instead of atan(0.4) =
-/// 21.8 deg. With rotations locked the same bed slides at 22.8 deg. A locked grain cannot
-/// roll on any surface either, whatever the surface's own rolling friction.
-pub const LOCKED_ROLLING_FRICTION: f32 = 1.0;
-
-/// Share of last step's rolling impulse re-applied before the next step, for `substeps`
-/// solver substeps: `(n + 1) / (2 n)`.
-///
-/// Applied only after the step, the resisting impulse lets a ball on a slope move downhill
-/// during every step: inside the step its velocity grows from 0 to `V`, and rapier's substeps
-/// integrate positions with the velocity at the end of each substep, `V k / n`, so it creeps
-/// `V dt (n + 1) / (2 n)` a step. Applying the share `a` before the step starts the velocity at
-/// `-a V`; the mean over the substeps vanishes for `a = (n + 1) / (2 n)`: no drift.
-pub fn warm_start_fraction(substeps: usize) -> f32 {
-    let n = substeps.max(1) as f32;
-    (n + 1.0) / (2.0 * n)
-}
-
-/// Before a step: re-applies [`warm_start_fraction`] of last step's rolling impulse (a warm
-/// start, as box3d does), projected on the current contact plane, so the solver's friction sees
-/// the resisting torque inside the step.
-pub fn warm_start(
-    c: &RollingContact,
-    b1: &mut BodyVel,
-    b2: &mut BodyVel,
-    state: &mut ContactState,
-    fraction: f32,
-) {
-    let n = c.n;
-    state.impulse -= n * state.impulse.dot(n);
-    let limit = c.mu_r * c.effective_radius() * c.normal_impulse;
-    let len = state.impulse.length();
-    if len > limit && len > 0.0 {
-        state.impulse *= limit / len;
-    }
-    // Angular part only: inside the step rapier's friction supplies the tangential impulse
-    // that goes with it, within its own cone. Adding ours too (even capped by what last step's
-    // friction left of `mu N`) let a grain that cannot roll hold on at tan(theta) = 1.1 mu;
-    // without it such a grain creeps ~0.15 radii/s below the threshold (tests/rolling.rs).
-    // Only contacts that were sticking: a sliding contact's impulse is no guide to the next
-    // step, and re-applying it kicked settling beds (mean spin of a 1000-ball bed 0.29 rad/s at
-    // 2 s with every contact warm-started, 0.02 rad/s like bare rapier with sticking ones only).
-    if state.impulse != Vector::ZERO && state.sticking {
-        apply_impulse(c, b1, b2, state.impulse * fraction, false);
-    }
-}
-
-/// After a step: corrects this step's rolling impulse from the relative rolling that is left,
-/// within `|J| <= mu_r R_eff N`, and applies the change. Returns the step's total angular
-/// impulse on body 1 (warm start included).
-pub fn correct(
-    p: &StepParams,
-    c: &RollingContact,
-    b1: &mut BodyVel,
-    b2: &mut BodyVel,
-    state: &mut ContactState,
-) -> Vector {
-    let StepParams {
-        model,
-        epsd,
-        dt,
-        warm_fraction: fraction,
-    } = *p;
-    if c.mu_r <= 0.0 || c.normal_impulse <= 0.0 || dt <= 0.0 {
-        *state = ContactState::default();
-        return Vector::ZERO;
-    }
-    let n = c.n;
-    let tangential = |x: Vector| x - n * x.dot(n);
-    let w_rel = tangential(b1.w - b2.w);
-    let w_mag = w_rel.length();
-
-    // Slip at the contact point decides whether friction holds the contact (then the rolling
-    // impulse acts on the whole rolling mode, centre included).
-    let u1 = b1.v + b1.w.cross(n * c.r1);
-    let u2 = match c.v2_at_contact {
-        Some(v) => v,
-        None => b2.v + b2.w.cross(-n * c.r2),
-    };
-    let slip = tangential(u1 - u2).length();
-    let speed_scale = (b1.v - b2.v).length() + c.r1 * b1.w.length() + c.r2 * b2.w.length();
-    let sticking = slip <= 0.05 * speed_scale + 1e-6;
-    // The warm start ran this step only if the contact was sticking in the last one.
-    let warm_started = state.sticking;
-    state.sticking = sticking;
-
-    let k = coupling(c, b1, b2, sticking);
-    if k.k_eff <= 0.0 {
-        return state.impulse;
-    }
-    let r_eff = c.effective_radius();
-    let limit = c.mu_r * r_eff * c.normal_impulse;
-    // The impulse that would stop the relative rolling left after this step.
-    let stop = -w_rel / k.k_eff;
-    // What the warm start already applied this step (nothing on a contact that was sliding:
-    // counting it anyway left a sliding grain less than half its resisting torque).
-    let old = if warm_started {
-        tangential(state.impulse) * fraction
-    } else {
-        Vector::ZERO
-    };
-    let mut delta = match model {
-        RollingModel::Constant => stop,
-        RollingModel::Epsd => {
-            // Spring-dashpot increment: k_r times this step's relative rotation, as an impulse
-            // over the step, plus viscous damping while the spring is elastic.
-            let k_r = 2.25 * epsd.normal_stiffness * c.mu_r * c.mu_r * r_eff * r_eff;
-            let c_r = epsd.damping_ratio * 2.0 * (k_r / k.k_eff).sqrt();
-            let spring = -w_rel * (k_r * dt * dt);
-            let damp = -w_rel * (c_r * dt);
-            let d = spring + damp;
-            // Never more than what stops the rolling in this step.
-            if d.length() > stop.length() {
-                stop
+    /// The pair's rolling friction, effective radius and effective mass, or `None` if the pair
+    /// has no rolling resistance (no grain in it, or an unregistered collider).
+    fn pair_props(
+        &self,
+        c1: ColliderHandle,
+        c2: ColliderHandle,
+        m1: Real,
+        m2: Real,
+    ) -> Option<(Real, Real, Real)> {
+        let m_eff = |a: Real, b: Real| {
+            if a > 0.0 && b > 0.0 {
+                a * b / (a + b)
             } else {
-                d
+                a.max(b)
+            }
+        };
+        match (self.roles.get(&c1)?, self.roles.get(&c2)?) {
+            (
+                Role::Grain {
+                    radius: r1,
+                    rolling_friction: f1,
+                },
+                Role::Grain {
+                    radius: r2,
+                    rolling_friction: f2,
+                },
+            ) => Some((0.5 * (f1 + f2), r1 * r2 / (r1 + r2), m_eff(m1, m2))),
+            (
+                Role::Grain { radius, .. },
+                Role::Surface {
+                    rolling_friction: f,
+                },
+            )
+            | (
+                Role::Surface {
+                    rolling_friction: f,
+                },
+                Role::Grain { radius, .. },
+            ) => Some((*f, *radius, m_eff(m1, m2))),
+            _ => None,
+        }
+    }
+
+    /// The loaded, resisted pairs of the last step, in key order.
+    fn loaded_pairs(
+        &self,
+        bodies: &RigidBodySet,
+        colliders: &ColliderSet,
+        narrow_phase: &NarrowPhase,
+    ) -> Vec<Loaded> {
+        let mut out = Vec::new();
+        for pair in narrow_phase.contact_pairs() {
+            let normal_impulse = pair.total_impulse_magnitude();
+            if normal_impulse <= 0.0 {
+                continue;
+            }
+            let (Some(k1), Some(k2)) =
+                (colliders.get(pair.collider1), colliders.get(pair.collider2))
+            else {
+                continue;
+            };
+            let (Some(body1), Some(body2)) = (k1.parent(), k2.parent()) else {
+                continue;
+            };
+            let (Some(b1), Some(b2)) = (bodies.get(body1), bodies.get(body2)) else {
+                continue;
+            };
+            let mass = |b: &rapier3d::prelude::RigidBody| {
+                if b.is_dynamic() {
+                    b.mass()
+                } else {
+                    0.0
+                }
+            };
+            let Some((mu_r, r_eff, m_eff)) =
+                self.pair_props(pair.collider1, pair.collider2, mass(b1), mass(b2))
+            else {
+                continue;
+            };
+            if mu_r <= 0.0 {
+                continue;
+            }
+            let normal = match (
+                self.roles.get(&pair.collider1),
+                self.roles.get(&pair.collider2),
+            ) {
+                // Between two balls the line of centres is the exact normal.
+                (Some(Role::Grain { .. }), Some(Role::Grain { .. })) => {
+                    (b2.translation() - b1.translation()).normalize_or_zero()
+                }
+                _ => pair
+                    .solver_manifolds()
+                    .iter()
+                    .find(|m| !m.points.is_empty())
+                    .map_or(Vector::ZERO, |m| m.data.normal),
+            };
+            if normal == Vector::ZERO {
+                continue;
+            }
+            out.push(Loaded {
+                key: (key_of(pair.collider1), key_of(pair.collider2)),
+                body1,
+                body2,
+                normal,
+                normal_impulse,
+                mu_r,
+                r_eff,
+                m_eff,
+            });
+        }
+        out.sort_by_key(|l| l.key);
+        out
+    }
+
+    /// The clamp a pair's motors want, N m, and the updated EPSD rotation.
+    fn wanted_force(
+        &self,
+        l: &Loaded,
+        theta: Vector,
+        w_rel: Vector,
+        params: &IntegrationParameters,
+    ) -> (Real, Vector) {
+        let dt = params.dt;
+        let limit = l.mu_r * l.r_eff * l.normal_impulse / dt;
+        match self.model {
+            RollingModel::Constant => (limit, Vector::ZERO),
+            RollingModel::Epsd => {
+                let omega = std::f32::consts::TAU * params.contact_softness.natural_frequency;
+                let k_r = 2.25 * l.m_eff * omega * omega * (l.mu_r * l.r_eff).powi(2);
+                if k_r <= 0.0 {
+                    return (limit, Vector::ZERO);
+                }
+                let mut theta = theta + (w_rel - l.normal * w_rel.dot(l.normal)) * dt;
+                theta -= l.normal * theta.dot(l.normal);
+                let cap = limit / k_r;
+                if theta.length() > cap {
+                    theta *= cap / theta.length();
+                }
+                (k_r * theta.length(), theta)
             }
         }
-    };
-    let mut new = old + delta;
-    let len = new.length();
-    if len > limit && len > 0.0 {
-        new *= limit / len; // plastic: fully mobilised rolling resistance
-        delta = new - old;
     }
-    // The change must not reverse the rolling: its component along the rolling direction is
-    // capped by what stops it.
-    if w_mag > 0.0 {
-        let dir = w_rel / w_mag;
-        let along = -delta.dot(dir);
-        let cap = stop.length();
-        if along > cap {
-            delta += dir * (along - cap);
-            new = old + delta;
+
+    /// Creates, re-aligns and removes the rolling joints from the contacts of the last step.
+    /// Call it before every step, with the same sets the step gets.
+    pub fn before_step(
+        &mut self,
+        params: &IntegrationParameters,
+        bodies: &RigidBodySet,
+        colliders: &ColliderSet,
+        narrow_phase: &NarrowPhase,
+        joints: &mut ImpulseJointSet,
+    ) {
+        self.step += 1;
+        let step = self.step;
+        let asleep = |h: RigidBodyHandle| {
+            bodies
+                .get(h)
+                .is_none_or(|b| !b.is_dynamic() || b.is_sleeping())
+        };
+        for l in self.loaded_pairs(bodies, colliders, narrow_phase) {
+            let (Some(b1), Some(b2)) = (bodies.get(l.body1), bodies.get(l.body2)) else {
+                continue;
+            };
+            let w_rel = b1.angvel() - b2.angvel();
+            let rolling_dir = w_rel - l.normal * w_rel.dot(l.normal);
+            let q1 = *b1.rotation();
+            if let Some(c) = self.contacts.get_mut(&l.key) {
+                c.seen = step;
+                if asleep(l.body1) && asleep(l.body2) {
+                    continue;
+                }
+            }
+            let existing = self.contacts.get(&l.key).copied();
+            let (force, theta) = self.wanted_force(
+                &l,
+                existing.map_or(Vector::ZERO, |c| c.theta),
+                w_rel,
+                params,
+            );
+            match existing {
+                None => {
+                    let basis = frame(l.normal, rolling_dir);
+                    let local_rot1 = q1.inverse() * basis;
+                    let local_rot2 = b2.rotation().inverse() * basis;
+                    let joint = GenericJointBuilder::new(JointAxesMask::empty())
+                        .contacts_enabled(true)
+                        .local_frame1(Pose::from_rotation(local_rot1))
+                        .local_frame2(Pose::from_rotation(local_rot2))
+                        .motor_velocity(JointAxis::AngY, 0.0, 0.0)
+                        .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
+                        .motor_max_force(JointAxis::AngY, force)
+                        .motor_max_force(JointAxis::AngZ, force)
+                        .user_data(ROLLING_JOINT_TAG)
+                        .build();
+                    let joint = joints.insert(l.body1, l.body2, joint, false);
+                    self.contacts.insert(
+                        l.key,
+                        ContactJoint {
+                            joint,
+                            body1: l.body1,
+                            body2: l.body2,
+                            local_rot1,
+                            max_force: force,
+                            theta,
+                            seen: step,
+                        },
+                    );
+                }
+                Some(c) => {
+                    let basis_now = q1 * c.local_rot1;
+                    let x_now = basis_now * Vector::X;
+                    let drifted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
+                    // Keep the first rolling axis along the rolling direction while the clamp
+                    // holds it (the clamp is a box per axis, sqrt(2) wider along a diagonal).
+                    let y_now = basis_now * Vector::Y;
+                    let turned = rolling_dir.length() > 1e-3
+                        && rolling_dir.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
+                    let reforce = (force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
+                    let entry = self.contacts.get_mut(&l.key).expect("looked up above");
+                    entry.theta = theta;
+                    if !(drifted || turned || reforce) {
+                        continue;
+                    }
+                    let Some(j) = joints.get_mut(c.joint, false) else {
+                        continue;
+                    };
+                    self.updates += 1;
+                    if drifted || turned {
+                        let hint = if rolling_dir.length() > 1e-3 {
+                            rolling_dir
+                        } else {
+                            y_now
+                        };
+                        let basis = frame(l.normal, hint);
+                        // Carry the warm-start impulses into the new axes.
+                        let (iy, iz) = (
+                            j.data.motors[JointAxis::AngY as usize].impulse,
+                            j.data.motors[JointAxis::AngZ as usize].impulse,
+                        );
+                        let torque = y_now * iy + (basis_now * Vector::Z) * iz;
+                        entry.local_rot1 = q1.inverse() * basis;
+                        j.data
+                            .set_local_frame1(Pose::from_rotation(entry.local_rot1))
+                            .set_local_frame2(Pose::from_rotation(b2.rotation().inverse() * basis));
+                        j.data.motors[JointAxis::AngY as usize].impulse =
+                            torque.dot(basis * Vector::Y);
+                        j.data.motors[JointAxis::AngZ as usize].impulse =
+                            torque.dot(basis * Vector::Z);
+                    }
+                    if reforce {
+                        entry.max_force = force;
+                        j.data
+                            .set_motor_max_force(JointAxis::AngY, force)
+                            .set_motor_max_force(JointAxis::AngZ, force);
+                    }
+                }
+            }
+        }
+        // Pairs that parted (or lost their load) lose their joint; sleeping pairs keep theirs.
+        let gone: Vec<(u64, u64)> = self
+            .contacts
+            .iter()
+            .filter(|(_, c)| c.seen != step && !(asleep(c.body1) && asleep(c.body2)))
+            .map(|(k, _)| *k)
+            .collect();
+        for k in gone {
+            if let Some(c) = self.contacts.remove(&k) {
+                joints.remove(c.joint, false);
+            }
         }
     }
-    apply_impulse(c, b1, b2, delta, sticking);
-    state.impulse = new;
-    new
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn ball(m: f32, r: f32) -> BodyVel {
-        BodyVel {
-            v: Vector::ZERO,
-            w: Vector::ZERO,
-            inv_m: 1.0 / m,
-            inv_i: 1.0 / (0.4 * m * r * r),
-        }
+    #[test]
+    fn frame_puts_x_on_the_normal_and_y_on_the_rolling_direction() {
+        let n = Vector::new(0.0, 0.6, 0.8);
+        let hint = Vector::new(1.0, 0.3, 0.0);
+        let q = frame(n, hint);
+        assert!((q * Vector::X - n).length() < 1e-5);
+        let y = q * Vector::Y;
+        assert!(y.dot(n).abs() < 1e-5);
+        let expected = (hint - n * hint.dot(n)).normalize();
+        assert!((y - expected).length() < 1e-5);
+        // A hint along the normal still gives a valid frame.
+        let q = frame(n, n);
+        assert!(((q * Vector::Y).length() - 1.0).abs() < 1e-5);
     }
-    fn params(model: RollingModel, normal_stiffness: f32) -> StepParams {
-        StepParams {
-            model,
-            epsd: EpsdParams {
-                normal_stiffness,
-                damping_ratio: 0.3,
-            },
+
+    #[test]
+    fn epsd_clamp_grows_with_rotation_up_to_the_plastic_limit() {
+        let r = RollingResistance::new(RollingModel::Epsd);
+        let params = IntegrationParameters {
             dt: 0.01,
-            warm_fraction: 0.0,
-        }
-    }
-    const WALL: BodyVel = BodyVel {
-        v: Vector::ZERO,
-        w: Vector::ZERO,
-        inv_m: 0.0,
-        inv_i: 0.0,
-    };
-
-    fn floor_contact(r: f32, mu_r: f32, n_imp: f32) -> RollingContact {
-        RollingContact {
-            n: -Vector::Z,
-            r1: r,
-            r2: 0.0,
-            v2_at_contact: Some(Vector::ZERO),
-            mu_r,
-            mu: 0.5,
-            normal_impulse: n_imp,
-            friction_impulse: 0.0,
-        }
-    }
-
-    #[test]
-    fn rolling_ball_on_floor_loses_momentum_of_the_whole_rolling_mode() {
-        // A ball rolling without slip at v = 1 m/s along x: w = v / r about -y... (w x (-r z) = v x).
-        let (m, r) = (0.1, 0.01);
-        let mut b = ball(m, r);
-        b.v = Vector::X;
-        b.w = Vector::new(0.0, 1.0 / r, 0.0);
-        let c = floor_contact(r, 0.1, m * 9.81 * 0.01);
-        let mut state = ContactState::default();
-        let mut wall = WALL;
-        correct(
-            &params(RollingModel::Constant, 0.0),
-            &c,
-            &mut b,
-            &mut wall,
-            &mut state,
-        );
-        // dv = (5/7) mu_r g dt = (5/7) * 0.1 * 9.81 * 0.01
-        let expected = 1.0 - 5.0 / 7.0 * 0.1 * 9.81 * 0.01;
-        assert!((b.v.x - expected).abs() < 1e-5, "{}", b.v.x);
-        // Still rolling without slip.
-        assert!((b.w.y * r - b.v.x).abs() < 1e-5);
-    }
-
-    #[test]
-    fn never_reverses_the_spin() {
-        let (m, r) = (0.1, 0.01);
-        let mut b = ball(m, r);
-        b.w = Vector::new(0.0, 0.5, 0.0);
-        b.v = Vector::new(0.5 * r, 0.0, 0.0);
-        let c = floor_contact(r, 1.0, 10.0); // huge limit
-        for model in [RollingModel::Constant, RollingModel::Epsd] {
-            let mut bb = b;
-            let mut state = ContactState::default();
-            let mut wall = WALL;
-            correct(&params(model, 1e5), &c, &mut bb, &mut wall, &mut state);
-            assert!(bb.w.y >= -1e-6 && bb.w.y <= 0.5, "{model:?}: {}", bb.w.y);
-        }
-    }
-
-    #[test]
-    fn equal_balls_rolling_on_each_other_need_no_linear_impulse() {
-        let (m, r) = (0.1, 0.01);
-        let mut b1 = ball(m, r);
-        let mut b2 = ball(m, r);
-        b1.w = Vector::new(0.0, 1.0, 0.0);
-        b2.w = Vector::new(0.0, -1.0, 0.0);
-        let c = RollingContact {
-            n: Vector::X,
-            r1: r,
-            r2: r,
-            v2_at_contact: None,
-            mu_r: 0.1,
-            mu: 0.5,
-            normal_impulse: 1.0,
-            friction_impulse: 0.0,
+            ..IntegrationParameters::default()
         };
-        let mut state = ContactState::default();
-        correct(
-            &params(RollingModel::Constant, 0.0),
-            &c,
-            &mut b1,
-            &mut b2,
-            &mut state,
+        let l = Loaded {
+            key: (0, 0),
+            body1: RigidBodyHandle::invalid(),
+            body2: RigidBodyHandle::invalid(),
+            normal: Vector::Z,
+            normal_impulse: 0.01,
+            mu_r: 0.1,
+            r_eff: 0.0025,
+            m_eff: 1e-4,
+        };
+        let limit = 0.1 * 0.0025 * 0.01 / 0.01;
+        let (f1, th1) = r.wanted_force(&l, Vector::ZERO, Vector::new(0.1, 0.0, 0.0), &params);
+        assert!(f1 > 0.0 && f1 < limit, "{f1} vs {limit}");
+        assert!(th1.z.abs() < 1e-9, "spin about the normal is not rolling");
+        let (f2, _) = r.wanted_force(&l, th1, Vector::new(0.1, 0.0, 0.0), &params);
+        assert!(
+            (f2 - 2.0 * f1).abs() < 1e-6 * limit,
+            "linear in rotation while elastic"
         );
-        assert!(b1.v.length() < 1e-7 && b2.v.length() < 1e-7);
-        // Angular momentum is conserved by the internal couple.
-        assert!((b1.w + b2.w).length() < 1e-5);
+        let (f3, th3) = r.wanted_force(&l, Vector::ZERO, Vector::new(1e6, 0.0, 0.0), &params);
+        assert!(
+            (f3 - limit).abs() < 1e-4 * limit,
+            "plastic limit {f3} vs {limit}"
+        );
+        // Unwinding lowers the clamp again.
+        let (f4, _) = r.wanted_force(&l, th3, Vector::new(-1e3, 0.0, 0.0), &params);
+        assert!(f4 < f3);
     }
 }

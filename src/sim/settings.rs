@@ -4,7 +4,8 @@
 //! rescaled and its contacts stiffened. The rules below come from measurements with rapier 0.36
 //! (see `shared/RAPIER-NOTES.md`) and are checked by `tests/sim_core.rs` (a settled column of
 //! 4000 balls overlaps by less than 5 % of the radius).
-use rapier3d::prelude::{IntegrationParameters, SpringCoefficients};
+use rapier3d::math::Vector;
+use rapier3d::prelude::{IntegrationParameters, RigidBody, RigidBodyBuilder, SpringCoefficients};
 
 /// Expected largest particle speed when nothing else is known, m/s (a fall of about 0.2 m).
 pub const DEFAULT_V_MAX: f64 = 2.0;
@@ -15,6 +16,12 @@ pub const OVERLAP_TARGET: f64 = 0.025;
 /// Depth of the bulk, in layers, the contact stiffness is designed for (the paper's piles are
 /// at least 15 diameters high; a volume-test box is filled a little deeper).
 pub const DESIGN_LAYERS: f64 = 30.0;
+
+/// rapier's internal PGS iterations per substep. The rolling joints need more than one: a
+/// bed that cannot roll (quick chute, rolling friction 0.5, floor friction 0.4) slid at
+/// 19.8 deg with 1 (atan 0.4 = 21.8), 21.2 / 22.4 deg with 2 (seeds 1 / 3), 21.8 / 21.3 with 4,
+/// for 5.2, 5.4 and 5.8 s CPU.
+pub const PGS_ITERATIONS: usize = 2;
 
 /// Every rapier knob demcal sets, with the reason in the field docs.
 #[derive(Clone, Debug, PartialEq)]
@@ -36,11 +43,26 @@ pub struct SimSettings {
     pub contact_hz: f32,
     /// Contact damping ratio (rapier's default 10: heavily damped, piles settle).
     pub contact_damping: f32,
-    /// rapier's `length_unit`, m: 40 smallest radii (0.1 for 2.5 mm balls). At 1 the 2 cm
-    /// prediction distance makes 50 contact pairs a ball; at 0.01 (4 radii) balls tunnel.
+    /// rapier's `length_unit`, m: 4 smallest radii (0.01 for 2.5 mm balls). rapier fattens
+    /// every broad-phase leaf by a hard-coded `0.04 length_unit`; at 40 radii that skin was
+    /// 1.6 radii and the narrow phase walked ~66 candidate pairs a ball for ~3 real contacts
+    /// (half of every step). Every other length-scaled parameter is set in absolute terms
+    /// below, so this choice changes the cost, not the physics (a heap was bit-identical at
+    /// 40 and 4 radii, 3.5x cheaper: shared/RAPIER-NOTES.md).
     pub length_unit: f32,
-    /// Speculative-contact prediction distance, m: at least 0.8 radii and half the travel per
-    /// step at `v_max`.
+    /// rapier's allowed linear error (slop), m: 0.2 smallest radii, the value rapier's default
+    /// `0.005 length_unit` gave at 40 radii, kept absolute.
+    pub allowed_linear_error: f32,
+    /// Largest speed at which the solver pushes overlapping grains apart, m/s: 120 smallest
+    /// radii a second (rapier's default `3 length_unit` at 40 radii), kept absolute.
+    pub max_corrective_velocity: f32,
+    /// Speed below which a grain may fall asleep, m/s: 2 smallest radii a second (rapier's
+    /// default `0.05 length_unit` at 40 radii), kept absolute.
+    pub sleep_speed: f32,
+    /// Speculative-contact prediction distance, m: 0.4 radii, or the travel per step at
+    /// `v_max` (+10 %) if that is longer, so a contact exists before two balls meet (ball-ball
+    /// CCD is off). 0.4 radii cost 25 % less than 0.8 with the heap's angle unchanged
+    /// (20.17 against 20.22 deg); 0.2 radii lowered it by 1.7 deg.
     pub prediction_distance: f32,
     /// Speed cap, m/s (rapier scales its cap with `length_unit`; we set it well above `v_max`
     /// so falling grains are not clamped).
@@ -76,20 +98,39 @@ impl SimSettings {
     /// varies them).
     pub fn with_dt(r_min: f64, v_max: f64, dt: f64, substeps: usize, contact_hz: f64) -> Self {
         let substeps = substeps.max(1);
-        let length_unit = (40.0 * r_min) as f32;
+        let length_unit = (4.0 * r_min) as f32;
         Self {
             dt,
             substeps,
-            pgs_iterations: 1,
+            pgs_iterations: PGS_ITERATIONS,
             contact_hz: contact_hz as f32,
             contact_damping: 10.0,
             length_unit,
-            prediction_distance: (0.8 * r_min).max(1.1 * v_max * dt) as f32,
+            allowed_linear_error: (0.2 * r_min) as f32,
+            max_corrective_velocity: (120.0 * r_min) as f32,
+            sleep_speed: (2.0 * r_min) as f32,
+            prediction_distance: (0.4 * r_min).max(1.1 * v_max * dt) as f32,
             max_velocity: (10.0 * v_max).max(20.0) as f32,
             gravity: 9.81,
             sleeping: true,
             contact_recycle_distance: (0.02 * r_min) as f32,
         }
+    }
+
+    /// A dynamic body for a grain at `position` moving at `velocity`, with the sleep threshold
+    /// and spin rules these settings need (the same in demcal's world and a user's scene).
+    pub fn grain_body(&self, position: Vector, velocity: Vector) -> RigidBody {
+        let mut body = RigidBodyBuilder::dynamic()
+            .translation(position)
+            .linvel(velocity)
+            .can_sleep(self.sleeping)
+            // rapier caps a body's spin at a quarter turn a step (for CCD of rotating shapes);
+            // a ball is round, and the cap braked balls rolling faster than 0.79 v_max.
+            .allow_fast_rotation(true)
+            .build();
+        // rapier's sleep threshold scales with length_unit: keep it absolute.
+        body.activation_mut().normalized_linear_threshold = self.sleep_speed / self.length_unit;
+        body
     }
 
     /// Writes these settings into rapier's integration parameters.
@@ -102,13 +143,18 @@ impl SimSettings {
         p.contact_softness = soft;
         // Fixtures are kinematic, but keep the static rule identical so walls and grains agree.
         p.static_contact_softness = soft;
+        p.normalized_allowed_linear_error = self.allowed_linear_error / self.length_unit;
+        p.normalized_max_corrective_velocity = self.max_corrective_velocity / self.length_unit;
         p.normalized_prediction_distance = self.prediction_distance / self.length_unit;
         p.normalized_max_linear_velocity = self.max_velocity / self.length_unit;
         p.normalized_contact_recycle_distance = self.contact_recycle_distance / self.length_unit;
-        // One Coulomb cone per contact point, with the friction impulse reported per point: the
-        // rolling model shares that cone (the default "simplified" model adds an unreported
-        // twist constraint and reports no friction impulse).
+        // One Coulomb cone per contact point: the friction impulse is reported per point (the
+        // default "simplified" model adds a twist row and reports none), and the rolling joints
+        // were measured against it (tests/rolling.rs).
         p.friction_model = rapier3d::prelude::FrictionModel::Coulomb;
+        // Rolling resistance is a joint motor per contact (sim::rolling): warm-started like the
+        // contacts, a resting joint carries its torque from step to step.
+        p.warmstart_joints = true;
     }
 }
 
@@ -119,7 +165,12 @@ mod tests {
     #[test]
     fn five_mm_balls_get_the_measured_length_unit_and_a_stable_substep() {
         let s = SimSettings::for_particles(0.0025, 0.0025, 0.5);
-        assert!((s.length_unit - 0.1).abs() < 1e-6);
+        assert!((s.length_unit - 0.01).abs() < 1e-6);
+        // rapier's defaults at 40 radii, kept in absolute terms.
+        let mut p = IntegrationParameters::default();
+        s.apply(&mut p);
+        assert!((p.allowed_linear_error() - 0.0005).abs() < 1e-7);
+        assert!((p.max_corrective_velocity() - 0.3).abs() < 1e-5);
         assert!((s.dt - 1.0 / 240.0).abs() < 1e-12);
         // omega = sqrt(3 * 30 * 9.81 / (0.025 * 0.0025)) = 3758 rad/s = 598 Hz;
         // omega dt / 2 = 7.8, so 8 substeps.

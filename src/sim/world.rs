@@ -4,13 +4,12 @@
 //! Callers see [`ParticleId`] and [`FixtureId`], never rapier handles.
 use super::guard::{self, EnergyWatch, GuardSettings};
 use super::inject::Injector;
-use super::rolling::{self, BodyVel, ContactState, EpsdParams, RollingContact, RollingModel};
+use super::rolling::{RollingModel, RollingResistance};
 use super::settings::SimSettings;
 use crate::error::{Error, Result};
-use crate::fixture::{FixtureBuilder, Motion, Part, Surface};
+use crate::fixture::{FixtureBuilder, Motion, Part};
 use crate::material::ParticleSpec;
 use rapier3d::prelude::*;
-use rustc_hash::FxHashMap as HashMap;
 use std::time::{Duration, Instant};
 
 const PARTICLE_TAG: u128 = 1 << 64;
@@ -50,12 +49,6 @@ impl Grain {
             rolling_model: p.rolling_model,
         }
     }
-
-    /// Whether the grain cannot roll at all: its rolling friction is at least
-    /// [`rolling::LOCKED_ROLLING_FRICTION`], so its rotation is locked (see there).
-    pub fn cannot_roll(&self) -> bool {
-        self.rolling_friction >= rolling::LOCKED_ROLLING_FRICTION
-    }
 }
 
 /// A snapshot of one particle.
@@ -78,27 +71,9 @@ pub struct ParticleState {
 #[derive(Clone, Debug)]
 struct Particle {
     body: RigidBodyHandle,
+    collider: ColliderHandle,
     radius: f32,
     mass: f32,
-    inv_i: f32,
-}
-
-/// The other side of a contact with a particle.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Other {
-    Particle(usize),
-    Fixture(usize),
-}
-
-/// A touching contact's rolling state and geometry, kept for the next step's warm start.
-#[derive(Clone, Copy, Debug)]
-struct StoredContact {
-    state: ContactState,
-    a: usize,
-    other: Other,
-    n: Vector,
-    impulse: f32,
-    stamp: u64,
 }
 
 #[derive(Clone, Debug)]
@@ -107,7 +82,6 @@ struct Fixture {
     body: RigidBodyHandle,
     base: Pose,
     motion: Motion,
-    surface: Surface,
     /// A loaded lid (see [`World::add_loaded_lid`]): the constant force on it, N.
     load: Option<Vector>,
 }
@@ -134,7 +108,7 @@ pub struct World {
     min_radius: f32,
     fixtures: Vec<Fixture>,
     injectors: Vec<Injector>,
-    rolling: HashMap<(u32, u32), StoredContact>,
+    rolling: RollingResistance,
     energy: EnergyWatch,
     time: f64,
     step: u64,
@@ -160,7 +134,7 @@ impl World {
             min_radius: f32::INFINITY,
             fixtures: Vec::new(),
             injectors: Vec::new(),
-            rolling: HashMap::default(),
+            rolling: RollingResistance::new(grain.rolling_model),
             energy: EnergyWatch::default(),
             time: 0.0,
             step: 0,
@@ -194,6 +168,9 @@ impl World {
     /// Switches rolling resistance on or off (off reproduces bare rapier, for comparisons).
     pub fn set_rolling_resistance(&mut self, on: bool) {
         self.rolling_enabled = on;
+        if !on {
+            self.rolling.clear(&mut self.physics.impulse_joints);
+        }
     }
 
     /// Switches the stability guard on or off (off only for benchmarks of bare stepping).
@@ -244,17 +221,7 @@ impl World {
         velocity: Vector,
     ) -> ParticleId {
         let id = self.particles.len() as u32;
-        let mut body = RigidBodyBuilder::dynamic()
-            .translation(position)
-            .linvel(velocity)
-            .can_sleep(self.settings.sleeping)
-            // rapier caps a body's spin at a quarter turn a step (for CCD of rotating shapes);
-            // a ball is round, and the cap braked balls rolling faster than 0.79 v_max.
-            .allow_fast_rotation(true);
-        if self.grain.cannot_roll() {
-            body = body.lock_rotations();
-        }
-        let body = body.build();
+        let body = self.settings.grain_body(position, velocity);
         let collider = ColliderBuilder::ball(radius)
             .density(self.grain.density)
             .friction(self.grain.friction)
@@ -263,13 +230,15 @@ impl World {
             .restitution_combine_rule(CoefficientCombineRule::Average)
             .user_data(PARTICLE_TAG | id as u128)
             .build();
-        let (body, _) = self.physics.insert(body, collider);
+        let (body, collider) = self.physics.insert(body, collider);
+        self.rolling
+            .add_grain(collider, radius, self.grain.rolling_friction);
         let mass = self.grain.density * 4.0 / 3.0 * std::f32::consts::PI * radius.powi(3);
         self.particles.push(Some(Particle {
             body,
+            collider,
             radius,
             mass,
-            inv_i: 1.0 / (0.4 * mass * radius * radius),
         }));
         self.live += 1;
         self.min_radius = self.min_radius.min(radius);
@@ -283,7 +252,9 @@ impl World {
             return false;
         };
         let Some(p) = slot.take() else { return false };
+        // rapier removes the body's joints with it.
         self.physics.remove_body(p.body);
+        self.rolling.remove_collider(p.collider);
         self.live -= 1;
         self.energy.reset();
         true
@@ -492,14 +463,14 @@ impl World {
                 .restitution_combine_rule(re_rule)
                 .user_data(FIXTURE_TAG | id as u128)
                 .build();
-            self.physics.insert_collider(collider, Some(body));
+            let handle = self.physics.insert_collider(collider, Some(body));
+            self.rolling.add_surface(handle, f.surface.rolling_friction);
         }
         self.fixtures.push(Fixture {
             name: f.name,
             body,
             base: f.pose,
             motion: f.motion,
-            surface: f.surface,
             load,
         });
         Ok(FixtureId(id))
@@ -580,7 +551,7 @@ impl World {
         let t_next = self.time + self.settings.dt;
         self.drive_fixtures(t_next);
         self.inject(t_next);
-        self.warm_start_rolling();
+        self.update_rolling();
         let t1 = Instant::now();
         self.physics.step();
         let t2 = Instant::now();
@@ -695,229 +666,40 @@ impl World {
         }
     }
 
-    /// Builds the rolling view of a contact between particle `a` and `other`, with normal `n`
-    /// from `a` towards `other`.
-    fn rolling_contact(
-        &self,
-        a: &Particle,
-        other: Other,
-        n: Vector,
-        impulses: (f32, f32),
-    ) -> Option<(RollingContact, BodyVel, f32)> {
-        // The step's (normal, friction) impulses.
-        let (impulse, friction_impulse) = impulses;
-        match other {
-            Other::Particle(b) => {
-                let pb = self.particles[b].as_ref()?;
-                let c = RollingContact {
-                    n,
-                    r1: a.radius,
-                    r2: pb.radius,
-                    v2_at_contact: None,
-                    mu_r: self.grain.rolling_friction,
-                    mu: self.grain.friction,
-                    normal_impulse: impulse,
-                    friction_impulse,
-                };
-                let body = &self.physics.bodies[pb.body];
-                let bv = BodyVel {
-                    v: body.linvel(),
-                    w: body.angvel(),
-                    inv_m: 1.0 / pb.mass,
-                    inv_i: pb.inv_i,
-                };
-                Some((c, bv, a.mass * pb.mass / (a.mass + pb.mass)))
-            }
-            Other::Fixture(f) => {
-                let fx = &self.fixtures[f];
-                let body = &self.physics.bodies[fx.body];
-                let point = self.physics.bodies[a.body].translation() + n * a.radius;
-                let c = RollingContact {
-                    n,
-                    r1: a.radius,
-                    r2: 0.0,
-                    v2_at_contact: Some(body.velocity_at_point(point)),
-                    mu_r: fx.surface.rolling_friction,
-                    mu: fx.surface.friction,
-                    normal_impulse: impulse,
-                    friction_impulse,
-                };
-                Some((
-                    c,
-                    BodyVel {
-                        v: body.linvel(),
-                        w: body.angvel(),
-                        inv_m: 0.0,
-                        inv_i: 0.0,
-                    },
-                    a.mass,
-                ))
-            }
-        }
-    }
-
-    fn epsd(&self, m_eff: f32) -> EpsdParams {
-        // Normal stiffness of rapier's soft contact: k_n = m_eff omega^2.
-        let omega = std::f32::consts::TAU * self.settings.contact_hz;
-        EpsdParams {
-            normal_stiffness: m_eff * omega * omega,
-            damping_ratio: 0.3,
-        }
-    }
-
-    /// Runs `f` on the velocities of particle `a` and the other side of a stored contact, and
-    /// writes the particles' new velocities back.
-    fn with_pair(
-        &mut self,
-        a: usize,
-        other: Other,
-        n: Vector,
-        impulse: (f32, f32),
-        f: impl FnOnce(&Self, &RollingContact, &mut BodyVel, &mut BodyVel, f32),
-    ) {
-        let Some(pa) = self.particles[a].clone() else {
-            return;
-        };
-        let Some((c, mut b2, m_eff)) = self.rolling_contact(&pa, other, n, impulse) else {
-            return;
-        };
-        let body = &self.physics.bodies[pa.body];
-        let mut b1 = BodyVel {
-            v: body.linvel(),
-            w: body.angvel(),
-            inv_m: 1.0 / pa.mass,
-            inv_i: pa.inv_i,
-        };
-        let (before1, before2) = (b1, b2);
-        f(self, &c, &mut b1, &mut b2, m_eff);
-        if b1 != before1 {
-            let body = &mut self.physics.bodies[pa.body];
-            body.set_linvel(b1.v, false);
-            body.set_angvel(b1.w, false);
-        }
-        if let (Other::Particle(b), true) = (other, b2 != before2) {
-            if let Some(pb) = &self.particles[b] {
-                let body = &mut self.physics.bodies[pb.body];
-                body.set_linvel(b2.v, false);
-                body.set_angvel(b2.w, false);
-            }
-        }
-    }
-
-    /// Before the step: re-applies each contact's rolling impulse from the last step.
-    fn warm_start_rolling(&mut self) {
-        if !self.rolling_enabled || self.grain.cannot_roll() {
-            return;
-        }
-        let fraction = rolling::warm_start_fraction(self.settings.substeps);
-        let stored: Vec<((u32, u32), StoredContact)> =
-            self.rolling.iter().map(|(k, v)| (*k, *v)).collect();
-        for (key, sc) in stored {
-            let mut state = sc.state;
-            // The warm start is angular only, so no friction budget is needed (0.0).
-            self.with_pair(
-                sc.a,
-                sc.other,
-                sc.n,
-                (sc.impulse, 0.0),
-                |_, c, b1, b2, _| rolling::warm_start(c, b1, b2, &mut state, fraction),
-            );
-            if let Some(e) = self.rolling.get_mut(&key) {
-                e.state = state;
-            }
-        }
-    }
-
-    /// After the step: deepest overlap, then the rolling correction of every touching contact.
+    /// After the step: the deepest overlap of any contact, for the guard.
     fn contacts_pass(&mut self) {
-        let dt = self.settings.dt as f32;
         let mut max_overlap = 0.0f32;
-        let mut todo = Vec::new();
         for pair in self.physics.narrow_phase.contact_pairs() {
-            let mut impulse = 0.0;
-            let mut friction = 0.0;
-            let mut normal = Vector::ZERO;
             for m in pair.solver_manifolds() {
                 for pt in &m.points {
                     max_overlap = max_overlap.max(-pt.dist);
-                    impulse += pt.data.impulse;
-                    friction += pt.data.tangent_impulse.norm();
                 }
-                if normal == Vector::ZERO {
-                    normal = m.data.normal;
-                }
-            }
-            if impulse > 0.0 {
-                todo.push((pair.collider1, pair.collider2, (impulse, friction), normal));
             }
         }
         self.max_overlap = max_overlap;
-        if !self.rolling_enabled || self.grain.cannot_roll() {
+    }
+
+    /// Before the step: rolling joints follow the contacts of the last step (see
+    /// [`RollingResistance`]).
+    fn update_rolling(&mut self) {
+        if !self.rolling_enabled {
             return;
         }
-        let stamp = self.step;
-        let fraction = rolling::warm_start_fraction(self.settings.substeps);
-        for (c1, c2, impulse, normal) in todo {
-            let (Some(o1), Some(o2)) = (self.owner(c1), self.owner(c2)) else {
-                continue;
-            };
-            // Body 1 is always a particle; the normal points from body 1 to body 2.
-            let (a, other, mut n) = match (o1, o2) {
-                (Ok(a), Ok(b)) => (a, Other::Particle(b), normal),
-                (Ok(a), Err(f)) => (a, Other::Fixture(f), normal),
-                (Err(f), Ok(a)) => (a, Other::Fixture(f), -normal),
-                (Err(_), Err(_)) => continue,
-            };
-            if let Other::Particle(b) = other {
-                // Between two balls the line of centres is the exact normal.
-                if let (Some(pa), Some(pb)) = (&self.particles[a], &self.particles[b]) {
-                    let d = self.physics.bodies[pb.body].translation()
-                        - self.physics.bodies[pa.body].translation();
-                    n = d.normalize_or_zero();
-                }
-            }
-            // Two sleeping (or fixed) sides cannot roll: nothing to correct.
-            let asleep = |i: usize| {
-                self.particles[i]
-                    .as_ref()
-                    .is_none_or(|p| self.physics.bodies[p.body].is_sleeping())
-            };
-            if asleep(a) && matches!(other, Other::Fixture(_))
-                || matches!(other, Other::Particle(b) if asleep(a) && asleep(b))
-            {
-                if let Some(sc) = self
-                    .rolling
-                    .get_mut(&(c1.into_raw_parts().0, c2.into_raw_parts().0))
-                {
-                    sc.stamp = stamp;
-                }
-                continue;
-            }
-            let key = (c1.into_raw_parts().0, c2.into_raw_parts().0);
-            let mut state = self.rolling.get(&key).map(|s| s.state).unwrap_or_default();
-            let model = self.grain.rolling_model;
-            self.with_pair(a, other, n, impulse, |w, c, b1, b2, m_eff| {
-                let params = rolling::StepParams {
-                    model,
-                    epsd: w.epsd(m_eff),
-                    dt,
-                    warm_fraction: fraction,
-                };
-                rolling::correct(&params, c, b1, b2, &mut state);
-            });
-            self.rolling.insert(
-                key,
-                StoredContact {
-                    state,
-                    a,
-                    other,
-                    n,
-                    impulse: impulse.0,
-                    stamp,
-                },
-            );
-        }
-        self.rolling.retain(|_, s| s.stamp == stamp);
+        let PhysicsWorld {
+            integration_parameters,
+            bodies,
+            colliders,
+            narrow_phase,
+            impulse_joints,
+            ..
+        } = &mut self.physics;
+        self.rolling.before_step(
+            integration_parameters,
+            bodies,
+            colliders,
+            narrow_phase,
+            impulse_joints,
+        );
     }
 
     fn check_guard(&mut self) -> Result<()> {
