@@ -3,9 +3,9 @@
 //! rapier 0.36 has no rolling resistance. A torque applied after its solve is too weak inside a
 //! bed: within each step rapier's friction lets upper grains roll over lower ones (a two-layer
 //! bed that should slide at atan(0.4) = 21.8 deg failed at 2-3 deg). [`RollingResistance`]
-//! instead gives every loaded contact pair an [`ImpulseJoint`] that rapier solves with its
+//! instead gives every loaded contact pair an impulse joint that rapier solves with its
 //! contacts:
-//! - a [`GenericJoint`] with **no locked axes** (the pair's contacts stay enabled), whose frame
+//! - a `GenericJoint` with **no locked axes** (the pair's contacts stay enabled), whose frame
 //!   has its x axis along the contact normal, so `AngY` and `AngZ` are the two rolling axes;
 //! - velocity motors on `AngY` and `AngZ` with target 0 and factor 0: rapier then builds a rigid
 //!   velocity row (`MotorModel::combine_coefficients` gives zero compliance) whose impulse is
@@ -20,13 +20,17 @@
 //! resisting torque with the accumulated relative rotation `theta`, `|M| <= min(k_r |theta|,
 //! mu_r R_eff F_n)`; `theta` is capped at the plastic limit. Unlike a true spring it never pushes
 //! a grain back (no stored energy is returned), so it dissipates a little more than EPSD.
-//! Twisting (spin about the normal, `AngX`) is not resisted, as in LIGGGHTS' `cdt` and `epsd2`.
+//! Twisting (spin about the normal, `AngX`) is resisted by a third motor with the same clamp.
+//! rapier's Coulomb friction acts at a point and cannot stop a spin about the normal: without
+//! it 60 of 1000 grains on a resting heap spun in place for seconds and kept the heap awake.
+//! (LIGGGHTS' `cdt` has no twisting term; its grains would spin too, but nothing there sleeps.)
 //!
 //! Joints follow contacts: created when a pair carries load, removed when it parts, processed in
 //! the order of the pairs' collider handles (never rapier's narrow-phase order or a hash map's),
 //! so the same scene and seed give a bit-identical run. A joint is touched only when its frame
-//! drifted from the contact normal, its clamp moved by more than [`FORCE_TOLERANCE`], or the
-//! rolling direction turned: a resting heap modifies nothing and may sleep.
+//! drifted from the contact normal, or its clamp binds and is off by more than
+//! [`FORCE_TOLERANCE`] or faces a new rolling direction: a resting heap modifies nothing and may
+//! sleep.
 pub use crate::material::RollingModel;
 use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
 use rapier3d::prelude::{
@@ -43,8 +47,14 @@ pub const ROLLING_JOINT_TAG: u128 = 0xD3CA_1000_0000_0000_0000_0000_0000_0001;
 /// (2.9 deg: the rolling clamp then leaks at most sin(0.05) = 5 % into twisting).
 pub const FRAME_TOLERANCE: Real = 0.05;
 
-/// A joint's clamp is re-set once the wanted clamp differs by this fraction (a resting contact's
-/// load jitters by a few per cent; re-setting it every step would keep the heap awake).
+/// A binding joint's rolling axes follow the rolling direction once the grains roll by more
+/// than this a step, rad (slower, the direction is noise and the clamp is exact to sqrt(2)).
+pub const ALIGN_ROTATION: Real = 1e-3;
+
+/// A binding joint's clamp is re-set once the wanted clamp differs by this fraction. A clamp
+/// that does not bind (the motors hold the contact with less torque) is left alone until the
+/// wanted clamp falls below the torque in use or leaves [0.5, 2] of it: a resting contact's load
+/// jitters by a few per cent, and re-setting it every step would keep the heap awake.
 pub const FORCE_TOLERANCE: Real = 0.05;
 
 /// What a collider is to the rolling resistance.
@@ -366,6 +376,7 @@ impl RollingResistance {
     ) {
         self.step += 1;
         let step = self.step;
+        let dt_sub = params.dt / params.num_solver_iterations.max(1) as Real;
         let asleep = |h: RigidBodyHandle| {
             bodies
                 .get(h)
@@ -400,8 +411,10 @@ impl RollingResistance {
                         .contacts_enabled(true)
                         .local_frame1(Pose::from_rotation(local_rot1))
                         .local_frame2(Pose::from_rotation(local_rot2))
+                        .motor_velocity(JointAxis::AngX, 0.0, 0.0)
                         .motor_velocity(JointAxis::AngY, 0.0, 0.0)
                         .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
+                        .motor_max_force(JointAxis::AngX, force)
                         .motor_max_force(JointAxis::AngY, force)
                         .motor_max_force(JointAxis::AngZ, force)
                         .user_data(ROLLING_JOINT_TAG)
@@ -423,13 +436,28 @@ impl RollingResistance {
                 Some(c) => {
                     let basis_now = q1 * c.local_rot1;
                     let x_now = basis_now * Vector::X;
-                    let drifted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
-                    // Keep the first rolling axis along the rolling direction while the clamp
-                    // holds it (the clamp is a box per axis, sqrt(2) wider along a diagonal).
                     let y_now = basis_now * Vector::Y;
-                    let turned = rolling_dir.length() > 1e-3
+                    let drifted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
+                    // The torque the motors applied in the last substep, per axis, N m: the
+                    // clamp matters only where it binds, so a contact held below its clamp
+                    // (a resting heap) needs no new clamp and no new axes.
+                    let used = joints.get(c.joint).map_or(0.0, |j| {
+                        let m = &j.data.motors;
+                        m[JointAxis::AngY as usize]
+                            .impulse
+                            .abs()
+                            .max(m[JointAxis::AngZ as usize].impulse.abs())
+                            / dt_sub
+                    });
+                    let binding = used >= 0.9 * c.max_force;
+                    let off = (force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
+                    let reforce = off && (binding || used > force)
+                        || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&force);
+                    // Keep the first rolling axis along the rolling direction while the clamp
+                    // binds (it is a box per axis, sqrt(2) wider along a diagonal).
+                    let turned = binding
+                        && rolling_dir.length() * params.dt > ALIGN_ROTATION
                         && rolling_dir.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
-                    let reforce = (force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
                     let entry = self.contacts.get_mut(&l.key).expect("looked up above");
                     entry.theta = theta;
                     if !(drifted || turned || reforce) {
@@ -464,6 +492,7 @@ impl RollingResistance {
                     if reforce {
                         entry.max_force = force;
                         j.data
+                            .set_motor_max_force(JointAxis::AngX, force)
                             .set_motor_max_force(JointAxis::AngY, force)
                             .set_motor_max_force(JointAxis::AngZ, force);
                     }

@@ -18,9 +18,10 @@ pub const OVERLAP_TARGET: f64 = 0.025;
 pub const DESIGN_LAYERS: f64 = 30.0;
 
 /// rapier's internal PGS iterations per substep. The rolling joints need more than one: a
-/// bed that cannot roll (quick chute, rolling friction 0.5, floor friction 0.4) slid at
-/// 19.8 deg with 1 (atan 0.4 = 21.8), 21.2 / 22.4 deg with 2 (seeds 1 / 3), 21.8 / 21.3 with 4,
-/// for 5.2, 5.4 and 5.8 s CPU.
+/// bed that cannot roll (quick chute, rolling friction 0.5, floor friction 0.4, seed 1) slid at
+/// 19.8 deg with 1 iteration (atan 0.4 = 21.8), 21.2 with 2, 21.8 with 4, for 5.2, 5.2 and
+/// 5.8 s CPU (measured before twisting was resisted; with it, 2 iterations give 22.3 / 22.4
+/// deg for seeds 1 / 3, and 14.6 / 14.9 deg on floor friction 0.25, atan 14.0).
 pub const PGS_ITERATIONS: usize = 2;
 
 /// Every rapier knob demcal sets, with the reason in the field docs.
