@@ -16,6 +16,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod cpu;
 pub mod error;
 pub mod fixture;
 pub mod material;

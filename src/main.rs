@@ -327,7 +327,7 @@ fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
 
 /// `demcal bench`: demcal vs bare rapier stepping of the same box pour, one row a size.
 fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
-    use demcal::bench::{self, BenchReport, TARGET_OVERHEAD_PCT};
+    use demcal::bench::{self, BenchReport, TARGET_CPU_PER_SIM_S_4000, TARGET_OVERHEAD_PCT};
     if args.throughput {
         return throughput_cmd(args);
     }
@@ -374,63 +374,76 @@ fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         let report = BenchReport {
             runs,
             target_overhead_pct: TARGET_OVERHEAD_PCT,
+            target_cpu_per_sim_s_4000: TARGET_CPU_PER_SIM_S_4000,
         };
         let text = serde_json::to_string(&report).context("serialising the benchmark as JSON")?;
         println!("{text}");
         return Ok(());
     }
     println!(
-        "box pour of 5 mm glass beads, {s} simulated s each; wall s per simulated s \
-         (demcal = rolling resistance + guard, bare = plain rapier stepping)"
+        "box pour of 5 mm glass beads, {s} simulated s each, stepped in turn in one process; \
+         CPU s of the stepping thread per simulated s"
     );
     println!(
-        "  {:>7} {:>6} {:>10} {:>10} {:>9} {:>8} {:>8} {:>12}",
-        "balls", "steps", "demcal", "bare", "overhead", "rapier", "own/rap", "part-steps/s"
+        "  {:>6} {:>6} {:>8} {:>8} {:>9} {:>11} {:>8} {:>9} {:>9} {:>7}",
+        "balls",
+        "steps",
+        "demcal",
+        "bare",
+        "rolling+",
+        "rapier-like",
+        "ratio",
+        "moving ms",
+        "resting",
+        "asleep"
     );
     for r in &runs {
+        let resting = r
+            .resting_ms_per_step
+            .map_or("-".to_string(), |ms| format!("{ms:.2}"));
         println!(
-            "  {:>7} {:>6} {:>10.3} {:>10.3} {:>8.1}% {:>7.1}% {:>7.1}% {:>12.3e}",
+            "  {:>6} {:>6} {:>8.2} {:>8.2} {:>8.1}% {:>11.2} {:>8.2} {:>9.2} {:>9} {:>6.0}%",
             r.particles,
             r.steps,
-            r.wall_per_sim_s_demcal,
-            r.wall_per_sim_s_bare,
-            r.overhead_pct,
-            100.0 * r.rapier_share,
-            r.own_code_pct(),
-            r.particle_steps_per_s
+            r.cpu_per_sim_s_demcal,
+            r.cpu_per_sim_s_bare,
+            r.rolling_overhead_pct,
+            r.cpu_per_sim_s_rapier_like,
+            r.ratio_to_rapier_like,
+            r.moving_ms_per_step,
+            resting,
+            100.0 * r.resting_asleep
         );
     }
-    println!("  where the time went, s (rapier's step / demcal's own code around it):");
+    let worst = runs
+        .iter()
+        .map(|r| r.rolling_overhead_pct)
+        .fold(f64::MIN, f64::max);
     println!(
-        "  {:>7} {:>10} {:>10} {:>10} {:>10}",
-        "balls", "rapier", "own", "bare rap.", "bare own"
-    );
-    for r in &runs {
-        let (a, b) = (&r.timings_demcal, &r.timings_bare);
-        println!(
-            "  {:>7} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
-            r.particles,
-            a.rapier.as_secs_f64(),
-            a.demcal.as_secs_f64(),
-            b.rapier.as_secs_f64(),
-            b.demcal.as_secs_f64()
-        );
-    }
-    let worst = runs.iter().map(|r| r.overhead_pct).fold(f64::MIN, f64::max);
-    println!(
-        "target: overhead <= {TARGET_OVERHEAD_PCT} %: {}",
+        "target: rolling resistance + guard <= {TARGET_OVERHEAD_PCT} % over bare rapier: {}",
         if worst <= TARGET_OVERHEAD_PCT as f64 {
             "met".to_string()
         } else {
             format!("NOT met (worst {worst:.1} %)")
         }
     );
+    if let Some(r) = runs.iter().find(|r| r.particles == 4000) {
+        println!(
+            "target: 4000 balls <= {TARGET_CPU_PER_SIM_S_4000} CPU s per simulated s: {} ({:.2})",
+            if r.cpu_per_sim_s_demcal <= TARGET_CPU_PER_SIM_S_4000 {
+                "met"
+            } else {
+                "NOT met"
+            },
+            r.cpu_per_sim_s_demcal
+        );
+    }
     println!(
-        "note: the two worlds are stepped alternately, one step each, so both see the same \
-         machine load; they still diverge physically (rolling resistance changes the packing), \
-         so rapier's own time can differ between them. \"rapier\" is the share of the demcal \
-         run spent in rapier's step, \"own/rap\" demcal's own time over that rapier time; \
-         \"bare own\" is what World::step still does around rapier with both features off."
+        "note: demcal = rolling resistance + guard at demcal's settings; bare = the same scene \
+         and settings without them; rapier-like = bare at 1/240 s, 4 substeps, 300 Hz, 1 PGS \
+         iteration; ratio = demcal / rapier-like. moving = CPU ms per demcal step during the \
+         pour, resting = once nine grains in ten sleep (asleep: the share then; '-': the bed \
+         did not come to rest within 4 simulated s). The worlds step in turn so all see the same machine load."
     );
     Ok(())
 }

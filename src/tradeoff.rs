@@ -250,16 +250,8 @@ pub fn run(
                 dump_dir: None,
                 tuning: s.tuning,
             };
-            let cpu0 = thread_cpu_s();
-            let r = procedures::run(test, spec, &opts)
-                .map(|m| {
-                    let cpu = match (cpu0, thread_cpu_s()) {
-                        (Some(a), Some(b)) => b - a,
-                        _ => m.wall_s,
-                    };
-                    (m, cpu)
-                })
-                .map_err(|e| e.to_string());
+            let (r, cpu) = crate::cpu::timed(|| procedures::run(test, spec, &opts));
+            let r = r.map(|m| (m, cpu)).map_err(|e| e.to_string());
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             progress(
                 n,
@@ -308,13 +300,6 @@ pub fn run(
 
 /// One run: its measurement and CPU time, or the error that stopped it.
 type RunResult = std::result::Result<(procedures::Measurement, f64), String>;
-
-/// CPU time of the calling thread so far, s (Linux; `None` elsewhere).
-fn thread_cpu_s() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
-    Some(ns * 1e-9)
-}
 
 fn summarise(test: TestKind, setting: Setting, runs: &[&RunResult]) -> Row {
     let cpu: Vec<f64> = runs

@@ -22,7 +22,8 @@ fn json_is_one_object_with_a_run_per_size() {
     let stdout = String::from_utf8(out.stdout).expect("utf-8");
     assert_eq!(stdout.trim().lines().count(), 1, "{stdout}");
     let v: serde_json::Value = serde_json::from_str(&stdout).expect("stdout is one JSON object");
-    assert_eq!(v["target_overhead_pct"].as_f64(), Some(15.0));
+    assert_eq!(v["target_overhead_pct"].as_f64(), Some(50.0));
+    assert_eq!(v["target_cpu_per_sim_s_4000"].as_f64(), Some(8.0));
     let runs = v["runs"].as_array().expect("runs array");
     assert_eq!(runs.len(), 1);
     let run = runs[0].as_object().expect("run object");
@@ -31,10 +32,19 @@ fn json_is_one_object_with_a_run_per_size() {
     assert_eq!(
         keys,
         [
+            "cpu_per_sim_s_bare",
+            "cpu_per_sim_s_demcal",
+            "cpu_per_sim_s_rapier_like",
+            "moving_ms_per_step",
             "overhead_pct",
             "particle_steps_per_s",
             "particles",
             "rapier_share",
+            "ratio_to_rapier_like",
+            "rest_at_s",
+            "resting_asleep",
+            "resting_ms_per_step",
+            "rolling_overhead_pct",
             "sim_s",
             "steps",
             "wall_per_sim_s_bare",
@@ -54,9 +64,14 @@ fn json_is_one_object_with_a_run_per_size() {
         "wall_per_sim_s_demcal",
         "wall_per_sim_s_bare",
         "particle_steps_per_s",
+        "cpu_per_sim_s_demcal",
+        "cpu_per_sim_s_bare",
+        "cpu_per_sim_s_rapier_like",
+        "moving_ms_per_step",
     ] {
         assert!(f(k).is_finite() && f(k) > 0.0, "{k} = {}", f(k));
     }
+    assert!((0.0..=1.0).contains(&f("resting_asleep")));
     // The overhead's value is a benchmark result, not a test: only that it is a number.
     assert!(f("overhead_pct").is_finite());
     assert!((0.0..=1.0).contains(&f("rapier_share")));

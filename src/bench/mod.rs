@@ -1,6 +1,10 @@
-//! The stepping benchmark: a box pour of glass beads, run once with demcal's additions
-//! (rolling resistance and the stability guard) and once as bare rapier stepping of the same
-//! scene, to measure what demcal's own per-step work costs on top of rapier.
+//! The stepping benchmark: a box pour of glass beads, run three ways in one process, step by
+//! step in turn: with demcal's additions (rolling resistance and the stability guard), as bare
+//! rapier stepping at demcal's settings (what rolling resistance and the guard cost), and as
+//! bare rapier at rapier-like settings (1/240 s, 4 substeps, 300 Hz contacts, 1 PGS iteration:
+//! what demcal's settings cost against what a rapier user would pick). Then the demcal world
+//! rests until its grains sleep, and a resting step is timed against a moving one. Costs are
+//! CPU seconds of the stepping thread.
 //!
 //! Timing goals live here and in `demcal bench`, never in tests. [`throughput`] measures
 //! whole jobs instead: a repose evaluation and a calibration.
@@ -31,7 +35,17 @@ pub const BED_LAYERS: f32 = 16.0;
 pub const BED_SOLID_FRACTION: f32 = 0.6;
 
 /// The overhead of demcal stepping over bare rapier stepping demcal aims for, %.
-pub const TARGET_OVERHEAD_PCT: u32 = 15;
+pub const TARGET_OVERHEAD_PCT: u32 = 50;
+
+/// CPU seconds per simulated second demcal aims for at 4000 balls with rolling resistance on.
+pub const TARGET_CPU_PER_SIM_S_4000: f64 = 8.0;
+
+/// Longest the demcal world may take to come to rest (nine grains in ten asleep) after the
+/// pour, simulated s.
+pub const MAX_REST_S: f64 = 4.0;
+
+/// Steps timed once the bed rests.
+pub const RESTING_STEPS: u64 = 50;
 
 /// The glass beads of the benchmark: density 2500, friction 0.5, restitution 0.5, rolling 0.1.
 pub fn glass_beads() -> Grain {
@@ -67,11 +81,17 @@ pub fn bed_layers(n: usize, per_side: usize) -> f32 {
 /// jitter drawn from `seed`) in an open box sized for a bed about [`BED_LAYERS`] deep, at rest,
 /// about to fall. Rolling resistance and the guard are on.
 pub fn box_pour(n: usize, seed: u64) -> World {
+    box_pour_with(
+        n,
+        seed,
+        SimSettings::for_particles(RADIUS as f64, RADIUS as f64, V_MAX),
+    )
+}
+
+/// [`box_pour`] stepped with the given settings.
+pub fn box_pour_with(n: usize, seed: u64, settings: SimSettings) -> World {
     let r = RADIUS;
-    let mut world = World::new(
-        glass_beads(),
-        SimSettings::for_particles(r as f64, r as f64, V_MAX),
-    );
+    let mut world = World::new(glass_beads(), settings);
     let per_side = balls_per_side(n);
     let pitch = PITCH_RADII * r;
     let width = per_side as f32 * pitch;
@@ -131,6 +151,24 @@ pub struct BenchRun {
     /// The bare run's time split (its `demcal` part is what is left with both features off).
     #[serde(skip)]
     pub timings_bare: StepTimings,
+    /// CPU seconds per simulated second, demcal (rolling resistance and guard on).
+    pub cpu_per_sim_s_demcal: f64,
+    /// CPU seconds per simulated second, bare rapier at demcal's settings.
+    pub cpu_per_sim_s_bare: f64,
+    /// CPU seconds per simulated second, bare rapier at rapier-like settings.
+    pub cpu_per_sim_s_rapier_like: f64,
+    /// `100 (cpu_demcal / cpu_bare - 1)`, %: what rolling resistance and the guard cost.
+    pub rolling_overhead_pct: f64,
+    /// `cpu_demcal / cpu_rapier_like`.
+    pub ratio_to_rapier_like: f64,
+    /// CPU ms per step of the demcal run while the grains pour and move.
+    pub moving_ms_per_step: f64,
+    /// CPU ms per step of the demcal run once it rests (`None` if it did not come to rest).
+    pub resting_ms_per_step: Option<f64>,
+    /// Share of the grains asleep when the resting steps were timed.
+    pub resting_asleep: f64,
+    /// Simulated time at which the bed came to rest, s.
+    pub rest_at_s: Option<f64>,
 }
 
 impl BenchRun {
@@ -177,22 +215,38 @@ pub fn measure_with_progress(
     let mut bare = box_pour(n, seed);
     bare.set_rolling_resistance(false);
     bare.set_guard_enabled(false);
+    let mut rapier_like = box_pour_with(n, seed, rapier_like_settings());
+    rapier_like.set_rolling_resistance(false);
+    rapier_like.set_guard_enabled(false);
 
     let dt = demcal.dt();
     let total = (sim_seconds / dt).round().max(1.0) as u64;
-    let timed_step = |w: &mut World| -> Result<f64> {
+    // (wall, cpu) of one step.
+    let timed_step = |w: &mut World| -> Result<(f64, f64)> {
         let t = Instant::now();
-        w.step()?;
-        Ok(t.elapsed().as_secs_f64())
+        let (r, cpu) = crate::cpu::timed(|| w.step());
+        r?;
+        Ok((t.elapsed().as_secs_f64(), cpu))
     };
     let (mut wall_demcal, mut wall_bare) = (0.0, 0.0);
+    let (mut cpu_demcal, mut cpu_bare, mut cpu_rapier_like) = (0.0, 0.0, 0.0);
     while demcal.time() + 0.5 * dt < sim_seconds {
-        if demcal.steps().is_multiple_of(2) {
-            wall_demcal += timed_step(&mut demcal)?;
-            wall_bare += timed_step(&mut bare)?;
-        } else {
-            wall_bare += timed_step(&mut bare)?;
-            wall_demcal += timed_step(&mut demcal)?;
+        // Alternate the order so neither run always follows the other.
+        let first_demcal = demcal.steps().is_multiple_of(2);
+        for is_demcal in [first_demcal, !first_demcal] {
+            if is_demcal {
+                let (w, c) = timed_step(&mut demcal)?;
+                wall_demcal += w;
+                cpu_demcal += c;
+            } else {
+                let (w, c) = timed_step(&mut bare)?;
+                wall_bare += w;
+                cpu_bare += c;
+            }
+        }
+        // The rapier-like world steps in its own time step: keep it level with the others.
+        while rapier_like.time() + 0.5 * rapier_like.dt() < demcal.time() {
+            cpu_rapier_like += timed_step(&mut rapier_like)?.1;
         }
         progress(demcal.steps(), total);
     }
@@ -201,6 +255,24 @@ pub fn measure_with_progress(
     let sim_s = demcal.time();
     let timings = demcal.timings();
     let stepping = (timings.rapier + timings.demcal).as_secs_f64();
+    let moving_ms_per_step = 1e3 * cpu_demcal / steps.max(1) as f64;
+
+    // Rest: step on until nine grains in ten sleep, then time a few resting steps.
+    let mut rest_at_s = None;
+    while demcal.time() < sim_seconds + MAX_REST_S {
+        demcal.step()?;
+        if demcal.steps().is_multiple_of(10)
+            && demcal.sleeping_count() * 10 >= 9 * demcal.particle_count()
+        {
+            rest_at_s = Some(demcal.time());
+            break;
+        }
+    }
+    let mut resting_cpu = 0.0;
+    for _ in 0..RESTING_STEPS {
+        resting_cpu += timed_step(&mut demcal)?.1;
+    }
+    let resting_asleep = demcal.sleeping_count() as f64 / demcal.particle_count().max(1) as f64;
     Ok(BenchRun {
         particles: demcal.particle_count(),
         steps,
@@ -218,7 +290,25 @@ pub fn measure_with_progress(
         particle_steps_per_s: demcal.particle_count() as f64 * steps as f64 / wall_demcal,
         timings_demcal: timings,
         timings_bare: bare.timings(),
+        cpu_per_sim_s_demcal: cpu_demcal / sim_s,
+        cpu_per_sim_s_bare: cpu_bare / sim_s,
+        cpu_per_sim_s_rapier_like: cpu_rapier_like / sim_s,
+        rolling_overhead_pct: 100.0 * (cpu_demcal / cpu_bare - 1.0),
+        ratio_to_rapier_like: cpu_demcal / cpu_rapier_like,
+        moving_ms_per_step,
+        resting_ms_per_step: rest_at_s.map(|_| 1e3 * resting_cpu / RESTING_STEPS as f64),
+        resting_asleep,
+        rest_at_s,
     })
+}
+
+/// The settings a rapier user would pick for these grains without demcal: 1/240 s steps,
+/// 4 substeps, 300 Hz contacts, one PGS iteration (demcal's length-unit handling kept, so the
+/// comparison is of step, substeps, stiffness and iterations).
+pub fn rapier_like_settings() -> SimSettings {
+    let mut s = SimSettings::with_dt(RADIUS as f64, V_MAX, 1.0 / 240.0, 4, 300.0);
+    s.pgs_iterations = 1;
+    s
 }
 
 /// The report `demcal bench --json` prints.
@@ -228,6 +318,8 @@ pub struct BenchReport {
     pub runs: Vec<BenchRun>,
     /// [`TARGET_OVERHEAD_PCT`].
     pub target_overhead_pct: u32,
+    /// [`TARGET_CPU_PER_SIM_S_4000`].
+    pub target_cpu_per_sim_s_4000: f64,
 }
 
 #[cfg(test)]

@@ -208,6 +208,20 @@ impl World {
         self.live
     }
 
+    /// Number of particles rapier has put to sleep (a resting bulk costs little).
+    pub fn sleeping_count(&self) -> usize {
+        self.particles
+            .iter()
+            .flatten()
+            .filter(|p| self.physics.bodies[p.body].is_sleeping())
+            .count()
+    }
+
+    /// Number of rolling-resistance joints alive (one per loaded contact pair).
+    pub fn rolling_joint_count(&self) -> usize {
+        self.rolling.joint_count()
+    }
+
     /// Adds a particle at rest at `position`.
     pub fn add_particle(&mut self, position: Vector, radius: f32) -> ParticleId {
         self.add_particle_with_velocity(position, radius, Vector::ZERO)
