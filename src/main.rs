@@ -265,7 +265,33 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
     for line in targets {
         println!("  target            {line}");
     }
+    match &spec.rig.repose {
+        None => println!("  rig.repose        (none: the preset's lifted funnel)"),
+        Some(r) => {
+            let given: Vec<String> = r
+                .given()
+                .into_iter()
+                .map(|(k, v)| format!("{k} {v} {}", rig_unit(k)))
+                .collect();
+            let rest = if given.is_empty() {
+                "every dimension from the preset".to_string()
+            } else {
+                given.join(", ")
+            };
+            println!("  rig.repose        {}: {rest}", r.method.name());
+        }
+    }
     Ok(())
+}
+
+/// The unit of a `[rig.repose]` key, for `demcal check`.
+fn rig_unit(key: &str) -> &'static str {
+    match key {
+        "pour_rate" => "grains/s",
+        "pour_count" => "grains",
+        "pour_speed" | "lift_speed" => "m/s",
+        _ => "m",
+    }
 }
 
 /// `demcal timestep FILE`: the three critical steps and the chosen one.

@@ -34,7 +34,119 @@ pub struct MaterialSpec {
     /// Measured bulk properties used by calibration; every field optional.
     #[serde(default)]
     pub targets: Targets,
+    /// The user's lab rigs (`[rig.repose]`); absent: each preset picks its own geometry.
+    #[serde(default, skip_serializing_if = "RigSpec::is_empty")]
+    pub rig: RigSpec,
 }
+
+/// The lab rigs a spec may describe, one table per test (`[rig.repose]`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigSpec {
+    /// The internal friction test's rig: how the heap is poured and on what.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repose: Option<ReposeRigSpec>,
+}
+
+/// How the angle-of-repose heap is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReposeMethod {
+    /// The paper's: a funnel whose outlet starts at the plate and rises as the heap grows.
+    #[default]
+    LiftedFunnel,
+    /// ISO 4324-style: grains poured from a fixed region onto a rimmed disc until the heap
+    /// overflows the rim.
+    FixedBase,
+    /// EDEM's kit and many labs: a cylinder standing on the base is filled, then lifted.
+    LiftedCylinder,
+}
+
+impl ReposeMethod {
+    /// The name used in the spec and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReposeMethod::LiftedFunnel => "lifted_funnel",
+            ReposeMethod::FixedBase => "fixed_base",
+            ReposeMethod::LiftedCylinder => "lifted_cylinder",
+        }
+    }
+
+    /// The `[rig.repose]` keys this method reads (besides `method`).
+    pub fn keys(self) -> &'static [&'static str] {
+        match self {
+            ReposeMethod::LiftedFunnel => &["base_radius", "rim_height", "pour_radius"],
+            ReposeMethod::FixedBase => &[
+                "base_radius",
+                "rim_height",
+                "pour_radius",
+                "pour_height",
+                "pour_rate",
+                "pour_count",
+                "pour_speed",
+            ],
+            ReposeMethod::LiftedCylinder => &[
+                "base_radius",
+                "rim_height",
+                "pour_radius",
+                "pour_height",
+                "pour_rate",
+                "pour_count",
+                "pour_speed",
+                "lift_speed",
+                "cylinder_height",
+            ],
+        }
+    }
+}
+
+/// The user's angle-of-repose rig, SI units; a key left out is chosen by the preset from the
+/// particle size (the sizing rules). Which keys a method reads: [`ReposeMethod::keys`].
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReposeRigSpec {
+    /// How the heap is made; default [`ReposeMethod::LiftedFunnel`].
+    #[serde(default)]
+    pub method: ReposeMethod,
+    /// Radius of the disc the heap stands on, m (fixed_base: the heap's base).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_radius: Option<f64>,
+    /// Height of the lip around the disc that holds the bottom layer, m (0 = none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rim_height: Option<f64>,
+    /// Radius of the pour region (fixed_base), the funnel outlet or the cylinder, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_radius: Option<f64>,
+    /// Height of the pour region's centre above the base, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_height: Option<f64>,
+    /// Grains poured per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_rate: Option<f64>,
+    /// Grains poured in all (fixed_base; the cylinder's fill).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_count: Option<u64>,
+    /// Downward speed of a grain when it is inserted, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_speed: Option<f64>,
+    /// Speed the cylinder is lifted at, m/s (lifted_cylinder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_speed: Option<f64>,
+    /// Height of the cylinder's wall, m (lifted_cylinder; above `pour_height`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cylinder_height: Option<f64>,
+}
+
+/// Fewest grains a `[rig.repose]` pour may ask for: below it no heap has a flank to fit.
+pub const MIN_POUR_COUNT: u64 = 100;
+/// Most grains a `[rig.repose]` pour may ask for (a guard against a typo, not a physics limit).
+pub const MAX_POUR_COUNT: u64 = 2_000_000;
+/// Smallest pour, outlet or cylinder radius, in largest-particle diameters: an opening 4
+/// diameters wide jams. The sizing rule asks for 8 (a radius of 4); a run warns below that.
+pub const MIN_POUR_RADIUS_D: f64 = 2.0;
+/// Smallest base radius, in largest-particle diameters (a heap 8 diameters high at 40 deg needs
+/// about 10; fewer gives no angle).
+pub const MIN_BASE_RADIUS_D: f64 = 10.0;
 
 /// Properties of one grain and of grain-grain contacts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -192,7 +304,11 @@ impl MaterialSpec {
         for (name, s) in &self.surfaces {
             s.validate(name)?;
         }
-        self.targets.validate(&self.surfaces)
+        self.targets.validate(&self.surfaces)?;
+        if let Some(r) = &self.rig.repose {
+            r.validate(2.0 * self.particle.max_radius())?;
+        }
+        Ok(())
     }
 
     /// Serialises the spec as TOML; parsing the result gives an equal spec.
@@ -360,6 +476,147 @@ impl Targets {
         }
         if let Some(a) = self.internal_friction_angle {
             angle("targets.internal_friction_angle", a)?;
+        }
+        Ok(())
+    }
+}
+
+impl RigSpec {
+    /// Whether no rig is described (then it is left out of the TOML).
+    pub fn is_empty(&self) -> bool {
+        self.repose.is_none()
+    }
+}
+
+impl ReposeRigSpec {
+    /// The values given, as `(key, value)`, for messages and `demcal check`.
+    pub fn given(&self) -> Vec<(&'static str, f64)> {
+        [
+            ("base_radius", self.base_radius),
+            ("rim_height", self.rim_height),
+            ("pour_radius", self.pour_radius),
+            ("pour_height", self.pour_height),
+            ("pour_rate", self.pour_rate),
+            ("pour_count", self.pour_count.map(|n| n as f64)),
+            ("pour_speed", self.pour_speed),
+            ("lift_speed", self.lift_speed),
+            ("cylinder_height", self.cylinder_height),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k, v)))
+        .collect()
+    }
+
+    /// Range and sizing checks; `d` is the largest particle diameter, m.
+    fn validate(&self, d: f64) -> Result<()> {
+        let f = |k: &str| format!("rig.repose.{k}");
+        let method = self.method;
+        for (key, v) in self.given() {
+            if !method.keys().contains(&key) {
+                return Err(invalid(
+                    &f(key),
+                    &fmt(v),
+                    &format!(
+                        "not used by method `{}`, which reads {}",
+                        method.name(),
+                        method.keys().join(", ")
+                    ),
+                ));
+            }
+        }
+        let at_least_d = |key: &str, v: f64, n: f64| -> Result<()> {
+            positive(&f(key), v)?;
+            if v < n * d {
+                return Err(invalid(
+                    &f(key),
+                    &fmt(v),
+                    &format!(
+                        "at least {n} particle diameters ({} m for d = {} m): the sizing rule",
+                        fmt(n * d),
+                        fmt(d)
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        if let Some(r) = self.base_radius {
+            at_least_d("base_radius", r, MIN_BASE_RADIUS_D)?;
+        }
+        if let Some(r) = self.pour_radius {
+            at_least_d("pour_radius", r, MIN_POUR_RADIUS_D)?;
+            if let Some(b) = self.base_radius {
+                if r >= b {
+                    return Err(invalid(
+                        &f("pour_radius"),
+                        &fmt(r),
+                        &format!("must be smaller than base_radius ({} m)", fmt(b)),
+                    ));
+                }
+            }
+        }
+        if let Some(h) = self.rim_height {
+            non_negative(&f("rim_height"), h)?;
+            if let Some(b) = self.base_radius {
+                if h > 0.5 * b {
+                    return Err(invalid(
+                        &f("rim_height"),
+                        &fmt(h),
+                        &format!(
+                            "at most half of base_radius ({} m): a lip, not a container",
+                            fmt(0.5 * b)
+                        ),
+                    ));
+                }
+            }
+        }
+        if let Some(h) = self.pour_height {
+            at_least_d("pour_height", h, 2.0)?;
+            let rim = self.rim_height.unwrap_or(0.0);
+            if h <= rim + d {
+                return Err(invalid(
+                    &f("pour_height"),
+                    &fmt(h),
+                    &format!(
+                        "must be above the rim by at least a diameter (rim_height {} m)",
+                        fmt(rim)
+                    ),
+                ));
+            }
+        }
+        if let Some(q) = self.pour_rate {
+            positive(&f("pour_rate"), q)?;
+        }
+        if let Some(n) = self.pour_count {
+            if !(MIN_POUR_COUNT..=MAX_POUR_COUNT).contains(&n) {
+                return Err(invalid(
+                    &f("pour_count"),
+                    &n.to_string(),
+                    &format!("grains, from {MIN_POUR_COUNT} to {MAX_POUR_COUNT}"),
+                ));
+            }
+        }
+        if let Some(v) = self.pour_speed {
+            non_negative(&f("pour_speed"), v)?;
+        }
+        if let Some(v) = self.lift_speed {
+            positive(&f("lift_speed"), v)?;
+        }
+        if let Some(c) = self.cylinder_height {
+            at_least_d("cylinder_height", c, 4.0)?;
+            if let Some(h) = self.pour_height {
+                if c < h + d {
+                    return Err(invalid(
+                        &f("cylinder_height"),
+                        &fmt(c),
+                        &format!(
+                            "the pour region (pour_height {} m) must lie inside the cylinder: \
+                             at least pour_height + one diameter ({} m)",
+                            fmt(h),
+                            fmt(h + d)
+                        ),
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -606,6 +863,65 @@ slide_angle = { steel = 20.0 }
             }
             assert_eq!(field_of(parse(&ovs).expect_err(ov)), *field, "{ov}");
         }
+    }
+
+    #[test]
+    fn rig_section_parses_and_validates() {
+        let fixed = [
+            "rig.repose.method=\"fixed_base\"",
+            "rig.repose.base_radius=0.075",
+            "rig.repose.rim_height=0.005",
+            "rig.repose.pour_radius=0.015",
+            "rig.repose.pour_height=0.10",
+            "rig.repose.pour_rate=1000.0",
+            "rig.repose.pour_count=5000",
+            "rig.repose.pour_speed=0.3",
+        ];
+        let s = parse(&fixed).expect("the issue's example is valid");
+        let r = s.rig.repose.as_ref().expect("rig");
+        assert_eq!(r.method, ReposeMethod::FixedBase);
+        assert_eq!((r.base_radius, r.pour_count), (Some(0.075), Some(5000)));
+        let back = MaterialSpec::from_toml_str(&s.to_toml_string().expect("ser"), "<rt>", &[])
+            .expect("round trip");
+        assert_eq!(s, back);
+        assert!(parse(&[]).expect("valid").rig.repose.is_none());
+        // (override, field): d = 5 mm, so base_radius >= 0.05 and pour_radius >= 0.01.
+        let cases: &[(&str, &str)] = &[
+            ("rig.repose.base_radius=0.03", "rig.repose.base_radius"),
+            ("rig.repose.base_radius=-1", "rig.repose.base_radius"),
+            ("rig.repose.pour_radius=0.008", "rig.repose.pour_radius"),
+            ("rig.repose.pour_radius=0.08", "rig.repose.pour_radius"),
+            ("rig.repose.rim_height=-0.001", "rig.repose.rim_height"),
+            ("rig.repose.rim_height=0.05", "rig.repose.rim_height"),
+            ("rig.repose.pour_height=0.008", "rig.repose.pour_height"),
+            ("rig.repose.pour_rate=0", "rig.repose.pour_rate"),
+            ("rig.repose.pour_count=10", "rig.repose.pour_count"),
+            ("rig.repose.pour_speed=-1", "rig.repose.pour_speed"),
+            ("rig.repose.lift_speed=0.1", "rig.repose.lift_speed"),
+        ];
+        for (ov, field) in cases {
+            let mut ovs = fixed.to_vec();
+            ovs.push(ov);
+            assert_eq!(field_of(parse(&ovs).expect_err(ov)), *field, "{ov}");
+        }
+        // The funnel reads no pour count; the cylinder's wall must hold the pour region.
+        let funnel = parse(&["rig.repose.pour_count=500"]).expect_err("funnel count");
+        assert_eq!(field_of(funnel), "rig.repose.pour_count");
+        let cyl = parse(&[
+            "rig.repose.method=\"lifted_cylinder\"",
+            "rig.repose.pour_height=0.1",
+            "rig.repose.cylinder_height=0.1",
+        ])
+        .expect_err("cylinder");
+        assert_eq!(field_of(cyl), "rig.repose.cylinder_height");
+        assert!(matches!(
+            parse(&["rig.repose.method=\"heap\""]),
+            Err(Error::Parse { .. })
+        ));
+        assert!(matches!(
+            parse(&["rig.repose.radius=0.1"]),
+            Err(Error::Parse { .. })
+        ));
     }
 
     #[test]

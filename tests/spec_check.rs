@@ -193,6 +193,49 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             vec![],
             vec!["surfaces", "Steel"],
         ),
+        (
+            "rig_base_radius_too_small",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\nbase_radius = 0.02\n"),
+            vec![],
+            vec![
+                "rig.repose.base_radius",
+                "0.02",
+                "at least 10 particle diameters",
+            ],
+        ),
+        (
+            "rig_pour_radius_wider_than_base",
+            format!(
+                "{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\nbase_radius = 0.06\n\
+                 pour_radius = 0.07\n"
+            ),
+            vec![],
+            vec!["rig.repose.pour_radius", "0.07", "smaller than base_radius"],
+        ),
+        (
+            "rig_pour_count_zero",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\npour_count = 0\n"),
+            vec![],
+            vec!["rig.repose.pour_count", "= 0", "from 100"],
+        ),
+        (
+            "rig_key_unused_by_method",
+            format!("{GOOD}\n[rig.repose]\nlift_speed = 0.01\n"),
+            vec![],
+            vec!["rig.repose.lift_speed", "0.01", "lifted_funnel"],
+        ),
+        (
+            "rig_unknown_method",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"pile\"\n"),
+            vec![],
+            vec!["method", "pile", "fixed_base"],
+        ),
+        (
+            "rig_override_out_of_range",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\n"),
+            vec!["--set", "rig.repose.pour_rate=-5"],
+            vec!["rig.repose.pour_rate", "-5", "> 0"],
+        ),
     ];
     assert!(cases.len() >= 15);
     let mut failures = Vec::new();
