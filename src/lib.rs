@@ -6,8 +6,10 @@
 //! report/      plots, markdown/HTML reports, calibrated-material output
 //! calibrate/   argmin problems and the sequential pipeline (Jensen, Fraser & Laird 2014)
 //! procedures/  one file a test: volume, slide, repose (fixture + stage table + measurement)
-//! measure/     pile-angle fit, slide-onset detection, bulk density
-//! fixture/     kinematic fixtures (container, chute, cone, scraper) and motion curves
+//! measure/     pile-angle fit, flat-top check, heap completeness (slide onset, bulk density
+//!              and the drum's angle are still measured inside their procedures)
+//! fixture/     kinematic fixtures (container, chute, cone, scraper), the spec's rigs
+//!              (`[rig.repose]`) and motion curves
 //! sim/         the rapier world: contact properties, rolling resistance, injection, guard
 //! material, timestep, error
 //! ```
@@ -19,6 +21,7 @@ pub mod calibrate;
 pub mod error;
 pub mod fixture;
 pub mod material;
+pub mod measure;
 pub mod procedures;
 pub mod report;
 pub mod sim;

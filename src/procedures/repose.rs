@@ -17,16 +17,13 @@
 //! standard preset (the quick preset's pile is lower, and says so).
 use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
 use crate::material::MaterialSpec;
 use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
 use std::time::Instant;
 
-/// Azimuthal sectors the angle is fitted in.
-pub const SECTORS: usize = 8;
-/// The flank: the part of each sector's profile between these fractions of the pile height.
-pub const FLANK: (f64, f64) = (0.2, 0.8);
+pub use crate::measure::pile::{fit_pile, theil_sen, PileFit, FLANK, SECTORS};
 
 /// The stage table of a preset (times in s).
 pub fn stages(f: Fidelity) -> [Stage; 3] {
@@ -227,141 +224,4 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         warnings,
         trace,
     ))
-}
-
-/// The fitted pile.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PileFit {
-    /// Mean flank angle over the sectors, deg.
-    pub angle_deg: f64,
-    /// Standard deviation over the sectors, deg.
-    pub scatter_deg: f64,
-    /// Pile height above the plate, m.
-    pub height: f64,
-    /// Height where the mean flank line meets the axis, m (`h = intercept - tan(angle) r`).
-    pub intercept: f64,
-    /// Every (radius, top height) bin used, for the profile plot.
-    pub profile: Vec<(f64, f64)>,
-}
-
-/// Fits the angle of repose from the tops `(x, y, z_top)` of the particles of a pile centred on
-/// the z axis, with bins one diameter `d` wide.
-pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
-    let r_max = tops.iter().map(|t| t.0.hypot(t.1)).fold(0.0, f64::max);
-    let bins = (r_max / d).ceil() as usize + 1;
-    let mut top = vec![vec![f64::NAN; bins]; SECTORS];
-    for &(x, y, z) in tops {
-        let r = x.hypot(y);
-        let sector =
-            (((y.atan2(x) + std::f64::consts::PI) / std::f64::consts::TAU * SECTORS as f64)
-                as usize)
-                .min(SECTORS - 1);
-        let bin = ((r / d) as usize).min(bins - 1);
-        let cell = &mut top[sector][bin];
-        if cell.is_nan() || z > *cell {
-            *cell = z;
-        }
-    }
-    let height = tops.iter().map(|t| t.2).fold(0.0, f64::max);
-    let mut angles = Vec::new();
-    let mut flank = Vec::new();
-    let mut profile = Vec::new();
-    for row in &top {
-        let pts: Vec<(f64, f64)> = row
-            .iter()
-            .enumerate()
-            .filter(|(_, z)| z.is_finite())
-            .map(|(i, &z)| ((i as f64 + 0.5) * d, z))
-            .collect();
-        profile.extend(&pts);
-        let h = pts.iter().map(|p| p.1).fold(0.0, f64::max);
-        let sel: Vec<(f64, f64)> = pts
-            .into_iter()
-            .filter(|p| p.1 >= FLANK.0 * h && p.1 <= FLANK.1 * h)
-            .collect();
-        if sel.len() >= 3 {
-            let slope = theil_sen(&sel);
-            angles.push((-slope).atan().to_degrees());
-            flank.extend(sel.iter().map(|&(r, z)| (r, z, slope)));
-        }
-    }
-    if angles.len() < SECTORS / 2 {
-        // A heap that spread to a layer or two has no flank to fit: its angle is the slope from
-        // its top to its rim, a few degrees (what a free-rolling bulk does on a smooth plate).
-        if height < 3.0 * d && r_max > 0.0 {
-            let angle_deg = (height / r_max).atan().to_degrees();
-            return Ok(PileFit {
-                angle_deg,
-                scatter_deg: 0.0,
-                height,
-                intercept: height,
-                profile,
-            });
-        }
-        return Err(Error::Setup(format!(
-            "no pile to fit: only {} of {SECTORS} sectors have a flank of 3 bins or more (pile {:.1} diameters high)",
-            angles.len(),
-            height / d
-        )));
-    }
-    let n = angles.len() as f64;
-    let mean = angles.iter().sum::<f64>() / n;
-    let var = angles.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    let slope = -mean.to_radians().tan();
-    let mut icpt: Vec<f64> = flank.iter().map(|&(r, z, _)| z - slope * r).collect();
-    icpt.sort_by(|a, b| a.total_cmp(b));
-    let intercept = icpt.get(icpt.len() / 2).copied().unwrap_or(height);
-    Ok(PileFit {
-        angle_deg: mean,
-        scatter_deg: var.sqrt(),
-        height,
-        intercept,
-        profile,
-    })
-}
-
-/// Theil-Sen slope: the median of the pairwise slopes (robust to a few stray bins).
-pub fn theil_sen(pts: &[(f64, f64)]) -> f64 {
-    let mut slopes = Vec::new();
-    for (i, a) in pts.iter().enumerate() {
-        for b in &pts[i + 1..] {
-            if (b.0 - a.0).abs() > 1e-12 {
-                slopes.push((b.1 - a.1) / (b.0 - a.0));
-            }
-        }
-    }
-    slopes.sort_by(|a, b| a.total_cmp(b));
-    slopes.get(slopes.len() / 2).copied().unwrap_or(0.0)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn fits_a_synthetic_cone_at_its_angle() {
-        // Particle tops on a 30 deg cone of height 10 (d = 1), densely sampled.
-        let angle = 30f64.to_radians();
-        let mut tops = Vec::new();
-        for i in 0..200 {
-            for j in 0..72 {
-                let r = i as f64 * 0.1;
-                let phi = j as f64 * std::f64::consts::TAU / 72.0;
-                let z = (10.0 - r * angle.tan()).max(0.0);
-                if z > 0.0 {
-                    tops.push((r * phi.cos(), r * phi.sin(), z));
-                }
-            }
-        }
-        let fit = fit_pile(&tops, 1.0).expect("fit");
-        assert!((fit.angle_deg - 30.0).abs() < 1.0, "{}", fit.angle_deg);
-        assert!(fit.scatter_deg < 0.5);
-    }
-
-    #[test]
-    fn theil_sen_ignores_an_outlier() {
-        let mut pts: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, 2.0 - 0.5 * i as f64)).collect();
-        pts[3].1 = 100.0;
-        assert!((theil_sen(&pts) + 0.5).abs() < 1e-9);
-    }
 }
