@@ -117,6 +117,7 @@ impl Evaluator for AnalyticEvaluator {
             fidelity: opts.fidelity,
             warnings: Vec::new(),
             extra: Default::default(),
+            rig: None,
             cost: Default::default(),
             trace: Trace::default(),
         })

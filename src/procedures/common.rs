@@ -150,6 +150,7 @@ pub fn measurement(
         fidelity: opts.fidelity,
         warnings,
         extra: Default::default(),
+        rig: None,
         cost: super::Cost::of(world),
         trace,
     }

@@ -121,6 +121,10 @@ pub struct Measurement {
     /// tests, and then left out of the JSON.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
+    /// The rig the test built, with the dimensions it used (SI): the repose test's
+    /// [`ReposeRig`](crate::fixture::ReposeRig); absent for the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rig: Option<serde_json::Value>,
     /// Where the run's time went.
     #[serde(default)]
     pub cost: Cost,

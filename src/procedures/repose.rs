@@ -1,11 +1,27 @@
 //! Internal friction test: the poured angle of repose (stage 3).
 //!
-//! Particles fall through a cone (funnel) onto a flat plate. The cone starts with its opening
-//! just above the plate and rises while the pile grows, so the pile builds up from below as in
-//! the paper; the bulk then settles until it is at rest (not longer), and the angle is fitted
-//! from the pile surface: the top height per radial and azimuthal bin, a Theil-Sen line over
-//! the flank (between [`FLANK`] of the pile height) in each of [`SECTORS`] sectors. The value
-//! is the mean over sectors, the scatter their standard deviation.
+//! The heap is made on one of three rigs, the spec's `[rig.repose]` ([`ReposeRig`]); without
+//! that section the preset picks its own ([`preset_rig`]: today the paper's lifted funnel):
+//!
+//! - **lifted_funnel** (the paper): particles fall through a cone (funnel) onto a flat plate.
+//!   The cone starts with its opening just above the plate and rises while the pile grows, so
+//!   the pile builds up from below.
+//! - **fixed_base** (ISO 4324-style): exactly `pour_count` grains are poured at `pour_rate`
+//!   from a round region (`pour_radius`, centred `pour_height` above the base) onto a disc of
+//!   `base_radius` with a rim of `rim_height`; grains that fall off the disc are removed. The
+//!   heap is complete only once it has grown out to the rim ([`heap_completeness`]).
+//! - **lifted_cylinder** (EDEM's kit, many labs): a cylinder of `pour_radius` standing on the
+//!   base is filled with `pour_count` grains, they settle, and the cylinder is lifted at
+//!   `lift_speed`; the heap forms on the base.
+//!
+//! The bulk then settles until it is at rest (not longer), and the angle is fitted from the pile
+//! surface ([`crate::measure::pile`]): the top height per radial and azimuthal bin, a Theil-Sen
+//! line over the flank (between [`FLANK`] of the pile height) in each of [`SECTORS`] sectors.
+//! The value is the mean over sectors, the scatter their standard deviation. A heap whose top
+//! is flat wider than the outlet or pour region, or that is lower than [`MIN_HEIGHT_D`]
+//! diameters, has no angle: the run says so in its warnings.
+//!
+//! Lifted funnel:
 //!
 //! | stage          | paper (s) | quick (s)  |
 //! |----------------|-----------|------------|
@@ -13,19 +29,35 @@
 //! | cone movement  | 5 - 15    | 0.75 - 2.25 |
 //! | settling       | 7 - 18    | 1.5 - 4    |
 //!
+//! Fixed base and lifted cylinder ([`poured_stages`]; durations, each stage after the one
+//! before; a pour ends once its count is placed, a settling stage once the bulk is at rest):
+//!
+//! | stage              | standard (s)          | quick (s)             |
+//! |--------------------|-----------------------|-----------------------|
+//! | pour (fill)        | `pour_count / pour_rate` | same               |
+//! | cylinder settling  | at most 2             | at most 1             |
+//! | lift               | `lift / lift_speed`   | same                  |
+//! | settling           | at most 11            | at most 2.5           |
+//!
 //! Sizing rules: opening at least 8 diameters wide, pile at least 15 diameters high at the
 //! standard preset (the quick preset's pile is lower, and says so).
 use super::common::{self, stage, Sizes, Stage};
-use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
+use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
-use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
-use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
+use crate::fixture::{shapes, BaseShape, Curve, FixtureBuilder, Motion, ReposeRig, Surface};
+use crate::material::{MaterialSpec, ReposeMethod, ReposeRigSpec};
+use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use serde_json::json;
 use std::time::Instant;
 
-pub use crate::measure::pile::{fit_pile, theil_sen, PileFit, FLANK, SECTORS};
+pub use crate::measure::pile::{
+    fit_pile, heap_completeness, theil_sen, HeapCompleteness, PileFit, FLANK, SECTORS,
+};
 
-/// The stage table of a preset (times in s).
+/// Below this height, in diameters, a heap has no angle (its flank is a few grains long).
+pub const MIN_HEIGHT_D: f64 = 8.0;
+
+/// The stage table of a preset for the lifted funnel (times in s).
 pub fn stages(f: Fidelity) -> [Stage; 3] {
     match f {
         Fidelity::Quick => [
@@ -41,6 +73,23 @@ pub fn stages(f: Fidelity) -> [Stage; 3] {
     }
 }
 
+/// The nominal stage table of the poured rigs (fixed base, lifted cylinder) for a pour of
+/// `pour_s` seconds and a lift of `lift_s` seconds (0 for the fixed base: no cylinder stages).
+/// Settling stages are upper limits; the run moves on once the bulk is at rest.
+pub fn poured_stages(f: Fidelity, pour_s: f64, lift_s: f64) -> Vec<Stage> {
+    let (in_cylinder, settle) = common::pick(f, ((1.0, 2.5), (2.0, 11.0), (2.0, 11.0)));
+    let mut t = pour_s;
+    let mut table = vec![stage("pour", 0.0, t)];
+    if lift_s > 0.0 {
+        table.push(stage("cylinder settling", t, t + in_cylinder));
+        t += in_cylinder;
+        table.push(stage("lift", t, t + lift_s));
+        t += lift_s;
+    }
+    table.push(stage("settling", t, t + settle));
+    table
+}
+
 /// Pile height aimed at, in diameters, for a preset.
 pub fn pile_height(f: Fidelity) -> f64 {
     common::pick(f, (6.0, 15.0, 20.0))
@@ -49,30 +98,175 @@ pub fn pile_height(f: Fidelity) -> f64 {
 /// Funnel geometry in diameters: (opening diameter, top diameter, height).
 pub const FUNNEL: (f64, f64, f64) = (8.0, 20.0, 8.0);
 
+/// How long a preset pours a poured rig when the spec gives no `pour_rate`, s.
+pub fn pour_time(f: Fidelity) -> f64 {
+    common::pick(f, (2.0, 7.0, 7.0))
+}
+
+/// The rig a preset uses when the spec has no `[rig.repose]`: a method and any dimensions (SI,
+/// for grains of mean diameter `d`; a dimension left out follows the sizing rules). Every
+/// preset uses the paper's lifted funnel today; a preset that should pour on a fixed base
+/// returns e.g. `ReposeRigSpec { method: ReposeMethod::FixedBase, base_radius: Some(20.0 * d),
+/// ..Default::default() }`.
+pub fn preset_rig(f: Fidelity, d: f64) -> ReposeRigSpec {
+    let _ = (f, d);
+    ReposeRigSpec::default()
+}
+
+/// The rig a run builds: the spec's `[rig.repose]` (or the preset's), every dimension the
+/// spec leaves out chosen from the particle size and the preset.
+pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let f = opts.fidelity;
+    let given = spec.rig.repose.clone().unwrap_or_else(|| preset_rig(f, d));
+    let size = opts.tuning.size;
+    let g = 9.81;
+    let base = |r: Option<f64>| {
+        if r.is_some() {
+            BaseShape::Disc
+        } else {
+            BaseShape::SquarePlate
+        }
+    };
+    // A grain's speed after falling two diameters: the pour region clears at about the rate.
+    let pour_speed = given.pour_speed.unwrap_or((4.0 * g * d).sqrt());
+    let guess = spec.targets.angle_of_repose.unwrap_or(30.0);
+    match given.method {
+        ReposeMethod::LiftedFunnel => {
+            let h_pile = pile_height(f) * size * d;
+            let r_pile = h_pile / 30f64.to_radians().tan();
+            let open_r = given.pour_radius.unwrap_or(0.5 * FUNNEL.0 * d);
+            let scale = open_r / (0.5 * FUNNEL.0 * d);
+            let cone = common::find(&stages(f), "cone movement");
+            let lift = h_pile + 2.0 * d;
+            ReposeRig {
+                method: given.method,
+                base: base(given.base_radius),
+                base_radius: given.base_radius.unwrap_or(1.8 * r_pile + 4.0 * d),
+                rim_height: given.rim_height.unwrap_or(0.0),
+                pour_radius: open_r,
+                pour_height: d,
+                pour_rate: None,
+                pour_count: None,
+                pour_speed: None,
+                lift_speed: Some(lift / (cone.end - cone.start)),
+                lift: Some(lift),
+                wall_height: Some(FUNNEL.2 * d * scale),
+                funnel_top_radius: Some(0.5 * FUNNEL.1 * d * scale),
+            }
+        }
+        ReposeMethod::FixedBase => {
+            let h = pile_height(f).max(MIN_HEIGHT_D) * size * d;
+            let r = given.base_radius.unwrap_or(h / 25f64.to_radians().tan());
+            let rim = given.rim_height.unwrap_or(d);
+            // Enough for a heap 5 deg steeper than expected, at a solid fraction of 0.6.
+            let count = given.pour_count.map(|n| n as usize).unwrap_or_else(|| {
+                let tan = (guess + 5.0).to_radians().tan();
+                (1.15 * 2.0 * 0.6 * tan * (r / d).powi(3)).ceil() as usize
+            });
+            let pour_height = given
+                .pour_height
+                .unwrap_or(r * (guess + 10.0).to_radians().tan() + rim + 4.0 * d);
+            ReposeRig {
+                method: given.method,
+                base: BaseShape::Disc,
+                base_radius: r,
+                rim_height: rim,
+                pour_radius: given.pour_radius.unwrap_or(4.0 * 2.0 * sz.r_max),
+                pour_height,
+                pour_rate: Some(given.pour_rate.unwrap_or(count as f64 / pour_time(f))),
+                pour_count: Some(count),
+                pour_speed: Some(pour_speed),
+                lift_speed: None,
+                lift: None,
+                wall_height: None,
+                funnel_top_radius: None,
+            }
+        }
+        ReposeMethod::LiftedCylinder => {
+            let h = pile_height(f).max(MIN_HEIGHT_D) * size * d;
+            // A column twice as high as wide slumps to a heap about as high as its radius.
+            let rc = given.pour_radius.unwrap_or(0.9 * h);
+            let pour_height = given.pour_height.unwrap_or(2.0 * rc + 3.0 * d);
+            let wall = given.cylinder_height.unwrap_or(pour_height + 2.0 * d);
+            let fill = (pour_height - 3.0 * d).max(2.0 * d);
+            let count = given
+                .pour_count
+                .map(|n| n as usize)
+                .unwrap_or((3.6 * rc * rc * fill / d.powi(3)).ceil() as usize);
+            // The heap's base at 20 deg (generous), from the poured volume.
+            let volume = count as f64 * std::f64::consts::PI / 6.0 * d.powi(3) / 0.6;
+            let r_heap =
+                (3.0 * volume / (std::f64::consts::PI * 20f64.to_radians().tan())).powf(1.0 / 3.0);
+            ReposeRig {
+                method: given.method,
+                base: base(given.base_radius),
+                base_radius: given.base_radius.unwrap_or(1.5 * r_heap + 4.0 * d),
+                rim_height: given.rim_height.unwrap_or(0.0),
+                pour_radius: rc,
+                pour_height,
+                pour_rate: Some(given.pour_rate.unwrap_or(count as f64 / pour_time(f))),
+                pour_count: Some(count),
+                pour_speed: Some(pour_speed),
+                lift_speed: Some(given.lift_speed.unwrap_or(wall / 1.0)),
+                lift: Some(wall + 2.0 * d),
+                wall_height: Some(wall),
+                funnel_top_radius: None,
+            }
+        }
+    }
+}
+
 /// Runs the internal friction test; returns the angle of repose, deg.
 pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
+    let rig = resolve_rig(spec, opts);
+    match rig.method {
+        ReposeMethod::LiftedFunnel => run_funnel(spec, opts, &rig),
+        ReposeMethod::FixedBase | ReposeMethod::LiftedCylinder => run_poured(spec, opts, &rig),
+    }
+}
+
+/// The plate or base surface: the named (or first) surface, else the particle material.
+fn base_surface(
+    spec: &MaterialSpec,
+    opts: &RunOptions,
+    warnings: &mut Vec<String>,
+) -> Result<Surface> {
+    match super::surface_name(spec, opts) {
+        Ok(name) => common::surface(spec, &name),
+        Err(_) => {
+            warnings
+                .push("no surface in the spec: the plate is made of the particle material".into());
+            Ok(common::grain_surface(spec))
+        }
+    }
+}
+
+/// Grains below this height have left the base over its edge.
+fn fell_off(d: f64) -> f32 {
+    (-2.0 * d) as f32
+}
+
+/// The paper's rig: a funnel rising from the plate as the pile grows.
+fn run_funnel(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result<Measurement> {
     let started = Instant::now();
     let table = stages(opts.fidelity);
     let sz = Sizes::of(spec);
     let d = sz.d;
     let mut warnings = Vec::new();
-    let plate = match super::surface_name(spec, opts) {
-        Ok(name) => common::surface(spec, &name)?,
-        Err(_) => {
-            warnings
-                .push("no surface in the spec: the plate is made of the particle material".into());
-            common::grain_surface(spec)
-        }
-    };
-    let (open_d, top_d, funnel_h) = (FUNNEL.0 * d, FUNNEL.1 * d, FUNNEL.2 * d);
+    let plate = base_surface(spec, opts, &mut warnings)?;
+    let open_d = 2.0 * rig.pour_radius;
+    let top_d = 2.0 * rig.funnel_top_radius.unwrap_or(0.5 * FUNNEL.1 * d);
+    let funnel_h = rig.wall_height.unwrap_or(FUNNEL.2 * d);
     common::check_opening(&mut warnings, "cone opening", open_d, d);
     let h_pile = pile_height(opts.fidelity) * opts.tuning.size * d;
     // Pile volume for a nominal 30 deg cone, at a solid fraction of 0.6.
     let r_pile = h_pile / 30f64.to_radians().tan();
     let mass = std::f64::consts::PI / 3.0 * r_pile * r_pile * h_pile * 0.6 * spec.particle.density;
-    let plate_r = 1.8 * r_pile + 4.0 * d;
+    let plate_r = rig.base_radius;
 
-    let z_open = 1.0 * d;
+    let z_open = rig.pour_height;
     let v_max = (2.0 * 9.81 * (funnel_h + 2.0 * d)).sqrt() + 0.3;
     let mut world = World::new(
         common::grain(spec),
@@ -89,14 +283,10 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         bounds: Some(([-reach; 3], [reach; 3])),
         ..GuardSettings::default()
     });
-    world.add_fixture(FixtureBuilder::new("plate", plate).parts(shapes::plate(
-        (2.0 * plate_r) as f32,
-        (2.0 * plate_r) as f32,
-        d as f32,
-    )))?;
+    world.add_fixture(FixtureBuilder::new("plate", plate).parts(rig.base_parts(d)))?;
 
     let cone = common::find(&table, "cone movement");
-    let lift = h_pile + 2.0 * d;
+    let lift = rig.lift.unwrap_or(h_pile + 2.0 * d);
     let funnel_motion = Motion::fixed().then(Curve::ramp(
         Vector::new(0.0, 0.0, lift as f32),
         cone.start,
@@ -134,28 +324,312 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         opts.seed,
     ));
 
-    let mut lost = 0;
-    let mut ke = Vec::new();
-    let mut advance = |world: &mut World, t: f64, lost: &mut usize| -> Result<()> {
-        while world.time() + 0.5 * world.dt() < t {
-            let next = (world.time() + 0.05).min(t);
-            world.set_injector_region(injector, region_at(next));
-            world.run_until(next)?;
-            *lost += world.remove_particles_where(|p| (p.position.z as f64) < -2.0 * d);
-            ke.push((world.time(), world.kinetic_energy()));
-        }
-        Ok(())
-    };
+    let mut pour = Pour::new(d);
     common::dump(&world, opts, TestKind::Repose, "start")?;
-    advance(&mut world, inj.end.max(cone.end), &mut lost)?;
+    pour.advance(&mut world, inj.end.max(cone.end), &mut |w, next| {
+        w.set_injector_region(injector, region_at(next))
+    })?;
     common::dump(&world, opts, TestKind::Repose, "poured")?;
     let settle = common::find(&table, "settling");
     let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
-    while world.time() < settle.end && !common::settled(&world, v_rest) {
-        let t = world.time() + 0.1;
-        advance(&mut world, t, &mut lost)?;
+    let at_rest = pour.settle(&mut world, settle.end, v_rest, &mut |w, next| {
+        w.set_injector_region(injector, region_at(next))
+    })?;
+    settle_warning(&mut warnings, &world, at_rest);
+    common::dump(&world, opts, TestKind::Repose, "settled")?;
+    if pour.lost > 0 {
+        warnings.push(format!("{} particle(s) rolled off the plate", pour.lost));
     }
-    if world.time() < settle.end {
+
+    let tops = tops(&world);
+    let fit = fit_pile(&tops, d)?;
+    let mut trace = pile_trace(&world, &fit, rig, d, pour.ke);
+    let zf = z_open + lift;
+    for s in [-1.0, 1.0] {
+        trace.outlines.push((
+            if s > 0.0 { "cone" } else { "" }.into(),
+            vec![(s * 0.5 * open_d, zf), (s * 0.5 * top_d, zf + funnel_h)],
+        ));
+    }
+    pile_warnings(&mut warnings, &fit, rig, d, opts.fidelity, "funnel outlet");
+    let mut m = common::measurement(
+        TestKind::Repose,
+        fit.angle_deg,
+        fit.scatter_deg,
+        &world,
+        started,
+        opts,
+        warnings,
+        trace,
+    );
+    pile_extra(&mut m, &fit, rig);
+    Ok(m)
+}
+
+/// The fixed base and the lifted cylinder: a counted pour at a fixed height.
+fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result<Measurement> {
+    let started = Instant::now();
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let mut warnings = Vec::new();
+    let surface = base_surface(spec, opts, &mut warnings)?;
+    let cylinder = rig.method == ReposeMethod::LiftedCylinder;
+    let count = rig.pour_count.unwrap_or(0);
+    let rate = rig.pour_rate.unwrap_or(1.0).max(f64::MIN_POSITIVE);
+    let pour_speed = rig.pour_speed.unwrap_or(0.0);
+    let (lift, lift_speed) = (rig.lift.unwrap_or(0.0), rig.lift_speed.unwrap_or(1.0));
+    let pour_s = count as f64 / rate;
+    let table = poured_stages(
+        opts.fidelity,
+        pour_s,
+        if cylinder { lift / lift_speed } else { 0.0 },
+    );
+    let what = if cylinder { "cylinder" } else { "pour region" };
+    common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
+
+    let v_max = (pour_speed * pour_speed + 2.0 * 9.81 * (rig.pour_height + d)).sqrt() + 0.3;
+    let column = if cylinder { rig.pour_height } else { 0.0 };
+    let layers = (rig.base_radius * 35f64.to_radians().tan()).max(column) / d;
+    let mut world = World::new(
+        common::grain(spec),
+        opts.tuning.sim(
+            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, layers),
+            sz.r_min,
+            v_max,
+        ),
+    );
+    let reach =
+        (2.0 * rig.base_radius + rig.pour_height + lift + rig.wall_height.unwrap_or(0.0)) as f32;
+    world.set_guard(GuardSettings {
+        bounds: Some(([-reach; 3], [reach; 3])),
+        ..GuardSettings::default()
+    });
+    world.add_fixture(FixtureBuilder::new("base", surface).parts(rig.base_parts(d)))?;
+    let tube = if cylinder {
+        Some(
+            world.add_fixture(
+                FixtureBuilder::new("cylinder", common::grain_surface(spec))
+                    .parts(rig.cylinder_parts(d)),
+            )?,
+        )
+    } else {
+        None
+    };
+    // Inside the cylinder the grains keep a quarter diameter off its wall.
+    let half = if cylinder {
+        rig.pour_radius - 0.25 * d
+    } else {
+        rig.pour_radius
+    } as f32;
+    let region = Region {
+        center: Vector::new(0.0, 0.0, rig.pour_height as f32),
+        half: Vector::new(half, half, d as f32),
+    };
+    let injector = Injector::new(
+        region,
+        rate * sz.mean_mass(spec.particle.density),
+        (sz.r_min as f32, sz.r_max as f32),
+        spec.particle.density as f32,
+        Stop::Count(count),
+        opts.seed,
+    )
+    .round()
+    .velocity(Vector::new(0.0, 0.0, -pour_speed as f32));
+    let injector = world.add_injector(injector);
+
+    let mut pour = Pour::new(d);
+    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
+    let mut ends = serde_json::Map::new();
+    common::dump(&world, opts, TestKind::Repose, "start")?;
+    // The pour ends once the count is placed; a region that cannot clear fast enough makes it
+    // lag, up to three times the nominal time.
+    let cap = 3.0 * pour_s + 1.0;
+    while world.injecting() && world.time() < cap {
+        let t = world.time() + 0.05;
+        pour.advance(&mut world, t, &mut |_, _| {})?;
+    }
+    let placed = world.injectors().get(injector).map_or(0, |i| i.released());
+    if placed < count {
+        warnings.push(format!(
+            "pour: only {placed} of {count} grains placed in {:.1} s (the pour region was full): \
+             lower pour_rate or raise pour_speed",
+            world.time()
+        ));
+    } else if world.time() > 1.2 * pour_s + 0.1 {
+        warnings.push(format!(
+            "pour: took {:.2} s instead of {pour_s:.2} s (the pour region was often full)",
+            world.time()
+        ));
+    }
+    ends.insert("pour_end_s".into(), json!(world.time()));
+    common::dump(&world, opts, TestKind::Repose, "poured")?;
+    let mut t_stage = world.time();
+    if let Some(tube) = tube {
+        let limit = duration(&table, "cylinder settling");
+        if !pour.settle(&mut world, t_stage + limit, v_rest, &mut |_, _| {})? {
+            warnings.push(format!(
+                "the fill was still moving when the cylinder was lifted (max speed {:.3} m/s)",
+                world.max_speed()
+            ));
+        }
+        let t0 = world.time();
+        let t1 = t0 + lift / lift_speed;
+        world.set_fixture_motion(
+            tube,
+            Motion::fixed().then(Curve::ramp(Vector::new(0.0, 0.0, lift as f32), t0, t1)),
+        );
+        ends.insert("lift_start_s".into(), json!(t0));
+        pour.advance(&mut world, t1, &mut |_, _| {})?;
+        common::dump(&world, opts, TestKind::Repose, "lifted")?;
+        t_stage = world.time();
+    }
+    let at_rest = pour.settle(
+        &mut world,
+        t_stage + duration(&table, "settling"),
+        v_rest,
+        &mut |_, _| {},
+    )?;
+    settle_warning(&mut warnings, &world, at_rest);
+    common::dump(&world, opts, TestKind::Repose, "settled")?;
+
+    let tops = tops(&world);
+    let fit = fit_pile(&tops, d)?;
+    let mut trace = pile_trace(&world, &fit, rig, d, pour.ke);
+    if cylinder {
+        let (r, z0) = (rig.pour_radius, lift);
+        let h = rig.wall_height.unwrap_or(0.0);
+        for s in [-1.0, 1.0] {
+            trace.outlines.push((
+                if s > 0.0 { "cylinder (lifted)" } else { "" }.into(),
+                vec![(s * r, z0), (s * r, z0 + h)],
+            ));
+        }
+    } else {
+        let (r, z) = (rig.pour_radius, rig.pour_height);
+        trace.outlines.push((
+            "pour region".into(),
+            vec![
+                (-r, z - d),
+                (r, z - d),
+                (r, z + d),
+                (-r, z + d),
+                (-r, z - d),
+            ],
+        ));
+    }
+    pile_warnings(&mut warnings, &fit, rig, d, opts.fidelity, what);
+    if !cylinder && fit.height > rig.pour_height - 2.0 * d {
+        warnings.push(format!(
+            "the heap ({:.3} m) reached the pour region ({:.3} m): pour from higher up",
+            fit.height, rig.pour_height
+        ));
+    }
+    let heap = (!cylinder).then(|| heap_completeness(&fit, &tops, rig.base_radius, d, pour.lost));
+    match &heap {
+        Some(c) if !c.complete => warnings.push(format!(
+            "heap incomplete: it did not grow out to the rim (flank foot at {:.3} m of {:.3} m, \
+             grains at the edge in {} of {SECTORS} sectors, {} spilled): the angle is not the \
+             fixed-base angle of repose; pour more grains",
+            c.foot_radius, rig.base_radius, c.edge_sectors, c.spilled
+        )),
+        _ => {
+            if pour.lost > 0 {
+                warnings.push(format!("{} particle(s) fell off the base", pour.lost));
+            }
+        }
+    }
+    let mut m = common::measurement(
+        TestKind::Repose,
+        fit.angle_deg,
+        fit.scatter_deg,
+        &world,
+        started,
+        opts,
+        warnings,
+        trace,
+    );
+    pile_extra(&mut m, &fit, rig);
+    m.extra.insert("poured".into(), json!(placed));
+    m.extra
+        .insert("on_base".into(), json!(world.particle_count()));
+    m.extra.insert("spilled".into(), json!(pour.lost));
+    for (k, v) in ends {
+        m.extra.insert(k, v);
+    }
+    if let Some(c) = heap {
+        let above_rim = (fit.height - rig.rim_height).max(0.0);
+        m.extra.insert(
+            "angle_from_height_deg".into(),
+            json!((above_rim / rig.base_radius).atan().to_degrees()),
+        );
+        m.extra.insert("reached_rim".into(), json!(c.complete));
+        m.extra.insert("foot_radius_m".into(), json!(c.foot_radius));
+        m.extra.insert("edge_sectors".into(), json!(c.edge_sectors));
+    }
+    Ok(m)
+}
+
+/// The length of a stage of a table, s.
+fn duration(table: &[Stage], name: &str) -> f64 {
+    let s = common::find(table, name);
+    s.end - s.start
+}
+
+/// Stepping in 0.05 s chunks, removing the grains that fell off the base, recording the
+/// kinetic energy.
+struct Pour {
+    floor: f32,
+    lost: usize,
+    ke: Vec<(f64, f64)>,
+}
+
+impl Pour {
+    fn new(d: f64) -> Self {
+        Self {
+            floor: fell_off(d),
+            lost: 0,
+            ke: Vec::new(),
+        }
+    }
+
+    /// Steps to `t`; `each` runs before every chunk with the chunk's end time.
+    fn advance(
+        &mut self,
+        world: &mut World,
+        t: f64,
+        each: &mut dyn FnMut(&mut World, f64),
+    ) -> Result<()> {
+        while world.time() + 0.5 * world.dt() < t {
+            let next = (world.time() + 0.05).min(t);
+            each(world, next);
+            world.run_until(next)?;
+            let floor = self.floor;
+            self.lost += world.remove_particles_where(|p| p.position.z < floor);
+            self.ke.push((world.time(), world.kinetic_energy()));
+        }
+        Ok(())
+    }
+
+    /// Steps in 0.1 s chunks until the bulk is slower than `v_rest` or `until`; returns
+    /// whether it came to rest.
+    fn settle(
+        &mut self,
+        world: &mut World,
+        until: f64,
+        v_rest: f32,
+        each: &mut dyn FnMut(&mut World, f64),
+    ) -> Result<bool> {
+        while world.time() < until && !common::settled(world, v_rest) {
+            let t = world.time() + 0.1;
+            self.advance(world, t, each)?;
+        }
+        Ok(world.time() < until)
+    }
+}
+
+/// The settling stage's warning: stopped early at rest, or still moving at its end.
+fn settle_warning(warnings: &mut Vec<String>, world: &World, at_rest: bool) {
+    if at_rest {
         warnings.push(format!(
             "pile at rest at t = {:.2} s: settling stopped early",
             world.time()
@@ -166,12 +640,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             world.max_speed()
         ));
     }
-    common::dump(&world, opts, TestKind::Repose, "settled")?;
-    if lost > 0 {
-        warnings.push(format!("{lost} particle(s) rolled off the plate"));
-    }
+}
 
-    let tops: Vec<(f64, f64, f64)> = world
+/// The tops `(x, y, z_top)` of every particle.
+fn tops(world: &World) -> Vec<(f64, f64, f64)> {
+    world
         .particles()
         .map(|p| {
             (
@@ -180,14 +653,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
                 (p.position.z + p.radius) as f64,
             )
         })
-        .collect();
-    let fit = fit_pile(&tops, d)?;
-    if fit.height < 15.0 * d && opts.fidelity != Fidelity::Quick {
-        warnings.push(format!(
-            "sizing rule: pile is {:.1} diameters high (at least 15 recommended)",
-            fit.height / d
-        ));
-    }
+        .collect()
+}
+
+/// The profile, fitted line, side view and base outline of a fitted pile.
+fn pile_trace(world: &World, fit: &PileFit, rig: &ReposeRig, d: f64, ke: Vec<(f64, f64)>) -> Trace {
     let mut trace = Trace {
         profile: fit.profile.clone(),
         ..Trace::default()
@@ -197,31 +667,58 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         (fit.intercept - 0.9 * fit.height) / slope,
         fit.intercept / slope,
     );
-    trace.fit = Some(super::FitLine {
+    trace.fit = Some(FitLine {
         a: (x_top, 0.9 * fit.height),
         b: (x_foot, 0.0),
         label: format!("{:.1} deg", fit.angle_deg),
     });
     trace.series.push(("kinetic energy".into(), ke));
-    trace.side_view = common::side_slab(&world, d);
+    trace.side_view = common::side_slab(world, d);
+    let name = match rig.base {
+        BaseShape::Disc if rig.rim_height > 0.0 => "base (disc and rim)",
+        BaseShape::Disc => "base (disc)",
+        BaseShape::SquarePlate => "plate",
+    };
+    trace.outlines.push((name.into(), rig.base_outline()));
     trace
-        .outlines
-        .push(("plate".into(), vec![(-plate_r, 0.0), (plate_r, 0.0)]));
-    let zf = z_open + lift;
-    for s in [-1.0, 1.0] {
-        trace.outlines.push((
-            if s > 0.0 { "cone" } else { "" }.into(),
-            vec![(s * 0.5 * open_d, zf), (s * 0.5 * top_d, zf + funnel_h)],
+}
+
+/// The warnings every rig's pile gets: a flat top wider than the `opening` (the funnel outlet
+/// or pour region), a heap too low to have an angle, the paper's 15 d sizing rule.
+fn pile_warnings(
+    warnings: &mut Vec<String>,
+    fit: &PileFit,
+    rig: &ReposeRig,
+    d: f64,
+    f: Fidelity,
+    opening: &str,
+) {
+    if fit.plateau_radius > rig.pour_radius {
+        warnings.push(format!(
+            "flat top: the heap's top is flat over {:.1} diameters, wider than the {opening} \
+             ({:.1} diameters): its flank is short, the angle unreliable",
+            2.0 * fit.plateau_radius / d,
+            2.0 * rig.pour_radius / d
         ));
     }
-    Ok(common::measurement(
-        TestKind::Repose,
-        fit.angle_deg,
-        fit.scatter_deg,
-        &world,
-        started,
-        opts,
-        warnings,
-        trace,
-    ))
+    if fit.height < MIN_HEIGHT_D * d {
+        warnings.push(format!(
+            "no angle: the heap is {:.1} diameters high (below {MIN_HEIGHT_D}): its flank is a \
+             few grains long",
+            fit.height / d
+        ));
+    } else if fit.height < 15.0 * d && f != Fidelity::Quick {
+        warnings.push(format!(
+            "sizing rule: pile is {:.1} diameters high (at least 15 recommended)",
+            fit.height / d
+        ));
+    }
+}
+
+/// The rig and the heap's shape in the measurement's JSON.
+fn pile_extra(m: &mut Measurement, fit: &PileFit, rig: &ReposeRig) {
+    m.rig = Some(rig.to_json());
+    m.extra.insert("heap_height_m".into(), json!(fit.height));
+    m.extra
+        .insert("plateau_width_m".into(), json!(2.0 * fit.plateau_radius));
 }

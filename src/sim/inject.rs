@@ -1,4 +1,5 @@
-//! Particle injection: a box or plane region that releases particles at a set mass flow rate.
+//! Particle injection: a box or plane region (or the cylinder or disc inscribed in it, see
+//! [`Injector::round`]) that releases particles at a set mass flow rate.
 //!
 //! Radii are drawn uniformly in `[r_min, r_max]` (uniform in radius, not in volume: the
 //! number-based distribution sieve curves are usually not, but it is the documented default of
@@ -46,6 +47,9 @@ pub struct Injector {
     pub start: f64,
     /// Placement attempts per particle per step.
     pub attempts: usize,
+    /// Whether positions are drawn in the cylinder inscribed in the region (about z) instead
+    /// of the whole box.
+    pub round: bool,
     rng: ChaCha8Rng,
     released_mass: f64,
     released: usize,
@@ -82,6 +86,7 @@ impl Injector {
             stop,
             start: 0.0,
             attempts: 40,
+            round: false,
             rng: ChaCha8Rng::seed_from_u64(seed),
             released_mass: 0.0,
             released: 0,
@@ -93,6 +98,14 @@ impl Injector {
     #[must_use]
     pub fn velocity(mut self, v: Vector) -> Self {
         self.velocity = v;
+        self
+    }
+
+    /// Draws positions in the cylinder (a disc for a plane region) inscribed in the region
+    /// about the z axis: a round pour region or funnel outlet.
+    #[must_use]
+    pub fn round(mut self) -> Self {
+        self.round = true;
         self
     }
 
@@ -186,6 +199,14 @@ impl Injector {
                 } else {
                     0.0
                 };
+            }
+            if self.round {
+                // Uniform in the inscribed ellipse: the box's x and y draws are replaced.
+                let (sx, sy) = (span(h.x), span(h.y));
+                let rho = self.rng.gen::<f32>().sqrt();
+                let phi = self.rng.gen::<f32>() * std::f32::consts::TAU;
+                d.x = sx * rho * phi.cos();
+                d.y = sy * rho * phi.sin();
             }
             let p = self.region.center + d;
             let clear = existing
