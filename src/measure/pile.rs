@@ -165,17 +165,21 @@ pub struct HeapCompleteness {
     pub edge_sectors: usize,
     /// Grains that left the base over its edge.
     pub spilled: usize,
-    /// Flank foot within two diameters of the edge (or beyond), grains at the edge in at
-    /// least three quarters of the sectors, and grains spilled over.
+    /// A heap (a sloped flank, its top at least two diameters above the rim) whose flank foot
+    /// lies within two diameters of the edge (or beyond), with grains at the edge in at least
+    /// three quarters of the sectors, and grains spilled over. A layer spread over the whole
+    /// disc reaches the edge too, but is no heap.
     pub complete: bool,
 }
 
 /// Judges whether a heap fitted as `fit` from `tops` filled a base of radius `base_radius`
-/// (`d` the grain diameter, `spilled` the grains that fell off the edge).
+/// with a rim `rim_height` high (`d` the grain diameter, `spilled` the grains that fell off
+/// the edge).
 pub fn heap_completeness(
     fit: &PileFit,
     tops: &[(f64, f64, f64)],
     base_radius: f64,
+    rim_height: f64,
     d: f64,
     spilled: usize,
 ) -> HeapCompleteness {
@@ -188,8 +192,11 @@ pub fn heap_completeness(
     }
     let edge_sectors = at_edge.iter().filter(|&&b| b).count();
     let foot_radius = fit.foot_radius();
-    let complete =
-        foot_radius >= base_radius - 2.0 * d && 4 * edge_sectors >= 3 * SECTORS && spilled > 0;
+    let heap = fit.angle_deg > 1.0 && fit.height >= rim_height + 2.0 * d;
+    let complete = heap
+        && foot_radius >= base_radius - 2.0 * d
+        && 4 * edge_sectors >= 3 * SECTORS
+        && spilled > 0;
     HeapCompleteness {
         foot_radius,
         edge_sectors,
@@ -311,17 +318,33 @@ mod tests {
         // Full: the cone meets the base beyond the edge, grains cut at the edge, some spilled.
         let full = cone(angle, base * tan + 1.0, 1e9, base, 0.3, 5);
         let fit = fit_pile(&full, 1.0).expect("fit");
-        let c = heap_completeness(&fit, &full, base, 1.0, 12);
+        let c = heap_completeness(&fit, &full, base, 0.0, 1.0, 12);
         assert!(c.complete, "{c:?}");
         // Nothing spilled: not proven complete.
-        assert!(!heap_completeness(&fit, &full, base, 1.0, 0).complete);
+        assert!(!heap_completeness(&fit, &full, base, 0.0, 1.0, 0).complete);
         // Half-grown: the foot is at 18 d on a 30 d base.
         let part = cone(angle, 18.0 * tan, 1e9, 18.0, 0.3, 6);
         let fit = fit_pile(&part, 1.0).expect("fit");
-        let c = heap_completeness(&fit, &part, base, 1.0, 3);
+        let c = heap_completeness(&fit, &part, base, 0.0, 1.0, 3);
         assert!(!c.complete, "{c:?}");
         assert!((c.foot_radius - 18.0).abs() < 2.0, "{c:?}");
         assert_eq!(c.edge_sectors, 0);
+        // A layer two grains deep over the whole disc reaches the edge but is no heap.
+        let layer: Vec<_> = cone(0.0, 1.5, 1e9, base, 0.3, 7);
+        let fit = fit_pile(&layer, 1.0).expect("fit");
+        let c = heap_completeness(&fit, &layer, base, 0.0, 1.0, 40);
+        assert!(!c.complete, "{c:?} {fit:?}");
+        assert_eq!(c.edge_sectors, SECTORS);
+        // Nor is a heap whose top is barely above a high rim.
+        let low = heap_completeness(
+            &fit_pile(&full, 1.0).expect("fit"),
+            &full,
+            base,
+            17.0,
+            1.0,
+            12,
+        );
+        assert!(!low.complete, "{low:?}");
     }
 
     #[test]

@@ -524,7 +524,8 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
             fit.height, rig.pour_height
         ));
     }
-    let heap = (!cylinder).then(|| heap_completeness(&fit, &tops, rig.base_radius, d, pour.lost));
+    let heap = (!cylinder)
+        .then(|| heap_completeness(&fit, &tops, rig.base_radius, rig.rim_height, d, pour.lost));
     match &heap {
         Some(c) if !c.complete => warnings.push(format!(
             "heap incomplete: it did not grow out to the rim (flank foot at {:.3} m of {:.3} m, \

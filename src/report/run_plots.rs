@@ -55,6 +55,14 @@ pub fn write_run_plots(m: &Measurement, dir: &Path) -> Result<Vec<PathBuf>> {
             if let Some(f) = &t.fit {
                 c = c.series(Series::line(&f.label, vec![f.a, f.b]).color(1).highlight());
             }
+            // The rig (base and rim, pour region, funnel or cylinder) on the same axes: the
+            // part of each outline right of the axis.
+            for (i, (label, line)) in t.outlines.iter().enumerate() {
+                let half = right_half(line);
+                if half.iter().any(|p| p.0.is_finite()) {
+                    c = c.series(Series::line(label, half).color(3 + i));
+                }
+            }
             files.extend(c.save(&dir.join(format!("{name}_profile")))?);
         }
         TestKind::Drum => {
@@ -155,4 +163,52 @@ fn named_series(t: &crate::procedures::Trace, name: &str) -> Vec<(f64, f64)> {
         .find(|(n, _)| n == name)
         .map(|(_, p)| p.clone())
         .unwrap_or_default()
+}
+
+/// The part of a side-view polyline at `x >= 0`, as a line broken (NaN) where it leaves that
+/// half; a segment crossing the axis is cut at it.
+fn right_half(line: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let gap = (f64::NAN, f64::NAN);
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    for (i, &p) in line.iter().enumerate() {
+        if i > 0 {
+            let q = line[i - 1];
+            if (q.0 < 0.0) != (p.0 < 0.0) {
+                let s = q.0 / (q.0 - p.0);
+                let cut = (0.0, q.1 + s * (p.1 - q.1));
+                if p.0 < 0.0 {
+                    out.push(cut);
+                    out.push(gap);
+                } else {
+                    out.push(cut);
+                }
+            }
+        }
+        if p.0 >= 0.0 {
+            out.push(p);
+        } else if out.last().is_some_and(|l| l.0.is_finite()) {
+            out.push(gap);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::right_half;
+
+    #[test]
+    fn right_half_cuts_at_the_axis() {
+        // A disc with a rim: from the axis out to the rim and up it.
+        let base = right_half(&[(-2.0, 1.0), (-2.0, 0.0), (2.0, 0.0), (2.0, 1.0)]);
+        assert_eq!(base, vec![(0.0, 0.0), (2.0, 0.0), (2.0, 1.0)]);
+        // A line wholly left of the axis leaves nothing drawable.
+        assert!(right_half(&[(-1.0, 0.0), (-1.0, 2.0)])
+            .iter()
+            .all(|p| p.0.is_nan()));
+        // A closed box around the axis: two cuts, one gap between the halves.
+        let rect = right_half(&[(-1.0, 0.0), (1.0, 0.0), (1.0, 1.0), (-1.0, 1.0)]);
+        assert_eq!(rect.first(), Some(&(0.0, 0.0)));
+        assert_eq!(rect.get(3), Some(&(0.0, 1.0)));
+    }
 }
