@@ -367,3 +367,38 @@ fn round_trip_through_toml() {
     let _ = std::fs::remove_dir_all(&tmp);
     assert_eq!(spec, back);
 }
+
+/// The commented `[rig.repose]` example in the shipped glass beads, uncommented as a user would.
+fn uncommented_rig_example() -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/materials/glass_beads.toml");
+    let text = std::fs::read_to_string(path).expect("glass_beads.toml");
+    let is_key_line = |rest: &str| {
+        rest.split_once(" = ").is_some_and(|(k, _)| {
+            !k.is_empty() && k.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+        })
+    };
+    text.lines()
+        .map(|line| match line.strip_prefix("# ") {
+            Some(rest) if rest == "[rig.repose]" || is_key_line(rest) => rest,
+            _ => line,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn the_shipped_rig_example_is_a_valid_fixed_base_rig() {
+    let text = uncommented_rig_example();
+    let spec = MaterialSpec::from_toml_str(&text, "glass_beads.toml (rig uncommented)", &[])
+        .expect("the commented example is valid once uncommented");
+    let rig = spec
+        .rig
+        .repose
+        .expect("the example has a [rig.repose] section");
+    assert_eq!(rig.method, demcal::material::ReposeMethod::FixedBase);
+    assert_eq!(rig.given().len(), 7, "{rig:?}");
+    // Shipped commented out: the file itself keeps the preset's funnel.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/materials/glass_beads.toml");
+    let plain = MaterialSpec::from_path(&shipped, &[]).expect("shipped");
+    assert!(plain.rig.repose.is_none());
+}
