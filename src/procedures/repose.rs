@@ -723,3 +723,87 @@ fn pile_extra(m: &mut Measurement, fit: &PileFit, rig: &ReposeRig) {
     m.extra
         .insert("plateau_width_m".into(), json!(2.0 * fit.plateau_radius));
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::RigSpec;
+
+    const BEADS: &str = r#"
+name = "beads"
+[particle]
+radius = 0.0025
+density = 2500.0
+youngs_modulus = 5.0e6
+poisson_ratio = 0.22
+restitution = 0.5
+friction = 0.5
+rolling_friction = 0.1
+"#;
+
+    fn spec_with(rig: Option<ReposeRigSpec>) -> MaterialSpec {
+        let mut s = MaterialSpec::from_toml_str(BEADS, "<beads>", &[]).expect("valid");
+        s.rig = RigSpec { repose: rig };
+        s
+    }
+
+    /// The resolved rig written back as a spec section, for the spec's own validation.
+    fn as_spec(r: &ReposeRig) -> ReposeRigSpec {
+        let cyl = r.method == ReposeMethod::LiftedCylinder;
+        ReposeRigSpec {
+            method: r.method,
+            base_radius: (r.base == BaseShape::Disc).then_some(r.base_radius),
+            rim_height: Some(r.rim_height),
+            pour_radius: Some(r.pour_radius),
+            pour_height: Some(r.pour_height),
+            pour_rate: r.pour_rate,
+            pour_count: r.pour_count.map(|n| n as u64),
+            pour_speed: r.pour_speed,
+            lift_speed: r.lift_speed.filter(|_| cyl),
+            cylinder_height: r.wall_height.filter(|_| cyl),
+        }
+    }
+
+    #[test]
+    fn without_a_rig_section_the_preset_keeps_the_papers_funnel() {
+        let opts = RunOptions::default();
+        let rig = resolve_rig(&spec_with(None), &opts);
+        let d = 0.005;
+        assert_eq!(rig.method, ReposeMethod::LiftedFunnel);
+        assert_eq!(rig.base, BaseShape::SquarePlate);
+        assert!((rig.pour_radius - 4.0 * d).abs() < 1e-12);
+        assert!((rig.funnel_top_radius.expect("top") - 10.0 * d).abs() < 1e-12);
+        assert!((rig.lift.expect("lift") - 8.0 * d).abs() < 1e-12);
+        assert_eq!(rig.pour_count, None);
+    }
+
+    #[test]
+    fn the_dimensions_a_preset_chooses_pass_the_specs_own_checks() {
+        for method in [ReposeMethod::FixedBase, ReposeMethod::LiftedCylinder] {
+            for fidelity in [Fidelity::Quick, Fidelity::Standard] {
+                let given = ReposeRigSpec {
+                    method,
+                    ..Default::default()
+                };
+                let opts = RunOptions {
+                    fidelity,
+                    ..RunOptions::default()
+                };
+                let rig = resolve_rig(&spec_with(Some(given)), &opts);
+                let back = spec_with(Some(as_spec(&rig)));
+                back.validate()
+                    .unwrap_or_else(|e| panic!("{method:?} {fidelity:?}: {e} ({rig:?})"));
+                assert!(rig.pour_count.expect("count") >= 100, "{rig:?}");
+            }
+        }
+        // What the spec gives is what the run builds.
+        let given = ReposeRigSpec {
+            method: ReposeMethod::FixedBase,
+            base_radius: Some(0.075),
+            pour_count: Some(5000),
+            ..Default::default()
+        };
+        let rig = resolve_rig(&spec_with(Some(given)), &RunOptions::default());
+        assert_eq!((rig.base_radius, rig.pour_count), (0.075, Some(5000)));
+    }
+}
