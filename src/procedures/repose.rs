@@ -108,8 +108,7 @@ pub fn pour_time(f: Fidelity) -> f64 {
 /// preset uses the paper's lifted funnel today; a preset that should pour on a fixed base
 /// returns e.g. `ReposeRigSpec { method: ReposeMethod::FixedBase, base_radius: Some(20.0 * d),
 /// ..Default::default() }`.
-pub fn preset_rig(f: Fidelity, d: f64) -> ReposeRigSpec {
-    let _ = (f, d);
+pub fn preset_rig(_fidelity: Fidelity, _d: f64) -> ReposeRigSpec {
     ReposeRigSpec::default()
 }
 
