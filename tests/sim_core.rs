@@ -197,6 +197,31 @@ fn injection_is_deterministic_for_a_seed() {
 }
 
 #[test]
+fn a_round_injector_places_every_ball_inside_its_circle_and_out_to_its_edge() {
+    // A 2 cm square plane region: round, the balls stay within the 2 cm circle (less their
+    // radius) and reach out towards it, where a square's corners would put some at 2.8 cm.
+    let region = Region {
+        center: Vector::new(0.0, 0.0, 0.1),
+        half: Vector::new(0.02, 0.02, 0.0),
+    };
+    let mut inj = Injector::new(region, 1.0, (0.001, 0.001), 2500.0, Stop::Count(400), 5).round();
+    let mut placed: Vec<(Vector, f32)> = Vec::new();
+    for k in 1..200 {
+        let fresh = inj.release(k as f64 * 0.01, &[]);
+        placed.extend(fresh.iter().map(|n| (n.position, n.radius)));
+    }
+    assert_eq!(placed.len(), 400);
+    let r = |p: &Vector| p.x.hypot(p.y);
+    assert!(placed.iter().all(|(p, rad)| r(p) <= 0.02 - rad + 1e-6));
+    let outer = placed.iter().filter(|(p, _)| r(p) > 0.015).count();
+    // Uniform over the disc of centres (radius 0.019 m): beyond 0.015 m lies 38 % of it.
+    assert!(
+        (100..260).contains(&outer),
+        "{outer} of 400 in the outer ring"
+    );
+}
+
+#[test]
 fn a_settled_column_of_4000_balls_overlaps_less_than_5_percent_of_the_radius() {
     let r = 0.0025f32;
     // The lattice falls by a tenth of a radius a layer: slow contacts.
