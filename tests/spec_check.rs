@@ -193,6 +193,49 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             vec![],
             vec!["surfaces", "Steel"],
         ),
+        (
+            "rig_base_radius_too_small",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\nbase_radius = 0.02\n"),
+            vec![],
+            vec![
+                "rig.repose.base_radius",
+                "0.02",
+                "at least 10 particle diameters",
+            ],
+        ),
+        (
+            "rig_pour_radius_wider_than_base",
+            format!(
+                "{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\nbase_radius = 0.06\n\
+                 pour_radius = 0.07\n"
+            ),
+            vec![],
+            vec!["rig.repose.pour_radius", "0.07", "smaller than base_radius"],
+        ),
+        (
+            "rig_pour_count_zero",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\npour_count = 0\n"),
+            vec![],
+            vec!["rig.repose.pour_count", "= 0", "from 100"],
+        ),
+        (
+            "rig_key_unused_by_method",
+            format!("{GOOD}\n[rig.repose]\nlift_speed = 0.01\n"),
+            vec![],
+            vec!["rig.repose.lift_speed", "0.01", "lifted_funnel"],
+        ),
+        (
+            "rig_unknown_method",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"pile\"\n"),
+            vec![],
+            vec!["method", "pile", "fixed_base"],
+        ),
+        (
+            "rig_override_out_of_range",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\n"),
+            vec!["--set", "rig.repose.pour_rate=-5"],
+            vec!["rig.repose.pour_rate", "-5", "> 0"],
+        ),
     ];
     assert!(cases.len() >= 15);
     let mut failures = Vec::new();
@@ -323,4 +366,39 @@ fn round_trip_through_toml() {
     let back = MaterialSpec::from_path(&path, &[]).expect("read back");
     let _ = std::fs::remove_dir_all(&tmp);
     assert_eq!(spec, back);
+}
+
+/// The commented `[rig.repose]` example in the shipped glass beads, uncommented as a user would.
+fn uncommented_rig_example() -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/materials/glass_beads.toml");
+    let text = std::fs::read_to_string(path).expect("glass_beads.toml");
+    let is_key_line = |rest: &str| {
+        rest.split_once(" = ").is_some_and(|(k, _)| {
+            !k.is_empty() && k.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+        })
+    };
+    text.lines()
+        .map(|line| match line.strip_prefix("# ") {
+            Some(rest) if rest == "[rig.repose]" || is_key_line(rest) => rest,
+            _ => line,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn the_shipped_rig_example_is_a_valid_fixed_base_rig() {
+    let text = uncommented_rig_example();
+    let spec = MaterialSpec::from_toml_str(&text, "glass_beads.toml (rig uncommented)", &[])
+        .expect("the commented example is valid once uncommented");
+    let rig = spec
+        .rig
+        .repose
+        .expect("the example has a [rig.repose] section");
+    assert_eq!(rig.method, demcal::material::ReposeMethod::FixedBase);
+    assert_eq!(rig.given().len(), 7, "{rig:?}");
+    // Shipped commented out: the file itself keeps the preset's funnel.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/materials/glass_beads.toml");
+    let plain = MaterialSpec::from_path(&shipped, &[]).expect("shipped");
+    assert!(plain.rig.repose.is_none());
 }
