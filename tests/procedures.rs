@@ -4,7 +4,7 @@ use demcal::procedures::{self, Fidelity, Measurement, RunOptions, TestKind};
 use demcal::MaterialSpec;
 
 mod common;
-use common::beads;
+use common::{beads, heap_beads};
 
 fn run(kind: TestKind, spec: &MaterialSpec) -> Measurement {
     let opts = RunOptions {
@@ -162,6 +162,34 @@ fn repose_angle_rises_with_particle_friction() {
     );
     assert!(low.value > 3.0 && high.value < 45.0);
     assert!(high.scatter >= 0.0 && high.trace.profile.len() > 20);
+}
+
+#[test]
+fn a_fixed_base_heap_rises_with_rolling_friction() {
+    // Zhou et al. (2001, 2002): the angle of repose rises with rolling friction. LIGGGHTS 3.8
+    // on the same kind of rig (validation/) piles these grains at 23.7 deg without rolling
+    // resistance and 30-34 deg at 0.1-0.3. With rolling resisted after rapier's solve instead of
+    // inside it, quick heaps read 1.1 deg at rolling 0.02 and 8.2 deg at 0.3.
+    let (free, resisted) = run_pair(TestKind::Repose, heap_beads(0.5, 0.0), heap_beads(0.5, 0.3));
+    for m in [&free, &resisted] {
+        assert_eq!(
+            m.extra.get("reached_rim"),
+            Some(&serde_json::json!(true)),
+            "{:?}",
+            m.extra
+        );
+    }
+    assert!(
+        free.value >= 12.0,
+        "no rolling resistance: {:.1} deg",
+        free.value
+    );
+    assert!(
+        resisted.value >= free.value + 6.0,
+        "rolling 0.3: {:.1} deg, rolling 0: {:.1} deg",
+        resisted.value,
+        free.value
+    );
 }
 
 #[test]

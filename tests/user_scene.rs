@@ -1,0 +1,49 @@
+//! examples/user_scene.rs as a test: a plain rapier pipeline with demcal's `RollingResistance`
+//! (no demcal `World`) reads the same heap angle as demcal's own fixed-base repose test on the
+//! same rig, within the scatter of one heap.
+#[path = "../examples/user_scene.rs"]
+#[allow(dead_code)]
+mod user_scene;
+
+mod common;
+
+use demcal::procedures::{self, repose::SECTORS, Fidelity, RunOptions, TestKind};
+use user_scene::{pour_heap, Heap};
+
+#[test]
+fn a_user_scene_piles_calibrated_beads_like_demcals_world() {
+    let spec = common::heap_beads(0.5, 0.3);
+    let rig = spec.rig.repose.clone().expect("the fixed-base rig");
+    let heap = Heap {
+        base_radius: rig.base_radius.expect("base radius") as f32,
+        rim_height: rig.rim_height.expect("rim") as f32,
+        pour_radius: rig.pour_radius.expect("pour radius") as f32,
+        pour_height: rig.pour_height.expect("pour height") as f32,
+        rate: rig.pour_rate.expect("rate") as f32,
+        count: rig.pour_count.expect("count") as usize,
+        speed: rig.pour_speed.expect("speed") as f32,
+        settle: 1.0,
+    };
+    let (user, world) = std::thread::scope(|s| {
+        let user = s.spawn(|| pour_heap(&spec, &heap, 1).expect("the user's heap"));
+        let opts = RunOptions {
+            fidelity: Fidelity::Quick,
+            seed: 1,
+            ..RunOptions::default()
+        };
+        let world = procedures::run(TestKind::Repose, &spec, &opts).expect("demcal's heap");
+        (user.join().expect("thread"), world)
+    });
+    let (fit, on_disc) = user;
+    assert!(on_disc > 1500, "only {on_disc} grains stayed on the disc");
+    // The mean of SECTORS sector angles scatters by about sd / sqrt(SECTORS) from heap to heap.
+    let sigma = (fit.scatter_deg.powi(2) + world.scatter.powi(2)).sqrt() / (SECTORS as f64).sqrt();
+    assert!(
+        (fit.angle_deg - world.value).abs() <= 3.0 * sigma.max(0.5),
+        "user scene {:.1} +- {:.1} deg, demcal's world {:.1} +- {:.1} deg",
+        fit.angle_deg,
+        fit.scatter_deg,
+        world.value,
+        world.scatter
+    );
+}
