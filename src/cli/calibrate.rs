@@ -30,7 +30,7 @@ impl Evaluator for PlottingEvaluator {
     }
 }
 
-use crate::cli_run::FidelityArg;
+use crate::cli::run::FidelityArg;
 
 /// Arguments of `demcal calibrate`.
 #[derive(Debug, clap::Args)]
