@@ -303,11 +303,13 @@ pub fn measure_with_progress(
 }
 
 /// The settings a rapier user would pick for these grains without demcal: 1/240 s steps,
-/// 4 substeps, 300 Hz contacts, one PGS iteration (demcal's length-unit handling kept, so the
-/// comparison is of step, substeps, stiffness and iterations).
+/// 4 substeps, 300 Hz contacts, one PGS iteration, a prediction distance of 0.4 radii
+/// (demcal's length-unit handling kept, so the comparison is of step, substeps, stiffness,
+/// iterations and prediction).
 pub fn rapier_like_settings() -> SimSettings {
     let mut s = SimSettings::with_dt(RADIUS as f64, V_MAX, 1.0 / 240.0, 4, 300.0);
     s.pgs_iterations = 1;
+    s.prediction_distance = 0.4 * RADIUS;
     s
 }
 

@@ -16,7 +16,7 @@
 use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
-use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
+use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
 use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
 use std::time::Instant;
@@ -163,7 +163,14 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let blade_half = Vector::new((0.5 * d) as f32, (half + 2.0 * d) as f32, (4.0 * d) as f32);
     let (x_start, x_stop) = (-half - 2.5 * d, half - 1.5 * d);
     let edge = h + SCRAPER_EDGE_RADII * sz.r_min;
-    let blade = FixtureBuilder::new("scraper", walls)
+    // The blade resists no rolling: grains it meets must roll away over the bed, and with the
+    // wall's rolling friction (0.45) a grain pinched under its edge was crushed to 51 % of a
+    // radius instead (quick preset, 1 cm beads).
+    let blade_surface = Surface {
+        rolling_friction: 0.0,
+        ..walls
+    };
+    let blade = FixtureBuilder::new("scraper", blade_surface)
         .parts([shapes::cuboid(
             Vector::new(0.0, 0.0, blade_half.z),
             blade_half,

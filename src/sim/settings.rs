@@ -60,14 +60,15 @@ pub struct SimSettings {
     /// Speed below which a grain may fall asleep, m/s: 2 smallest radii a second (rapier's
     /// default `0.05 length_unit` at 40 radii), kept absolute.
     pub sleep_speed: f32,
-    /// Speculative-contact prediction distance, m: 0.4 radii, or 0.6 of the travel per step at
-    /// `v_max` if that is longer. A contact missed by the prediction is found one step late, at
-    /// most `0.4 v_max dt <= 0.4 r` deep (the step keeps `v_max dt <= r`), below the guard's
-    /// limit. Covering the whole travel instead (1.8 radii at 1/240 s and 1 m/s) made a
-    /// 4000-ball pour cost 140 ms a step against 30 at 0.4 radii, with the same overlaps.
-    /// 0.4 against 0.8 radii left a heap's angle unchanged (20.17 against 20.22 deg); 0.2 radii
-    /// lowered it by 1.7 deg. (rapier's per-body soft CCD, which would widen the prediction for
-    /// fast pairs only, let a box pour sink into itself: 57 % overlaps within 0.05 s.)
+    /// Speculative-contact prediction distance, m: 0.4 radii, or the travel per step at
+    /// `v_max` (+10 %) if that is longer, so a contact exists before two balls meet (ball-ball
+    /// CCD is off). With 0.6 of the travel, a grain falling onto one that bounced back met it
+    /// at `(1 + e) v_max`: 56 % overlaps in the quick volume test at restitution 0.3. 0.4
+    /// radii (the floor) cost 25 % less than 0.8 with a heap's angle unchanged (20.17 against
+    /// 20.22 deg); 0.2 radii lowered it by 1.7 deg. The step keeps the travel below a radius,
+    /// so this is at most 1.1 radii. (rapier's per-body soft CCD, which would widen the
+    /// prediction for fast pairs only, let a box pour sink into itself: 57 % overlaps within
+    /// 0.05 s.)
     pub prediction_distance: f32,
     /// Speed cap, m/s (rapier scales its cap with `length_unit`; we set it well above `v_max`
     /// so falling grains are not clamped).
@@ -114,7 +115,7 @@ impl SimSettings {
             allowed_linear_error: (0.2 * r_min) as f32,
             max_corrective_velocity: (120.0 * r_min) as f32,
             sleep_speed: (2.0 * r_min) as f32,
-            prediction_distance: (0.4 * r_min).max(0.6 * v_max * dt) as f32,
+            prediction_distance: (0.4 * r_min).max(1.1 * v_max * dt) as f32,
             max_velocity: (10.0 * v_max).max(20.0) as f32,
             gravity: 9.81,
             sleeping: true,
@@ -191,7 +192,6 @@ mod tests {
         let fast = SimSettings::for_particles(0.0025, 0.0025, 10.0);
         assert!(fast.dt < slow.dt);
         assert!(fast.dt * 10.0 <= 0.0025 + 1e-12);
-        // A contact missed by the prediction is found at most 0.4 r deep.
-        assert!(10.0 * fast.dt - fast.prediction_distance as f64 <= 0.4 * 0.0025 + 1e-9);
+        assert!(fast.prediction_distance as f64 >= 10.0 * fast.dt);
     }
 }
