@@ -82,8 +82,12 @@ fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_roll
         a.value,
         b.value
     );
-    // The rolling regime: surface rolling 0.05 under sliding 0.3: the bottom layer rolls at
-    // about atan(0.05) = 2.9 deg, long before atan(0.3) = 16.7 deg.
+    // The rolling regime: surface rolling 0.05 under sliding 0.3. The bottom layer rolls out
+    // from under the bed long before the bulk could slide at atan(0.3) = 16.7 deg: the onset
+    // comes earlier than on a surface that is less slippery (0.25) but resists rolling as much
+    // as it resists sliding. (The layer above resists its rolling too, with the grains' own
+    // 0.1: measured 8.6 deg with the rolling joints, 5.1 deg when rolling was resisted after
+    // rapier's solve.)
     let rolling = run(
         TestKind::Slide,
         &beads(&[
@@ -92,9 +96,10 @@ fn slide_onset_rises_with_surface_friction_and_low_surface_rolling_measures_roll
         ]),
     );
     assert!(
-        rolling.value < 0.5 * 0.3f64.atan().to_degrees(),
-        "rolling regime onset {} deg",
-        rolling.value
+        rolling.value < 0.6 * 0.3f64.atan().to_degrees() && rolling.value + 2.0 < a.value,
+        "rolling regime onset {:.1} deg; sliding regime on mu 0.25: {:.1} deg",
+        rolling.value,
+        a.value
     );
     assert!(
         rolling

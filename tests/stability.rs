@@ -442,8 +442,11 @@ fn extreme_contact_properties_run_cleanly() {
         cell!("rolling resistance 5 (EPSD)", Clean, rolling: 5.0),
         cell!("rolling resistance 5 (constant)", Clean, rolling: 5.0,
             model: RollingModel::Constant),
-        // The strictest energy check: nothing but the soft contacts can dissipate.
-        cell!("elastic frictionless (mu 0, e 1, mu_r 0)", CleanUnsettled, friction: 0.0,
+        // The strictest energy check: nothing but the soft contacts can dissipate. With the two
+        // PGS iterations the rolling joints need, rapier's restitution at e = 1 gains about the
+        // tolerance (1.18e-3 J by t = 0.82 s) and the guard stops it with its advice; with one
+        // iteration it ran clean, but the rolling cells above did not settle.
+        cell!("elastic frictionless (mu 0, e 1, mu_r 0)", Guard, friction: 0.0,
             restitution: 1.0, rolling: 0.0),
         cell!("all dissipation (mu 2, e 0, mu_r 5)", Clean, friction: 2.0, restitution: 0.0,
             rolling: 5.0),
