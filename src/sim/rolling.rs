@@ -105,6 +105,15 @@ struct Loaded {
     m_eff: Real,
 }
 
+/// The loaded contact pairs of a step as [`RollingResistance`] reads them (see
+/// [`RollingResistance::scan`]), with the deepest overlap of any loaded pair seen on the way.
+#[derive(Clone, Debug, Default)]
+pub struct ContactScan {
+    loaded: Vec<Loaded>,
+    /// Deepest overlap of any pair that carried load, m.
+    pub max_overlap: Real,
+}
+
 /// Rolling resistance for the ball colliders of a rapier scene (see the module docs).
 ///
 /// Register every grain and every surface collider once, then call [`Self::before_step`] before
@@ -264,16 +273,26 @@ impl RollingResistance {
         }
     }
 
-    /// The loaded, resisted pairs of the last step, in key order.
-    fn loaded_pairs(
+    /// Reads the loaded, resisted pairs of the last step (in key order) and the deepest
+    /// overlap of any loaded pair: one pass over rapier's contact pairs, which a caller that
+    /// needs the overlap too (demcal's stability guard) need not walk again. [`Self::apply`]
+    /// takes it before the next step; [`Self::before_step`] does both.
+    pub fn scan(
         &self,
         bodies: &RigidBodySet,
         colliders: &ColliderSet,
         narrow_phase: &NarrowPhase,
-    ) -> Vec<Loaded> {
+    ) -> ContactScan {
         let mut out = Vec::new();
+        let mut max_overlap: Real = 0.0;
         for pair in narrow_phase.contact_pairs() {
-            let normal_impulse = pair.total_impulse_magnitude();
+            let mut normal_impulse = 0.0;
+            for m in pair.solver_manifolds() {
+                for pt in &m.points {
+                    normal_impulse += pt.data.impulse;
+                    max_overlap = max_overlap.max(-pt.dist);
+                }
+            }
             if normal_impulse <= 0.0 {
                 continue;
             }
@@ -332,7 +351,10 @@ impl RollingResistance {
             });
         }
         out.sort_by_key(|l| l.key);
-        out
+        ContactScan {
+            loaded: out,
+            max_overlap,
+        }
     }
 
     /// The clamp a pair's motors want, N m, and the updated EPSD rotation.
@@ -374,6 +396,19 @@ impl RollingResistance {
         narrow_phase: &NarrowPhase,
         joints: &mut ImpulseJointSet,
     ) {
+        let scan = self.scan(bodies, colliders, narrow_phase);
+        self.apply(scan, params, bodies, joints);
+    }
+
+    /// Creates, re-aligns and removes the rolling joints from a [`ContactScan`] of the last
+    /// step (bodies removed since are skipped).
+    pub fn apply(
+        &mut self,
+        scan: ContactScan,
+        params: &IntegrationParameters,
+        bodies: &RigidBodySet,
+        joints: &mut ImpulseJointSet,
+    ) {
         self.step += 1;
         let step = self.step;
         let dt_sub = params.dt / params.num_solver_iterations.max(1) as Real;
@@ -382,7 +417,7 @@ impl RollingResistance {
                 .get(h)
                 .is_none_or(|b| !b.is_dynamic() || b.is_sleeping())
         };
-        for l in self.loaded_pairs(bodies, colliders, narrow_phase) {
+        for l in scan.loaded {
             let (Some(b1), Some(b2)) = (bodies.get(l.body1), bodies.get(l.body2)) else {
                 continue;
             };

@@ -4,7 +4,7 @@
 //! Callers see [`ParticleId`] and [`FixtureId`], never rapier handles.
 use super::guard::{self, EnergyWatch, GuardSettings};
 use super::inject::Injector;
-use super::rolling::{RollingModel, RollingResistance};
+use super::rolling::{ContactScan, RollingModel, RollingResistance};
 use super::settings::SimSettings;
 use crate::error::{Error, Result};
 use crate::fixture::{FixtureBuilder, Motion, Part};
@@ -109,6 +109,8 @@ pub struct World {
     fixtures: Vec<Fixture>,
     injectors: Vec<Injector>,
     rolling: RollingResistance,
+    /// The contacts of the last step, read once for the guard and the rolling joints.
+    scan: ContactScan,
     energy: EnergyWatch,
     time: f64,
     step: u64,
@@ -135,6 +137,7 @@ impl World {
             fixtures: Vec::new(),
             injectors: Vec::new(),
             rolling: RollingResistance::new(grain.rolling_model),
+            scan: ContactScan::default(),
             energy: EnergyWatch::default(),
             time: 0.0,
             step: 0,
@@ -680,10 +683,22 @@ impl World {
         }
     }
 
-    /// After the step: the deepest overlap of any contact, for the guard.
+    /// After the step: one pass over the contacts, for the guard's deepest overlap and (with
+    /// rolling resistance on) the next step's rolling joints.
     fn contacts_pass(&mut self) {
+        let PhysicsWorld {
+            bodies,
+            colliders,
+            narrow_phase,
+            ..
+        } = &self.physics;
+        if self.rolling_enabled {
+            self.scan = self.rolling.scan(bodies, colliders, narrow_phase);
+            self.max_overlap = self.scan.max_overlap;
+            return;
+        }
         let mut max_overlap = 0.0f32;
-        for pair in self.physics.narrow_phase.contact_pairs() {
+        for pair in narrow_phase.contact_pairs() {
             for m in pair.solver_manifolds() {
                 for pt in &m.points {
                     max_overlap = max_overlap.max(-pt.dist);
@@ -702,16 +717,13 @@ impl World {
         let PhysicsWorld {
             integration_parameters,
             bodies,
-            colliders,
-            narrow_phase,
             impulse_joints,
             ..
         } = &mut self.physics;
-        self.rolling.before_step(
+        self.rolling.apply(
+            std::mem::take(&mut self.scan),
             integration_parameters,
             bodies,
-            colliders,
-            narrow_phase,
             impulse_joints,
         );
     }
