@@ -472,7 +472,7 @@ impl RollingResistance {
                     let basis_now = q1 * c.local_rot1;
                     let x_now = basis_now * Vector::X;
                     let y_now = basis_now * Vector::Y;
-                    let drifted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
+                    let tilted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
                     // The torque the motors applied in the last substep, per axis, N m: the
                     // clamp matters only where it binds, so a contact held below its clamp
                     // (a resting heap) needs no new clamp and no new axes.
@@ -485,6 +485,9 @@ impl RollingResistance {
                             / dt_sub
                     });
                     let binding = used >= 0.9 * c.max_force;
+                    // The three rows share one clamp, so a frame off the normal only turns the
+                    // clamp's box: it matters only where the clamp binds.
+                    let drifted = tilted && binding;
                     let off = (force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
                     let reforce = off && (binding || used > force)
                         || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&force);
