@@ -7,7 +7,8 @@
 //! contacts:
 //! - a `GenericJoint` with **no locked axes** (the pair's contacts stay enabled), whose frame
 //!   has its x axis along the contact normal, so `AngY` and `AngZ` are the two rolling axes;
-//! - velocity motors on `AngY` and `AngZ` with target 0 and factor 0: rapier then builds a rigid
+//! - velocity motors on `AngY` and `AngZ` (and `AngX`, below) with target 0 and factor 0: rapier
+//!   then builds a rigid
 //!   velocity row (`MotorModel::combine_coefficients` gives zero compliance) whose impulse is
 //!   clamped to `max_force * dt_substep` in every substep;
 //! - `max_force = mu_r R_eff N / dt`, `N` the pair's normal impulse of the last step, so the
@@ -27,10 +28,11 @@
 //!
 //! Joints follow contacts: created when a pair carries load, removed when it parts, processed in
 //! the order of the pairs' collider handles (never rapier's narrow-phase order or a hash map's),
-//! so the same scene and seed give a bit-identical run. A joint is touched only when its frame
-//! drifted from the contact normal, or its clamp binds and is off by more than
-//! [`FORCE_TOLERANCE`] or faces a new rolling direction: a resting heap modifies nothing and may
-//! sleep.
+//! so the same scene and seed give a bit-identical run. A joint is touched only while its clamp
+//! binds, and then only when the clamp is off by more than [`FORCE_TOLERANCE`], its frame
+//! drifted off the contact normal or it faces a new rolling direction (or when the wanted clamp
+//! falls below the torque in use): a resting heap modifies nothing and may sleep. The joints
+//! read the contacts through one [`ContactScan`] a step, which also gives the deepest overlap.
 pub use crate::material::RollingModel;
 use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
 use rapier3d::prelude::{
