@@ -148,8 +148,6 @@ pub struct RollingResistance {
     roles: FxHashMap<ColliderHandle, Role>,
     contacts: BTreeMap<(u64, u64), ContactJoint>,
     step: u64,
-    /// Frames and clamps set since creation (a diagnostic: how much the joints are touched).
-    updates: u64,
 }
 
 fn key_of(h: ColliderHandle) -> u64 {
@@ -175,13 +173,7 @@ impl RollingResistance {
             roles: FxHashMap::default(),
             contacts: BTreeMap::new(),
             step: 0,
-            updates: 0,
         }
-    }
-
-    /// The model in use.
-    pub fn model(&self) -> RollingModel {
-        self.model
     }
 
     /// Registers a ball collider of `radius` m with grain-grain rolling friction `mu_r`.
@@ -210,19 +202,9 @@ impl RollingResistance {
         self.roles.remove(&collider);
     }
 
-    /// The role a collider was registered with.
-    pub fn role(&self, collider: ColliderHandle) -> Option<Role> {
-        self.roles.get(&collider).copied()
-    }
-
     /// Number of rolling joints alive (one per loaded contact pair).
     pub fn joint_count(&self) -> usize {
         self.contacts.len()
-    }
-
-    /// Joint frames and clamps set so far (creations excluded): how often joints were touched.
-    pub fn updates(&self) -> u64 {
-        self.updates
     }
 
     /// Removes every rolling joint from `joints` (e.g. to switch rolling resistance off).
@@ -506,7 +488,6 @@ impl RollingResistance {
                     let Some(j) = joints.get_mut(c.joint, false) else {
                         continue;
                     };
-                    self.updates += 1;
                     if drifted || turned {
                         let hint = if rolling_dir.length() > 1e-3 {
                             rolling_dir

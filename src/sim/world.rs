@@ -220,11 +220,6 @@ impl World {
             .count()
     }
 
-    /// Number of rolling-resistance joints alive (one per loaded contact pair).
-    pub fn rolling_joint_count(&self) -> usize {
-        self.rolling.joint_count()
-    }
-
     /// Adds a particle at rest at `position`.
     pub fn add_particle(&mut self, position: Vector, radius: f32) -> ParticleId {
         self.add_particle_with_velocity(position, radius, Vector::ZERO)
