@@ -17,6 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+/// Radii demcal simulates, m. Below 10 um a grain's moment of inertia (~ rho r^5) nears the
+/// bottom of f32's range and such powders are cohesive, which the dry contact model does not
+/// describe; above 1 m a scene of a few thousand grains spans tens of metres and the guard's
+/// limits (set for bench-top rigs) stop it.
+pub const RADIUS_RANGE: (f64, f64) = (1e-5, 1.0);
+
 /// Largest allowed ratio `radius_max / radius_min` of a size distribution.
 pub const MAX_RADIUS_RATIO: f64 = 10.0;
 
@@ -347,10 +353,10 @@ impl ParticleSpec {
     fn validate(&self) -> Result<()> {
         let present = |o: Option<f64>| o.map_or("absent".to_string(), fmt);
         match (self.radius, self.radius_min, self.radius_max) {
-            (Some(r), None, None) => positive("particle.radius", r)?,
+            (Some(r), None, None) => radius("particle.radius", r)?,
             (None, Some(a), Some(b)) => {
-                positive("particle.radius_min", a)?;
-                positive("particle.radius_max", b)?;
+                radius("particle.radius_min", a)?;
+                radius("particle.radius_max", b)?;
                 if a > b {
                     return Err(invalid(
                         "particle.radius_min",
@@ -707,6 +713,25 @@ fn positive(field: &str, v: f64) -> Result<()> {
         Ok(())
     } else {
         Err(invalid(field, &fmt(v), "must be a finite number > 0"))
+    }
+}
+
+/// A radius within [`RADIUS_RANGE`].
+fn radius(field: &str, v: f64) -> Result<()> {
+    positive(field, v)?;
+    let (lo, hi) = RADIUS_RANGE;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            &fmt(v),
+            &format!(
+                "a radius from {} m (10 um) to {} m: f32 rapier and demcal's rigs cover that range",
+                fmt(lo),
+                fmt(hi)
+            ),
+        ))
     }
 }
 

@@ -89,6 +89,24 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             vec!["particle.radius", "= 0"],
         ),
         (
+            "radius_one_nanometre",
+            edit("radius = 0.0025", "radius = 1e-9"),
+            vec![],
+            vec!["particle.radius", "0.000000001", "0.00001 m", "1 m"],
+        ),
+        (
+            "radius_ten_metres",
+            edit("radius = 0.0025", "radius = 10.0"),
+            vec![],
+            vec!["particle.radius", "= 10", "1 m"],
+        ),
+        (
+            "radius_max_too_large",
+            edit("radius = 0.0025", "radius_min = 0.5\nradius_max = 2.0"),
+            vec![],
+            vec!["particle.radius_max", "= 2", "1 m"],
+        ),
+        (
             "radius_min_gt_max",
             edit("radius = 0.0025", "radius_min = 0.003\nradius_max = 0.002"),
             vec![],
