@@ -84,6 +84,19 @@ fn invalid_input(err: impl Into<anyhow::Error>) -> anyhow::Error {
     anyhow::Error::new(InvalidInput(err.into()))
 }
 
+/// A calibration that ran to the end but missed a target (exit code 3): every output is
+/// written and the verdicts are in them.
+#[derive(Debug)]
+struct MissedTargets(String);
+
+impl std::fmt::Display for MissedTargets {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl std::error::Error for MissedTargets {}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -103,8 +116,12 @@ fn main() -> ExitCode {
     }
 }
 
-/// 2 for invalid input (a marked error, or a spec that does not parse or validate), else 1.
+/// 2 for invalid input (a marked error, or a spec that does not parse or validate), 3 for a
+/// calibration that missed a target, else 1.
 fn exit_code(err: &anyhow::Error) -> u8 {
+    if err.chain().any(|e| e.is::<MissedTargets>()) {
+        return 3;
+    }
     let input = err.chain().any(|e| {
         e.is::<InvalidInput>()
             || matches!(

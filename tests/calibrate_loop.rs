@@ -245,49 +245,84 @@ fn torn_last_line_is_ignored_and_only_the_lost_simulation_reruns() {
 }
 
 #[test]
-fn unreachable_target_reports_range_and_measurements_and_keeps_the_log() {
+fn an_unreachable_target_is_a_verdict_with_its_range_and_the_next_stages_still_run() {
     let mut spec = fixture("glass_beads");
     // atan(1.5) = 56.3 deg: 60 deg is out of reach.
     spec.targets.slide_angle.insert("steel".into(), 60.0);
     let dir = temp_dir("unreachable");
     let ev = Counting::new();
-    let err = calibrate_with(&spec, &options(&dir), &ev).expect_err("must fail");
-    let msg = err.to_string();
-    match &err {
-        Error::Unreachable {
-            stage,
-            explored,
-            measured,
-            target,
-            ..
-        } => {
-            assert_eq!(stage, "slide:steel");
-            assert_eq!(*explored, (0.02, 1.5));
-            assert_eq!(*target, 60.0);
-            assert!(measured.len() >= 2, "{measured:?}");
-            assert!(
-                measured.iter().any(|&(x, _)| x == 1.5),
-                "the upper bound was tried"
-            );
-            assert!(measured.iter().all(|&(_, v)| v < 60.0));
-        }
-        other => panic!("expected Unreachable, got {other:?}"),
-    }
-    assert!(msg.contains("slide:steel"), "{msg}");
-    assert!(msg.contains("not reachable"), "{msg}");
-    assert!(msg.contains("[0.02, 1.50]"), "{msg}");
-    assert!(msg.contains("at 1.500"), "{msg}");
-    assert!(ev.calls()["slide:steel"] <= 4, "{:?}", ev.calls());
+    let cal = calibrate_with(&spec, &options(&dir), &ev).expect("a miss is not an error");
+    let converged = cal.converged();
+    assert!(!converged["slide:steel"], "{converged:?}");
+    assert!(!cal.all_converged());
+    let slide = cal
+        .stages
+        .iter()
+        .find(|s| s.stage == "slide:steel")
+        .expect("slide stage");
+    let note = &slide.note;
+    assert!(note.contains("not reachable"), "{note}");
+    assert!(note.contains("[0.02, 1.50]"), "{note}");
     assert!(
-        !ev.calls().contains_key("repose"),
-        "later stages do not run"
+        note.contains("at 1.500"),
+        "the upper bound was tried: {note}"
     );
+    assert!(slide.steps.iter().all(|s| s.value < 60.0));
+    // The closest is kept: the upper bound.
+    assert_eq!(cal.spec.surfaces["steel"].friction, 1.5);
+    assert!(ev.calls()["slide:steel"] <= 4, "{:?}", ev.calls());
+    assert!(ev.calls().contains_key("repose"), "later stages still run");
+    assert!(converged["repose"], "{converged:?}");
     let log = dir.join("evaluations.jsonl");
     assert_eq!(lines(&log), ev.total(), "every simulation is on disk");
-    let report = std::fs::read_to_string(dir.join("report.md")).expect("partial report");
-    assert!(report.contains("PARTIAL"), "{report}");
-    assert!(report.contains("not reachable"));
+    // The outputs carry the verdict, the calibrated file too.
+    demcal::report::write_outputs(&dir, &cal, None).expect("outputs");
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("report");
+    assert!(report.contains("## Verdict"), "{report}");
+    assert!(report.contains("MISSED") && report.contains("not reachable"));
+    let toml = std::fs::read_to_string(dir.join("calibrated.toml")).expect("toml");
+    assert!(toml.contains("#   slide:steel: MISSED"), "{toml}");
+    assert!(toml.contains("#   repose: met"), "{toml}");
     assert!(dir.join("report.html").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_stopped_calibration_returns_what_it_did_and_writes_a_partial_report() {
+    /// Fails every repose simulation (the guard halting it, say).
+    struct FailingRepose(AnalyticEvaluator);
+    impl Evaluator for FailingRepose {
+        fn evaluate(
+            &self,
+            kind: TestKind,
+            spec: &MaterialSpec,
+            opts: &RunOptions,
+        ) -> Result<Measurement> {
+            match kind {
+                TestKind::Repose => Err(Error::Setup("repose: the simulation blew up".into())),
+                k => self.0.evaluate(k, spec, opts),
+            }
+        }
+    }
+    let spec = fixture("glass_beads");
+    let dir = temp_dir("stopped");
+    let stopped = calibrate_with(
+        &spec,
+        &options(&dir),
+        &FailingRepose(AnalyticEvaluator::default()),
+    )
+    .expect_err("repose cannot run");
+    assert!(stopped.to_string().contains("blew up"), "{stopped}");
+    let cal = &stopped.calibration;
+    assert!(cal.achieved.bulk_density.is_some() && cal.achieved.slide_angle.contains_key("steel"));
+    assert!(cal.converged()["slide:steel"]);
+    demcal::report::write_outputs(&dir, cal, Some(&stopped.to_string())).expect("outputs");
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("report");
+    assert!(report.contains("PARTIAL"), "{report}");
+    let toml = std::fs::read_to_string(dir.join("calibrated.toml")).expect("toml");
+    assert!(toml.contains("PARTIAL"), "{toml}");
+    let loaded = MaterialSpec::from_path(&dir.join("calibrated.toml"), &[]).expect("loads");
+    assert_eq!(loaded, cal.spec);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -330,6 +365,7 @@ fn outputs_exist_and_calibrated_toml_loads_with_the_calibrated_values() {
     let spec = fixture("dry_sand");
     let dir = temp_dir("outputs");
     let cal = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("calibrates");
+    demcal::report::write_outputs(&dir, &cal, None).expect("outputs");
     for f in [
         "calibrated.toml",
         "evaluations.jsonl",

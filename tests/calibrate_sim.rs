@@ -92,7 +92,8 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
         "{:?}",
         cal.iterations
     );
-    assert!(dir.join("calibrated.toml").exists() && dir.join("evaluations.jsonl").exists());
+    assert!(cal.all_converged(), "{:?}", cal.converged());
+    assert!(dir.join("evaluations.jsonl").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -65,7 +65,13 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
         v
     };
     let v = calibrate();
-    for key in ["parameters", "achieved", "evaluations", "wall_s"] {
+    for key in [
+        "parameters",
+        "achieved",
+        "converged",
+        "evaluations",
+        "wall_s",
+    ] {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
     let bulk = v["achieved"]["bulk_density"]
@@ -73,6 +79,7 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
         .expect("bulk density achieved");
     assert!((bulk - 1400.0).abs() <= 14.0, "{bulk}");
     assert!(v["achieved"]["angle_of_repose"].is_null());
+    assert_eq!(v["converged"], serde_json::json!({ "volume": true }), "{v}");
     for f in [
         "calibrated.toml",
         "report.md",

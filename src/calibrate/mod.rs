@@ -37,7 +37,7 @@ pub use problem::{Parameter, RollingCoupling, StageProblem};
 pub use solver::{IllinoisSecant, StepModel};
 pub use store::{EvaluationRecord, EvaluationStore};
 
-use crate::error::Result;
+use crate::error::Error;
 use crate::material::MaterialSpec;
 use crate::procedures::{Fidelity, TestKind};
 
@@ -186,13 +186,60 @@ pub struct Calibration {
     pub seeds: Vec<u64>,
 }
 
+impl Calibration {
+    /// Per target stage (`volume`, `slide:<surface>`, `repose`, ...): whether the final
+    /// material meets it within tolerance.
+    pub fn converged(&self) -> BTreeMap<String, bool> {
+        let mut out = BTreeMap::new();
+        for s in &self.stages {
+            // A stage run again in a later round overrides the earlier verdict.
+            out.insert(s.stage.clone(), s.converged);
+        }
+        out
+    }
+
+    /// Whether every target is met.
+    pub fn all_converged(&self) -> bool {
+        self.converged().values().all(|&c| c)
+    }
+}
+
+/// A calibration that stopped on an error (a simulation that failed even when retried, a
+/// log that cannot be written): what it had done, and why it stopped. The outputs can still
+/// be written from `calibration`.
+#[derive(Debug)]
+pub struct Stopped {
+    /// Everything done before the error; its spec holds the stages that finished.
+    pub calibration: Box<Calibration>,
+    /// Why it stopped.
+    pub error: Error,
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
+impl std::error::Error for Stopped {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        Some(&self.error)
+    }
+}
+
 /// Calibrates `spec` with real simulations ([`SimEvaluator`]); see [`calibrate_with`].
-pub fn calibrate(spec: &MaterialSpec, options: &CalibrateOptions) -> Result<Calibration> {
+pub fn calibrate(
+    spec: &MaterialSpec,
+    options: &CalibrateOptions,
+) -> std::result::Result<Calibration, Box<Stopped>> {
     calibrate_with(spec, options, &SimEvaluator)
 }
 
-/// Calibrates `spec` against `targets` with `evaluator`, writing every output to
-/// `options.out_dir`; a failing stage returns its error after writing a partial report.
+/// Calibrates `spec` against its targets with `evaluator`. Every simulation is logged to
+/// `options.out_dir/evaluations.jsonl` as it finishes (a rerun resumes from it); a target
+/// that is missed is a verdict in the result ([`Calibration::converged`]), not an error.
+/// The other outputs (`calibrated.toml`, the report) are the caller's:
+/// [`crate::report::write_outputs`].
 ///
 /// ```
 /// use demcal::calibrate::{calibrate_with, AnalyticEvaluator, CalibrateOptions};
@@ -217,10 +264,13 @@ pub fn calibrate(spec: &MaterialSpec, options: &CalibrateOptions) -> Result<Cali
 /// "#, "<doc>", &[])?;
 /// let out_dir = std::env::temp_dir().join(format!("demcal-doc-{}", std::process::id()));
 /// let options = CalibrateOptions { out_dir: out_dir.clone(), quiet: true, ..Default::default() };
-/// let cal = calibrate_with(&spec, &options, &AnalyticEvaluator::default())?;
+/// let cal = calibrate_with(&spec, &options, &AnalyticEvaluator::default())
+///     .map_err(|stopped| stopped.error)?;
+/// assert!(cal.all_converged());
 /// let mu = cal.spec.surfaces["steel"].friction;
 /// assert!((mu.atan().to_degrees() - 20.0).abs() < 0.6);
 /// assert!((cal.spec.particle.friction - 0.4).abs() < 0.05);
+/// demcal::report::write_outputs(&out_dir, &cal, None)?;
 /// assert!(out_dir.join("calibrated.toml").exists());
 /// # std::fs::remove_dir_all(&out_dir).ok();
 /// # Ok::<(), demcal::Error>(())
@@ -229,6 +279,6 @@ pub fn calibrate_with(
     spec: &MaterialSpec,
     options: &CalibrateOptions,
     evaluator: &dyn Evaluator,
-) -> Result<Calibration> {
+) -> std::result::Result<Calibration, Box<Stopped>> {
     pipeline::run(spec, options, evaluator)
 }

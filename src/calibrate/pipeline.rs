@@ -1,9 +1,10 @@
 //! The sequence: volume, surface friction per surface, internal friction; then the outputs.
 //!
-//! Each stage starts from the material the stages before it produced. The outputs
-//! (`calibrated.toml`, the report, the convergence plot) are written at the end; when a stage
-//! fails, the report is still written, marked partial, and the error is returned. The
-//! evaluation log is written as simulations finish, so nothing done is lost.
+//! Each stage starts from the material the stages before it produced. A target a stage cannot
+//! meet is a verdict in its [`StageReport`], and the next stage runs. The evaluation log is
+//! written as simulations finish, so nothing done is lost; an error (a log that cannot be
+//! written, a simulation that fails) returns everything done so far ([`Stopped`]), from which
+//! the caller writes the outputs ([`crate::report::write_outputs`]).
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -16,13 +17,10 @@ use super::problem::{Parameter, StageProblem};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE};
 use super::store::EvaluationStore;
-use super::{Achieved, CalibrateOptions, Calibration, RollingCoupling, StageReport, Step};
+use super::{Achieved, CalibrateOptions, Calibration, RollingCoupling, StageReport, Step, Stopped};
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::TestKind;
-
-/// File name of the calibrated material inside the output directory.
-pub const CALIBRATED_FILE: &str = "calibrated.toml";
 
 /// Most density scalings of the volume stage.
 pub const MAX_DENSITY_SCALINGS: usize = 3;
@@ -40,49 +38,39 @@ pub fn run(
     spec: &MaterialSpec,
     options: &CalibrateOptions,
     evaluator: &dyn Evaluator,
-) -> Result<Calibration> {
+) -> std::result::Result<Calibration, Box<Stopped>> {
     let start = Instant::now();
-    check_options(options)?;
-    spec.validate()?;
-    let dir = &options.out_dir;
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
-        path: dir.clone(),
-        source,
-    })?;
-    let store = EvaluationStore::open(dir)?;
     let mut run = Run {
         spec: spec.clone(),
         stages: Vec::new(),
         warnings: Vec::new(),
         achieved: Achieved::default(),
     };
-    if store.skipped_lines() > 0 {
-        run.warnings.push(format!(
-            "{}: ignored {} unreadable line(s) (e.g. a run killed while writing)",
-            store.path().display(),
-            store.skipped_lines()
-        ));
-    }
     let seeds: Vec<u64> = (0..options.seeds_per_step as u64)
         .map(|k| options.seed.wrapping_add(k))
         .collect();
-    let session = Session::new(
-        evaluator,
-        store,
-        Progress::new(options.quiet),
-        options.fidelity,
-        seeds.clone(),
-        spec,
-    );
-    let outcome = stages(&session, &mut run, options);
-    session.progress().finish();
-    run.warnings.extend(session.take_warnings());
+    let mut counts = (0, 0);
+    let outcome = open_store(spec, options, &mut run).and_then(|store| {
+        let session = Session::new(
+            evaluator,
+            store,
+            Progress::new(options.quiet),
+            options.fidelity,
+            seeds.clone(),
+            spec,
+        );
+        let outcome = stages(&session, &mut run, options);
+        session.progress().finish();
+        run.warnings.extend(session.take_warnings());
+        counts = (session.new_runs(), session.resumed());
+        outcome
+    });
     let calibration = Calibration {
         spec: run.spec,
         initial: spec.clone(),
         achieved: run.achieved,
-        evaluations: session.new_runs(),
-        resumed: session.resumed(),
+        evaluations: counts.0,
+        resumed: counts.1,
         iterations: run
             .stages
             .iter()
@@ -95,17 +83,36 @@ pub fn run(
         seeds,
     };
     match outcome {
-        Ok(()) => {
-            calibration.spec.write(&dir.join(CALIBRATED_FILE))?;
-            crate::report::report::write(dir, &calibration, None)?;
-            Ok(calibration)
-        }
-        Err(e) => {
-            // Best effort: the error itself matters more than a failed partial report.
-            let _ = crate::report::report::write(dir, &calibration, Some(&e.to_string()));
-            Err(e)
-        }
+        Ok(()) => Ok(calibration),
+        Err(error) => Err(Box::new(Stopped {
+            calibration: Box::new(calibration),
+            error,
+        })),
     }
+}
+
+/// Checks the inputs and opens the evaluation log in the output directory.
+fn open_store(
+    spec: &MaterialSpec,
+    options: &CalibrateOptions,
+    run: &mut Run,
+) -> Result<EvaluationStore> {
+    check_options(options)?;
+    spec.validate()?;
+    let dir = &options.out_dir;
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let store = EvaluationStore::open(dir)?;
+    if store.skipped_lines() > 0 {
+        run.warnings.push(format!(
+            "{}: ignored {} unreadable line(s) (e.g. a run killed while writing)",
+            store.path().display(),
+            store.skipped_lines()
+        ));
+    }
+    Ok(store)
 }
 
 fn check_options(o: &CalibrateOptions) -> Result<()> {
@@ -436,6 +443,7 @@ fn iterate(
         note: String::new(),
     };
     let best = best_step(&steps, target).cloned();
+    let mut unreachable = false;
     let outcome = match result {
         Err(e) => Err(match e.downcast::<Error>() {
             Ok(e) => e,
@@ -446,14 +454,17 @@ fn iterate(
                 let mut measured: Vec<(f64, f64)> =
                     steps.iter().map(|s| (s.parameter, s.value)).collect();
                 measured.sort_by(|a, b| a.0.total_cmp(&b.0));
-                Err(Error::Unreachable {
+                let why = Error::Unreachable {
                     stage: stage.into(),
                     parameter: parameter.name(),
                     explored: (lo, hi),
                     measured,
                     target,
                     unit: kind.unit().into(),
-                })
+                };
+                report.note = why.to_string();
+                unreachable = true;
+                Ok(())
             }
             reason => {
                 report.note = reason.map_or("stopped".into(), |r| r.text().to_string());
@@ -467,7 +478,16 @@ fn iterate(
         report.scatter = best.scatter;
         report.converged = (best.value - target).abs() <= tolerance;
         parameter.apply(&mut run.spec, best.parameter);
-        if !report.converged {
+        if unreachable {
+            run.warnings.push(format!(
+                "{}; using the closest, {:.2} {} at {} = {:.4}",
+                report.note,
+                best.value,
+                kind.unit(),
+                parameter.short(),
+                best.parameter
+            ));
+        } else if !report.converged {
             run.warnings.push(format!(
                 "{stage}: not within +-{tolerance} {} of the target {target:.2} after {} steps; \
                  using the closest, {:.2} {} at {} = {:.4}",

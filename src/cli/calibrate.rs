@@ -98,7 +98,13 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         dir: args.out.join("runs"),
         count: AtomicUsize::new(0),
     };
-    let cal = calibrate::calibrate_with(&spec, &options, &evaluator)?;
+    let (cal, stopped) = match calibrate::calibrate_with(&spec, &options, &evaluator) {
+        Ok(cal) => (cal, None),
+        Err(stopped) => (*stopped.calibration, Some(stopped.error)),
+    };
+    let failure = stopped.as_ref().map(|e| e.to_string());
+    demcal::report::write_outputs(&args.out, &cal, failure.as_deref())?;
+    let converged = cal.converged();
     if args.json {
         let parameters = serde_json::json!({
             "particle": {
@@ -111,9 +117,11 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         let out = serde_json::json!({
             "parameters": parameters,
             "achieved": cal.achieved,
+            "converged": converged,
             "evaluations": cal.evaluations,
             "wall_s": cal.wall_s,
             "out_dir": args.out,
+            "error": failure,
         });
         println!("{}", serde_json::to_string(&out)?);
     } else if !args.quiet {
@@ -121,6 +129,9 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             "calibrated '{}' in {:.0} s ({} simulations)",
             cal.spec.name, cal.wall_s, cal.evaluations
         );
+        for [target, verdict, why] in demcal::report::report::verdict_rows(&cal) {
+            println!("  {target}: {verdict} ({why})");
+        }
         println!(
             "  particle density {:.1} kg/m^3, friction {:.3}, rolling friction {:.3}",
             cal.spec.particle.density,
@@ -137,6 +148,24 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             println!("  warning: {w}");
         }
         println!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl, runs/ (plots of each simulation)", args.out.display());
+    }
+    if let Some(error) = stopped {
+        return Err(anyhow::Error::new(error).context(format!(
+            "calibration stopped; the outputs so far are in {}",
+            args.out.display()
+        )));
+    }
+    let missed: Vec<&str> = converged
+        .iter()
+        .filter(|(_, &ok)| !ok)
+        .map(|(k, _)| k.as_str())
+        .collect();
+    if !missed.is_empty() {
+        return Err(anyhow::Error::new(crate::MissedTargets(format!(
+            "target(s) missed: {} (report: {})",
+            missed.join(", "),
+            args.out.join("report.md").display()
+        ))));
     }
     Ok(())
 }

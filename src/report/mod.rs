@@ -3,3 +3,5 @@
 pub mod plot;
 pub mod report;
 pub mod run_plots;
+
+pub use report::{write_outputs, CALIBRATED_FILE};

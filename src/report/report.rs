@@ -16,6 +16,70 @@ use crate::report::plot::{save_stacked, Chart, Series};
 /// File stem of the convergence plot inside the output directory.
 pub const CONVERGENCE_STEM: &str = "convergence";
 
+/// File name of the calibrated material inside the output directory.
+pub const CALIBRATED_FILE: &str = "calibrated.toml";
+
+/// Writes every output of a calibration into `dir`: `calibrated.toml` (headed by the verdict
+/// per target), `report.md`, `report.html` and the convergence plot. `failure` is the error a
+/// stopped calibration ended with (the report is then marked partial). Returns the files.
+pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let toml_path = dir.join(CALIBRATED_FILE);
+    let mut text = String::from("# Calibrated by demcal.");
+    if let Some(err) = failure {
+        let first = err.lines().next().unwrap_or("");
+        let _ = write!(text, " PARTIAL: the calibration stopped: {first}");
+    }
+    text.push_str("\n# Per target (report.md has the detail):\n");
+    for [target, verdict, why] in verdict_rows(cal) {
+        let _ = writeln!(
+            text,
+            "#   {target}: {verdict}{}",
+            if why.is_empty() {
+                String::new()
+            } else {
+                format!(" ({why})")
+            }
+        );
+    }
+    text.push('\n');
+    text.push_str(&cal.spec.to_toml_string()?);
+    write_file(&toml_path, &text)?;
+    let mut written = vec![toml_path];
+    written.extend(write(dir, cal, failure)?);
+    Ok(written)
+}
+
+/// One row per target stage: the stage, "met" or "MISSED", and why it was missed.
+pub fn verdict_rows(cal: &Calibration) -> Vec<[String; 3]> {
+    let converged = cal.converged();
+    converged
+        .iter()
+        .map(|(stage, &ok)| {
+            let last = cal.stages.iter().rev().find(|s| &s.stage == stage);
+            let why = match (ok, last) {
+                (true, Some(s)) => format!(
+                    "{:.2} {} against {:.2} +- {}",
+                    s.achieved, s.unit, s.target, s.tolerance
+                ),
+                (false, Some(s)) if !s.note.is_empty() => {
+                    s.note.lines().next().unwrap_or("").to_string()
+                }
+                (false, Some(s)) => format!(
+                    "{:.2} {} against {:.2} +- {}",
+                    s.achieved, s.unit, s.target, s.tolerance
+                ),
+                (_, None) => String::new(),
+            };
+            let verdict = if ok { "met" } else { "MISSED" };
+            [stage.clone(), verdict.to_string(), why]
+        })
+        .collect()
+}
+
 /// Writes `report.md`, `report.html` and (if a stage iterated) `convergence.png`/`.svg` into
 /// `dir`; `failure` marks the report partial and shows the error. Returns the files written.
 pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec<PathBuf>> {
@@ -293,6 +357,8 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
             "**PARTIAL REPORT: calibration stopped with an error.**\n\n```text\n{err}\n```\n"
         );
     }
+    let _ = writeln!(o, "## Verdict\n");
+    md_table(&mut o, ["target", "verdict", "detail"], &verdict_rows(cal));
     let _ = writeln!(
         o,
         "Fidelity `{}`, seeds {:?} per step; {} simulation(s) run, {} resumed from \
@@ -380,6 +446,8 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
             esc(err)
         );
     }
+    o.push_str("<h2>Verdict</h2>\n");
+    html_table(&mut o, ["target", "verdict", "detail"], &verdict_rows(cal));
     let _ = writeln!(
         o,
         "<p>Fidelity <code>{}</code>, seeds {:?} per step; {} simulation(s) run, {} resumed from \
