@@ -327,6 +327,54 @@ fn a_stopped_calibration_returns_what_it_did_and_writes_a_partial_report() {
 }
 
 #[test]
+fn a_halted_simulation_is_retried_and_the_calibration_goes_on() {
+    /// The guard halts every repose run at the preset's step; half the step runs.
+    struct HaltsAtFullStep(AnalyticEvaluator);
+    impl Evaluator for HaltsAtFullStep {
+        fn evaluate(
+            &self,
+            kind: TestKind,
+            spec: &MaterialSpec,
+            opts: &RunOptions,
+        ) -> Result<Measurement> {
+            if kind == TestKind::Repose && opts.tuning.dt == 1.0 {
+                return Err(Error::Unstable {
+                    time: 2.49,
+                    step: 2402,
+                    what: "overlap of 0.506 mm (51 % of the smallest radius)".into(),
+                    advice: "reduce the time step or stiffen the contacts".into(),
+                });
+            }
+            self.0.evaluate(kind, spec, opts)
+        }
+    }
+    let spec = fixture("dry_sand");
+    let dir = temp_dir("halted");
+    let cal = calibrate_with(
+        &spec,
+        &options(&dir),
+        &HaltsAtFullStep(AnalyticEvaluator::default()),
+    )
+    .expect("retries save the calibration");
+    assert!(cal.converged()["repose"], "{:?}", cal.converged());
+    let said = cal.warnings.join("\n");
+    assert!(
+        said.contains("halted (as set)") && said.contains("overlap of 0.506 mm"),
+        "{said}"
+    );
+    assert!(said.contains("retried with half the step"), "{said}");
+    // The log keeps the halt with the measurement: a resumed run neither re-runs nor forgets it.
+    let log = std::fs::read_to_string(dir.join("evaluations.jsonl")).expect("log");
+    let repose: Vec<&str> = log.lines().filter(|l| l.contains("\"repose\"")).collect();
+    assert!(!repose.is_empty(), "{log}");
+    assert!(
+        repose.iter().all(|l| l.contains("halted (as set)")),
+        "{log}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn only_listed_surfaces_and_present_targets_are_evaluated() {
     let mut spec = fixture("plastic_pellets");
     assert!(spec.surfaces.contains_key("pvc"));

@@ -17,6 +17,9 @@ use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::{Fidelity, RunOptions, TestKind};
 
+/// The seed of the last retry is the original one plus this.
+const RETRY_SEED_OFFSET: u64 = 1_000_003;
+
 /// The evaluator, log, progress and seeds shared by every stage of one calibration.
 pub struct Session<'a> {
     evaluator: &'a dyn Evaluator,
@@ -158,7 +161,7 @@ impl<'a> Session<'a> {
             dump_dir: None,
             tuning: Default::default(),
         };
-        let m = self.evaluator.evaluate(kind, spec, &opts)?;
+        let m = self.evaluate_with_retries(kind, stage, spec, opts)?;
         self.new_runs.fetch_add(1, Ordering::SeqCst);
         if let Ok(mut w) = self.warnings.lock() {
             w.extend(
@@ -190,6 +193,55 @@ impl<'a> Session<'a> {
             m.value, m.unit, m.wall_s
         ));
         Ok((rec, false))
+    }
+
+    /// Runs one simulation; when the guard halts it, retries as its advice says (half the step,
+    /// 1.5x stiffer contacts), then with another seed. The halts and the retry that measured are
+    /// the measurement's first warnings (so the log and the report keep them); the error of the
+    /// last attempt is returned when every retry halts too.
+    fn evaluate_with_retries(
+        &self,
+        kind: TestKind,
+        stage: &str,
+        spec: &MaterialSpec,
+        opts: RunOptions,
+    ) -> Result<crate::procedures::Measurement> {
+        let mut halts = Vec::new();
+        let mut attempts = vec![("as set".to_string(), opts.clone())];
+        let mut careful = opts.clone();
+        careful.tuning.dt *= 0.5;
+        careful.tuning.stiffness *= 1.5;
+        attempts.push((
+            "with half the step and 1.5x stiffer contacts".into(),
+            careful,
+        ));
+        let mut other = opts.clone();
+        other.seed = opts.seed.wrapping_add(RETRY_SEED_OFFSET);
+        attempts.push((format!("with seed {}", other.seed), other));
+        let mut last = None;
+        for (how, attempt) in attempts {
+            match self.evaluator.evaluate(kind, spec, &attempt) {
+                Ok(mut m) => {
+                    if !halts.is_empty() {
+                        halts.push(format!("retried {how}: measured {:.2} {}", m.value, m.unit));
+                        self.progress.line(&format!(
+                            "{stage:<14} seed {}: {}",
+                            opts.seed,
+                            halts.join("; ")
+                        ));
+                        halts.append(&mut m.warnings);
+                        m.warnings = halts;
+                    }
+                    return Ok(m);
+                }
+                Err(e @ Error::Unstable { .. }) => {
+                    halts.push(format!("halted ({how}): {e}"));
+                    last = Some(e);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last.unwrap_or_else(|| Error::Setup(format!("{stage}: no attempt ran"))))
     }
 
     fn lock_store(&self) -> Result<std::sync::MutexGuard<'_, EvaluationStore>> {
