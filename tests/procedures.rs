@@ -133,7 +133,37 @@ fn when_grains_cannot_roll_the_bed_slides_at_atan_mu_like_a_block() {
             "mu {mu}: onset {:.1} deg, atan(mu) = {block:.1} deg",
             m.value
         );
+        // A block: its base layer moved with it.
+        assert_eq!(m.extra["failure_mode"], "sliding", "{:?}", m.extra);
     }
+}
+
+#[test]
+fn a_weak_bed_on_a_rough_surface_fails_inside_the_bulk_and_says_so() {
+    // Grains that barely resist each other (friction 0.1, free rolling) on a surface that
+    // holds them (friction 0.9, rolling 0.9): the bulk shears over its base layer, which stays
+    // on the floor, long before atan(0.9) = 42 deg.
+    let m = run(
+        TestKind::Slide,
+        &beads(&[
+            "particle.friction=0.1",
+            "particle.rolling_friction=0.0",
+            "surfaces.steel.friction=0.9",
+            "surfaces.steel.rolling_friction=0.9",
+        ]),
+    );
+    assert_eq!(m.extra["failure_mode"], "internal", "{:?}", m.extra);
+    let base = m.extra["base_displacement_d"].as_f64().expect("base");
+    let bulk = m.extra["bulk_displacement_d"].as_f64().expect("bulk");
+    assert!(base < 0.1 * bulk, "base {base} d, bulk {bulk} d");
+    assert!(m.value < 30.0, "onset {} deg", m.value);
+    assert!(
+        m.warnings
+            .iter()
+            .any(|w| w.contains("failed inside the bulk")),
+        "{:?}",
+        m.warnings
+    );
 }
 
 #[test]

@@ -202,15 +202,29 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     world.set_fixture_motion(chute, motion.clone());
     common::dump(&world, opts, TestKind::Slide, "tipping")?;
 
-    let along = |world: &World| -> HashMap<ParticleId, f64> {
+    // Chute frame: x along the chute, z up from its floor.
+    let local = |world: &World| -> HashMap<ParticleId, Vector> {
         let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
         let inv = pose.inverse();
         world
             .particles()
-            .map(|p| (p.id, (inv * p.position).x as f64))
+            .map(|p| (p.id, inv * p.position))
             .collect()
     };
-    let x0 = along(&world);
+    let along = |world: &World| -> HashMap<ParticleId, f64> {
+        local(world)
+            .into_iter()
+            .map(|(id, v)| (id, v.x as f64))
+            .collect()
+    };
+    let start = local(&world);
+    // The base layer: grains whose centre is within a diameter of the floor.
+    let base: Vec<ParticleId> = start
+        .iter()
+        .filter(|(_, v)| (v.z as f64) < d)
+        .map(|(&id, _)| id)
+        .collect();
+    let x0: HashMap<ParticleId, f64> = start.iter().map(|(&id, v)| (id, v.x as f64)).collect();
     let mut trace = Trace::default();
     let (mut angle_s, mut median_s, mut p95_s) = (Vec::new(), Vec::new(), Vec::new());
     let angle_at = |t: f64| (rate * (t - t_tip)).to_degrees();
@@ -256,6 +270,15 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         }
     }
     common::dump(&world, opts, TestKind::Slide, "onset")?;
+    let mode = failure_mode(&x0, &along(&world), &base, d, fell_off);
+    if mode.kind == FailureKind::Internal {
+        warnings.push(format!(
+            "the bed failed inside the bulk, not on the surface: its base layer moved {:.2} \
+             diameters while the bulk moved {:.2}; this angle measures the bulk's internal \
+             friction, and the surface friction can only raise it to that",
+            mode.base_d, mode.bulk_d
+        ));
+    }
     if fell_off > 0 {
         warnings.push(format!(
             "{fell_off} particle(s) slid off the open end before the bulk moved"
@@ -289,7 +312,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     trace.outlines.push(("chute".into(), floor));
     // Scatter: the angle resolution of one sampling interval.
     let scatter = (rate * 0.02).to_degrees();
-    Ok(common::measurement(
+    let mut m = common::measurement(
         TestKind::Slide,
         angle,
         scatter,
@@ -298,5 +321,72 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         opts,
         warnings,
         trace,
-    ))
+    );
+    m.extra
+        .insert("failure_mode".into(), serde_json::json!(mode.kind));
+    m.extra
+        .insert("base_displacement_d".into(), serde_json::json!(mode.base_d));
+    m.extra
+        .insert("bulk_displacement_d".into(), serde_json::json!(mode.bulk_d));
+    Ok(m)
+}
+
+/// How the bed on the chute gave way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureKind {
+    /// The bed slid on the surface as a block: its base layer moved with the bulk.
+    Sliding,
+    /// The bed sheared inside: the bulk moved over a base layer that stayed behind.
+    Internal,
+}
+
+/// The failure mode at the end of the tipping, from the median displacements (diameters).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FailureMode {
+    /// Sliding or internal.
+    pub kind: FailureKind,
+    /// Median displacement of the base layer along the chute, diameters.
+    pub base_d: f64,
+    /// Median displacement of every grain along the chute, diameters.
+    pub bulk_d: f64,
+}
+
+/// A base layer that moved less than this fraction of the bulk's displacement stayed behind.
+/// Measured when the bulk has moved half a diameter: an unrollable bed sliding as a block at
+/// atan(mu) has its base at a third of the bulk's displacement (the layers above shear a little
+/// as the block starts); a weak bed on a rough floor has its base at 0.
+pub const BASE_FOLLOWS: f64 = 0.2;
+
+/// Classifies the failure: `x0`/`x` are the grains' positions along the chute at the start of
+/// the tipping and now, `base` the grains that then lay on the floor; the `fell_off` grains
+/// left the chute (they moved all the way, and are not in `x`).
+pub fn failure_mode(
+    x0: &HashMap<ParticleId, f64>,
+    x: &HashMap<ParticleId, f64>,
+    base: &[ParticleId],
+    d: f64,
+    fell_off: usize,
+) -> FailureMode {
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let moved = |id: &ParticleId| x.get(id).zip(x0.get(id)).map(|(x, x0)| (x - x0) / d);
+    let far = f64::INFINITY;
+    let mut bulk: Vec<f64> = x0.keys().filter_map(moved).collect();
+    bulk.extend(std::iter::repeat_n(far, fell_off));
+    // A base grain missing from `x` slid off the end.
+    let base_moves: Vec<f64> = base.iter().map(|id| moved(id).unwrap_or(far)).collect();
+    let (base_d, bulk_d) = (median(base_moves), median(bulk));
+    let kind = if base_d >= BASE_FOLLOWS * bulk_d {
+        FailureKind::Sliding
+    } else {
+        FailureKind::Internal
+    };
+    FailureMode {
+        kind,
+        base_d,
+        bulk_d,
+    }
 }
