@@ -162,7 +162,17 @@ fn shipped_materials_need_at_most_four_simulations_per_iterative_stage() {
             if stage != "volume" {
                 assert!(*n <= 4, "{name} {stage}: {n} simulations ({calls:?})");
             }
-            assert_eq!(cal.iterations[stage], *n, "{name} {stage}");
+            // Search steps, plus the stage loop's re-checks that needed a new simulation.
+            let searched = cal.iterations[stage];
+            let rechecks = cal
+                .stages
+                .iter()
+                .filter(|s| s.recheck && &s.stage == stage)
+                .count();
+            assert!(
+                searched <= *n && *n <= searched + rechecks,
+                "{name} {stage}: {n} simulations, {searched} steps, {rechecks} re-checks"
+            );
         }
         assert_eq!(cal.evaluations, ev.total());
         let bulk = cal.achieved.bulk_density.expect("bulk density");
@@ -202,7 +212,7 @@ fn rerun_with_same_out_dir_resumes_without_new_simulations() {
     let second = calibrate_with(&spec, &options(&dir), &second_ev).expect("second run");
     assert_eq!(second_ev.total(), 0, "{:?}", second_ev.calls());
     assert_eq!(second.evaluations, 0);
-    assert_eq!(second.resumed, first.evaluations);
+    assert_eq!(second.resumed, first.evaluations + first.resumed);
     assert_eq!(second.spec, first.spec);
     assert_eq!(second.achieved, first.achieved);
     assert_eq!(lines(&log), first.evaluations, "nothing appended");

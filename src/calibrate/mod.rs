@@ -157,6 +157,11 @@ pub struct StageReport {
     pub scatter: f64,
     /// Why the stage stopped.
     pub note: String,
+    /// The round of the stage loop this ran in (1 = the paper's sequence; later rounds re-check
+    /// every target with the final parameters and re-run the stages that drifted).
+    pub round: usize,
+    /// A re-check of the stage loop (one measurement with the final parameters), not a search.
+    pub recheck: bool,
 }
 
 /// The outcome of [`calibrate`]: the calibrated material and how it was found.

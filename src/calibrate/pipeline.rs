@@ -5,6 +5,7 @@
 //! written as simulations finish, so nothing done is lost; an error (a log that cannot be
 //! written, a simulation that fails) returns everything done so far ([`Stopped`]), from which
 //! the caller writes the outputs ([`crate::report::write_outputs`]).
+use std::collections::BTreeMap;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -27,6 +28,8 @@ pub const MAX_DENSITY_SCALINGS: usize = 3;
 
 /// The mutable state of a run, kept so a failure can still be reported.
 struct Run {
+    /// The round of the stage loop now running.
+    round: usize,
     spec: MaterialSpec,
     stages: Vec<StageReport>,
     warnings: Vec<String>,
@@ -41,6 +44,7 @@ pub fn run(
 ) -> std::result::Result<Calibration, Box<Stopped>> {
     let start = Instant::now();
     let mut run = Run {
+        round: 1,
         spec: spec.clone(),
         stages: Vec::new(),
         warnings: Vec::new(),
@@ -74,8 +78,11 @@ pub fn run(
         iterations: run
             .stages
             .iter()
-            .map(|s| (s.stage.clone(), s.steps.len()))
-            .collect(),
+            .filter(|s| !s.recheck)
+            .fold(BTreeMap::new(), |mut m, s| {
+                *m.entry(s.stage.clone()).or_insert(0) += s.steps.len();
+                m
+            }),
         stages: run.stages,
         warnings: run.warnings,
         wall_s: start.elapsed().as_secs_f64(),
@@ -160,51 +167,202 @@ fn check_options(o: &CalibrateOptions) -> Result<()> {
     Ok(())
 }
 
+/// Most rounds of the stage loop: the paper's sequence, then rounds that re-check every target
+/// and re-run the drifted stages; the last round only re-checks (the final verdict).
+pub const MAX_ROUNDS: usize = 4;
+
+/// One of the paper's stages, with its target.
+#[derive(Clone, Debug, PartialEq)]
+enum Planned {
+    Volume(f64),
+    Slide(String, f64),
+    Repose(f64),
+}
+
+impl Planned {
+    fn name(&self) -> String {
+        match self {
+            Planned::Volume(_) => "volume".into(),
+            Planned::Slide(surface, _) => format!("slide:{surface}"),
+            Planned::Repose(_) => "repose".into(),
+        }
+    }
+}
+
+/// The paper's order: volume, every surface, internal friction (the stages with a target).
+fn plan(spec: &MaterialSpec) -> Vec<Planned> {
+    let t = &spec.targets;
+    let mut plan: Vec<Planned> = t.bulk_density.map(Planned::Volume).into_iter().collect();
+    plan.extend(
+        t.slide_angle
+            .iter()
+            .map(|(k, v)| Planned::Slide(k.clone(), *v)),
+    );
+    plan.extend(t.angle_of_repose.map(Planned::Repose));
+    plan
+}
+
+/// The paper's sequence, then the stage loop: every target is measured again with the final
+/// parameters (the repose stage changes particle friction, which moves the slide angle and the
+/// packing), and the stages out of tolerance run again, followed by the stages after them,
+/// for at most [`MAX_ROUNDS`] rounds.
 fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<()> {
-    if let Some(target) = run.spec.targets.bulk_density {
-        volume(session, run, o, target)?;
+    let plan = plan(&run.spec);
+    for stage in &plan {
+        run_stage(session, run, o, stage)?;
     }
-    let slides: Vec<(String, f64)> = run
-        .spec
-        .targets
-        .slide_angle
-        .iter()
-        .map(|(k, v)| (k.clone(), *v))
-        .collect();
-    for (surface, target) in slides {
-        let stage = format!("slide:{surface}");
-        let report = iterate(
-            session,
-            run,
-            o,
-            TestKind::Slide,
-            &stage,
-            Parameter::SurfaceFriction(surface.clone()),
-            target,
-            o.slide_tolerance_deg,
-            StepModel::Atan,
-            Some(surface.clone()),
-        )?;
-        run.achieved.slide_angle.insert(surface, report);
+    extensions(session, run, o)?;
+    if plan.len() < 2 {
+        return Ok(());
     }
-    if let Some(target) = run.spec.targets.angle_of_repose {
-        let achieved = iterate(
-            session,
-            run,
-            o,
-            TestKind::Repose,
-            "repose",
-            Parameter::ParticleFriction(o.rolling_coupling),
-            target,
-            o.repose_tolerance_deg,
-            StepModel::Linear {
-                slope: REPOSE_SLOPE_DEG,
-            },
+    for round in 2..=MAX_ROUNDS {
+        run.round = round;
+        let mut first_drifted = None;
+        for (i, stage) in plan.iter().enumerate() {
+            if !recheck(session, run, o, stage)? && first_drifted.is_none() {
+                first_drifted = Some(i);
+            }
+        }
+        let Some(first) = first_drifted else {
+            break;
+        };
+        if round == MAX_ROUNDS {
+            run.warnings.push(format!(
+                "stage loop: {} still out of tolerance after {MAX_ROUNDS} rounds",
+                plan[first].name()
+            ));
+            break;
+        }
+        run.warnings.push(format!(
+            "stage loop, round {round}: {} is out of tolerance with the final parameters; \
+             running it and the stages after it again",
+            plan[first].name()
+        ));
+        for stage in &plan[first..] {
+            run_stage(session, run, o, stage)?;
+        }
+    }
+    Ok(())
+}
+
+/// Runs one planned stage from the current material.
+fn run_stage(
+    session: &Session<'_>,
+    run: &mut Run,
+    o: &CalibrateOptions,
+    stage: &Planned,
+) -> Result<()> {
+    match stage {
+        Planned::Volume(target) => volume(session, run, o, *target),
+        Planned::Slide(surface, target) => {
+            let report = iterate(
+                session,
+                run,
+                o,
+                TestKind::Slide,
+                &stage.name(),
+                Parameter::SurfaceFriction(surface.clone()),
+                *target,
+                o.slide_tolerance_deg,
+                StepModel::Atan,
+                Some(surface.clone()),
+            )?;
+            run.achieved.slide_angle.insert(surface.clone(), report);
+            Ok(())
+        }
+        Planned::Repose(target) => {
+            let achieved = iterate(
+                session,
+                run,
+                o,
+                TestKind::Repose,
+                "repose",
+                Parameter::ParticleFriction(o.rolling_coupling),
+                *target,
+                o.repose_tolerance_deg,
+                StepModel::Linear {
+                    slope: REPOSE_SLOPE_DEG,
+                },
+                None,
+            )?;
+            run.achieved.angle_of_repose = Some(achieved);
+            Ok(())
+        }
+    }
+}
+
+/// Measures a planned stage's target once with the current material (free when the log has
+/// it) and records the verdict as a re-check of this round; returns whether it is met.
+fn recheck(
+    session: &Session<'_>,
+    run: &mut Run,
+    o: &CalibrateOptions,
+    stage: &Planned,
+) -> Result<bool> {
+    let (kind, parameter, surface, target, tolerance) = match stage {
+        Planned::Volume(t) => (
+            TestKind::Volume,
+            Parameter::Density,
             None,
-        )?;
-        run.achieved.angle_of_repose = Some(achieved);
+            *t,
+            o.density_tolerance * t,
+        ),
+        Planned::Slide(s, t) => (
+            TestKind::Slide,
+            Parameter::SurfaceFriction(s.clone()),
+            Some(s.as_str()),
+            *t,
+            o.slide_tolerance_deg,
+        ),
+        Planned::Repose(t) => (
+            TestKind::Repose,
+            Parameter::ParticleFriction(o.rolling_coupling),
+            None,
+            *t,
+            o.repose_tolerance_deg,
+        ),
+    };
+    let name = stage.name();
+    session
+        .progress()
+        .set_message(format!("round {}: re-check {name}", run.round));
+    let x = parameter.get(&run.spec);
+    let step = session.measure(kind, &name, &run.spec, surface, parameter.short(), x)?;
+    let met = (step.value - target).abs() <= tolerance;
+    match stage {
+        Planned::Volume(_) => run.achieved.bulk_density = Some(step.value),
+        Planned::Slide(s, _) => {
+            run.achieved.slide_angle.insert(s.clone(), step.value);
+        }
+        Planned::Repose(_) => run.achieved.angle_of_repose = Some(step.value),
     }
-    extensions(session, run, o)
+    run.stages.push(StageReport {
+        stage: name,
+        test: kind,
+        parameter: parameter.name(),
+        unit: kind.unit().into(),
+        target,
+        tolerance,
+        bounds: (x, x),
+        trace: Vec::new(),
+        converged: met,
+        result: x,
+        achieved: step.value,
+        scatter: step.scatter,
+        note: format!(
+            "round {} re-check with the final parameters: {}",
+            run.round,
+            if met {
+                "within tolerance"
+            } else {
+                "out of tolerance"
+            }
+        ),
+        steps: vec![step],
+        round: run.round,
+        recheck: true,
+    });
+    Ok(met)
 }
 
 /// The extension tests, only when the spec names their targets. Particle friction is set by
@@ -288,6 +446,8 @@ fn check(
         scatter: step.scatter,
         note: "check of the calibrated material (one measurement)".into(),
         steps: vec![step.clone()],
+        round: run.round,
+        recheck: false,
     });
     Ok(step.value)
 }
@@ -316,6 +476,8 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         achieved: f64::NAN,
         scatter: f64::NAN,
         note: String::new(),
+        round: run.round,
+        recheck: false,
     };
     let mut density = run.spec.particle.density;
     let mut outcome = Ok(());
@@ -441,6 +603,8 @@ fn iterate(
         achieved: f64::NAN,
         scatter: f64::NAN,
         note: String::new(),
+        round: run.round,
+        recheck: false,
     };
     let best = best_step(&steps, target).cloned();
     let mut unreachable = false;
