@@ -219,7 +219,13 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
         run.round = round;
         let mut first_drifted = None;
         for (i, stage) in plan.iter().enumerate() {
-            if !recheck(session, run, o, stage)? && first_drifted.is_none() {
+            let before = last_verdict(run, &stage.name());
+            let (met, value, tolerance) = recheck(session, run, o, stage)?;
+            // A miss that reads as before (nothing it depends on changed) is not re-run.
+            let drifted = !met
+                && before
+                    .is_none_or(|(was_met, was)| was_met || (value - was).abs() > 0.5 * tolerance);
+            if drifted && first_drifted.is_none() {
                 first_drifted = Some(i);
             }
         }
@@ -291,14 +297,24 @@ fn run_stage(
     }
 }
 
+/// The last verdict of a stage and the value it achieved.
+fn last_verdict(run: &Run, stage: &str) -> Option<(bool, f64)> {
+    run.stages
+        .iter()
+        .rev()
+        .find(|s| s.stage == stage)
+        .map(|s| (s.converged, s.achieved))
+}
+
 /// Measures a planned stage's target once with the current material (free when the log has
-/// it) and records the verdict as a re-check of this round; returns whether it is met.
+/// it) and records the verdict as a re-check of this round; returns whether it is met, the
+/// value and the tolerance.
 fn recheck(
     session: &Session<'_>,
     run: &mut Run,
     o: &CalibrateOptions,
     stage: &Planned,
-) -> Result<bool> {
+) -> Result<(bool, f64, f64)> {
     let (kind, parameter, surface, target, tolerance) = match stage {
         Planned::Volume(t) => (
             TestKind::Volume,
@@ -329,6 +345,7 @@ fn recheck(
     let x = parameter.get(&run.spec);
     let step = session.measure(kind, &name, &run.spec, surface, parameter.short(), x)?;
     let met = (step.value - target).abs() <= tolerance;
+    let value = step.value;
     match stage {
         Planned::Volume(_) => run.achieved.bulk_density = Some(step.value),
         Planned::Slide(s, _) => {
@@ -362,7 +379,7 @@ fn recheck(
         round: run.round,
         recheck: true,
     });
-    Ok(met)
+    Ok((met, value, tolerance))
 }
 
 /// The extension tests, only when the spec names their targets. Particle friction is set by

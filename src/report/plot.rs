@@ -144,6 +144,8 @@ pub struct Series {
     kind: Kind,
     color: Option<usize>,
     highlight: bool,
+    /// Half-heights of error bars, one per point (0 or non-finite: none).
+    errors: Vec<f64>,
 }
 
 impl Series {
@@ -154,7 +156,30 @@ impl Series {
             kind,
             color: None,
             highlight: false,
+            errors: Vec::new(),
         }
+    }
+
+    /// Error bars: `y +- e` at each point, in the order of the points.
+    pub fn error_bars(mut self, errors: Vec<f64>) -> Self {
+        self.errors = errors;
+        self
+    }
+
+    /// The points and the ends of their error bars (what the y range must hold).
+    fn extent(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.points
+            .iter()
+            .enumerate()
+            .flat_map(move |(i, &(x, y))| {
+                let e = self
+                    .errors
+                    .get(i)
+                    .copied()
+                    .filter(|e| e.is_finite())
+                    .unwrap_or(0.0);
+                [(x, y - e), (x, y + e)]
+            })
     }
 
     /// A polyline through the points (broken at non-finite points).
@@ -291,7 +316,7 @@ impl Chart {
         let pts = || {
             self.series
                 .iter()
-                .flat_map(|s| s.points.iter().copied())
+                .flat_map(|s| s.extent())
                 .chain(self.annotations.iter().map(|a| (a.0, a.1)))
                 .filter(|&(x, y)| self.x_ok(x) && y.is_finite())
         };
@@ -697,6 +722,25 @@ where
         let marker = if s.highlight { 6 } else { 4 };
         let line_style = col.stroke_width(stroke);
         let segs = segments(&s.points, c.log_x);
+        let bars = s
+            .points
+            .iter()
+            .zip(&s.errors)
+            .filter(|(p, e)| e.is_finite() && **e > 0.0 && c.x_ok(p.0) && p.1.is_finite());
+        for (&(x, y), &e) in bars {
+            ctx.draw_series(LineSeries::new(
+                [(x, y - e), (x, y + e)],
+                col.stroke_width(2),
+            ))
+            .map_err(es)?;
+            for end in [y - e, y + e] {
+                ctx.draw_series(std::iter::once(
+                    EmptyElement::at((x, end))
+                        + PathElement::new(vec![(-5, 0), (5, 0)], col.stroke_width(2)),
+                ))
+                .map_err(es)?;
+            }
+        }
         if s.kind != Kind::Points {
             for seg in &segs {
                 ctx.draw_series(LineSeries::new(seg.iter().copied(), line_style))

@@ -9,8 +9,9 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::calibrate::{Calibration, StageReport};
+use crate::calibrate::{Calibration, StageReport, Step};
 use crate::error::{Error, Result};
+use crate::procedures::TestKind;
 use crate::report::plot::{save_stacked, Chart, Series};
 
 /// File stem of the convergence plot inside the output directory.
@@ -60,19 +61,26 @@ pub fn verdict_rows(cal: &Calibration) -> Vec<[String; 3]> {
         .iter()
         .map(|(stage, &ok)| {
             let last = cal.stages.iter().rev().find(|s| &s.stage == stage);
-            let why = match (ok, last) {
-                (true, Some(s)) => format!(
-                    "{:.2} {} against {:.2} +- {}",
-                    s.achieved, s.unit, s.target, s.tolerance
-                ),
-                (false, Some(s)) if !s.note.is_empty() => {
-                    s.note.lines().next().unwrap_or("").to_string()
+            // Why it was missed: the last search's note (unreachable, budget spent...).
+            let search = cal
+                .stages
+                .iter()
+                .rev()
+                .find(|s| &s.stage == stage && !s.recheck);
+            let why = match last {
+                Some(s) => {
+                    let mut why = format!(
+                        "{:.2} {} against {:.2} +- {}",
+                        s.achieved, s.unit, s.target, s.tolerance
+                    );
+                    if let (false, Some(note)) = (ok, search.map(|s| s.note.as_str())) {
+                        if let Some(line) = note.lines().next().filter(|l| !l.is_empty()) {
+                            why = format!("{why}; {line}");
+                        }
+                    }
+                    why
                 }
-                (false, Some(s)) => format!(
-                    "{:.2} {} against {:.2} +- {}",
-                    s.achieved, s.unit, s.target, s.tolerance
-                ),
-                (_, None) => String::new(),
+                None => String::new(),
             };
             let verdict = if ok { "met" } else { "MISSED" };
             [stage.clone(), verdict.to_string(), why]
@@ -121,54 +129,95 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
 /// Two charts per iterative stage: measured value (with the target band) and parameter, both
 /// against iteration.
 pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
-    let mut charts = Vec::new();
-    for (i, st) in cal
-        .stages
-        .iter()
-        .filter(|s| s.bounds.1.is_finite())
-        .enumerate()
-    {
-        let pts: Vec<(f64, f64, f64)> = if st.trace.is_empty() {
-            st.steps
-                .iter()
-                .map(|s| (s.iteration as f64, s.parameter, s.value))
-                .collect()
-        } else {
-            st.trace
-                .iter()
-                .map(|p| (p.iteration as f64, p.parameter, p.measured))
-                .collect()
-        };
-        if pts.is_empty() {
-            continue;
+    let mut names: Vec<&str> = Vec::new();
+    for st in &cal.stages {
+        if !names.contains(&st.stage.as_str()) {
+            names.push(&st.stage);
         }
-        let measured = Chart::new(
-            &format!("{}: measured", st.stage),
-            "iteration",
-            &format!("measured ({})", st.unit),
+    }
+    let mut charts = Vec::new();
+    for name in &names {
+        let runs: Vec<&StageReport> = cal.stages.iter().filter(|s| s.stage == *name).collect();
+        let Some(first) = runs.first() else { continue };
+        // Every measurement in order, numbered across the rounds; one series per round.
+        let mut k = 0usize;
+        let mut measured = Chart::new(
+            &format!("{name}: measured (bars: {})", bar_kinds(&runs)),
+            "measurement",
+            &format!("measured ({})", first.unit),
         )
         .hband(
-            st.target - st.tolerance,
-            st.target + st.tolerance,
-            &format!("target +- {}", st.tolerance),
+            first.target - first.tolerance,
+            first.target + first.tolerance,
+            &format!("target +- {}", first.tolerance),
         )
-        .hline(st.target, &format!("target {:.2}", st.target))
-        .series(Series::line_points("measured", pts.iter().map(|p| (p.0, p.2)).collect()).color(i))
-        .x_range(-0.2, (pts.len() as f64 - 0.8).max(1.2));
-        let parameter = Chart::new(
-            &format!("{}: parameter", st.stage),
-            "iteration",
-            &short_param(st),
-        )
-        .series(
-            Series::line_points(&short_param(st), pts.iter().map(|p| (p.0, p.1)).collect())
-                .color(i),
-        )
-        .x_range(-0.2, (pts.len() as f64 - 0.8).max(1.2));
-        charts.push(measured);
-        charts.push(parameter);
+        .hline(first.target, &format!("target {:.2}", first.target));
+        let mut parameter = Chart::new(
+            &format!("{name}: parameter"),
+            "measurement",
+            &short_param(first),
+        );
+        let mut rounds: Vec<usize> = runs.iter().map(|s| s.round).collect();
+        rounds.dedup();
+        for (j, round) in rounds.iter().enumerate() {
+            let steps: Vec<(&StageReport, &Step)> = runs
+                .iter()
+                .filter(|s| s.round == *round)
+                .flat_map(|s| s.steps.iter().map(move |p| (*s, p)))
+                .collect();
+            let mut pts = Vec::new();
+            let mut errs = Vec::new();
+            let mut params = Vec::new();
+            for (st, step) in steps {
+                pts.push((k as f64, step.value));
+                errs.push(uncertainty(st.test, step).0);
+                params.push((k as f64, step.parameter));
+                k += 1;
+            }
+            let label = if rounds.len() > 1 {
+                format!("round {round}")
+            } else {
+                "measured".into()
+            };
+            measured = measured.series(Series::line_points(&label, pts).error_bars(errs).color(j));
+            parameter = parameter.series(Series::line_points(&label, params).color(j));
+        }
+        let span = (k as f64 - 0.8).max(1.2);
+        charts.push(measured.x_range(-0.2, span));
+        charts.push(parameter.x_range(-0.2, span));
     }
     charts
+}
+
+/// The kinds of uncertainty a stage's error bars show, e.g. "seed SE" or "sector SD".
+fn bar_kinds(runs: &[&StageReport]) -> String {
+    let mut kinds: Vec<&str> = Vec::new();
+    for st in runs {
+        for step in &st.steps {
+            let k = uncertainty(st.test, step).1;
+            if !kinds.contains(&k) {
+                kinds.push(k);
+            }
+        }
+    }
+    kinds.join(", ")
+}
+
+/// A step's uncertainty and what kind it is: the standard error over its seeds when it has
+/// several, else the one simulation's own spread, which is not a seed error (the repose pile's
+/// scatter over its sectors, the slide's sampling step of the tipping angle).
+pub fn uncertainty(test: TestKind, step: &Step) -> (f64, &'static str) {
+    let n = step.seeds.len();
+    if n >= 2 {
+        return (step.scatter / (n as f64).sqrt(), "seed SE");
+    }
+    let kind = match test {
+        TestKind::Slide => "sampling step",
+        TestKind::Repose | TestKind::Drum => "sector SD",
+        TestKind::Shear => "fit SE",
+        TestKind::Volume => "one seed",
+    };
+    (step.scatter, kind)
 }
 
 fn short_param(st: &StageReport) -> String {
@@ -186,8 +235,22 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 /// Rows (quantity, target, achieved, scatter, unit) of the summary table.
 fn summary_rows(cal: &Calibration) -> Vec<[String; 5]> {
     let t = &cal.spec.targets;
-    let stage = |name: &str| cal.stages.iter().find(|s| s.stage == name);
-    let scatter = |name: &str| fmt_opt(stage(name).map(|s| s.scatter).filter(|v| v.is_finite()), 2);
+    // The last report of a stage holds the final verdict (a stage-loop re-check, say).
+    let stage = |name: &str| cal.stages.iter().rev().find(|s| s.stage == name);
+    let scatter = |name: &str| {
+        let chosen = stage(name).and_then(|s| {
+            let step = s
+                .steps
+                .iter()
+                .find(|p| p.parameter == s.result)
+                .or(s.steps.last())?;
+            Some(uncertainty(s.test, step))
+        });
+        match chosen {
+            Some((u, kind)) if u.is_finite() => format!("{u:.2} ({kind})"),
+            _ => "-".into(),
+        }
+    };
     let mut rows = Vec::new();
     if let Some(b) = t.bulk_density {
         rows.push([
@@ -283,7 +346,10 @@ fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
                 s.iteration.to_string(),
                 format!("{:.5}", s.parameter),
                 format!("{:.3}", s.value),
-                format!("{:.3}", s.scatter),
+                {
+                    let (u, kind) = uncertainty(st.test, s);
+                    format!("{u:.3} ({kind})")
+                },
                 format!("{:+.3}", s.value - st.target),
                 format!("{:.1}", s.wall_s),
                 format!(
@@ -304,7 +370,7 @@ const STEP_HEADER: [&str; 7] = [
     "#",
     "parameter",
     "measured",
-    "scatter",
+    "uncertainty",
     "measured - target",
     "wall s",
     "seeds",
@@ -372,7 +438,7 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
     let _ = writeln!(o, "## Targets and achieved values\n");
     md_table(
         &mut o,
-        ["quantity", "target", "achieved", "scatter", "unit"],
+        ["quantity", "target", "achieved", "uncertainty", "unit"],
         &summary_rows(cal),
     );
     let _ = writeln!(o, "## Parameters\n");
@@ -461,7 +527,7 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
     o.push_str("<h2>Targets and achieved values</h2>\n");
     html_table(
         &mut o,
-        ["quantity", "target", "achieved", "scatter", "unit"],
+        ["quantity", "target", "achieved", "uncertainty", "unit"],
         &summary_rows(cal),
     );
     o.push_str("<h2>Parameters</h2>\n");
