@@ -159,19 +159,22 @@ fn shipped_materials_need_at_most_four_simulations_per_iterative_stage() {
         let cal = calibrate_with(&spec, &options(&dir), &ev).expect("calibrates");
         let calls = ev.calls();
         for (stage, n) in &calls {
+            // Measurement points: extra seeds at a point count once.
+            let points = cal.iterations[stage];
             if stage != "volume" {
-                assert!(*n <= 4, "{name} {stage}: {n} simulations ({calls:?})");
+                assert!(points <= 4, "{name} {stage}: {points} points ({calls:?})");
             }
-            // Search steps, plus the stage loop's re-checks that needed a new simulation.
-            let searched = cal.iterations[stage];
-            let rechecks = cal
+            // Every simulation belongs to a point: its seeds, or a stage-loop re-check.
+            let seeds: usize = cal
                 .stages
                 .iter()
-                .filter(|s| s.recheck && &s.stage == stage)
-                .count();
+                .filter(|s| &s.stage == stage)
+                .flat_map(|s| &s.steps)
+                .map(|p| p.seeds.len())
+                .sum();
             assert!(
-                searched <= *n && *n <= searched + rechecks,
-                "{name} {stage}: {n} simulations, {searched} steps, {rechecks} re-checks"
+                points <= *n && *n <= seeds,
+                "{name} {stage}: {n} simulations, {points} points, {seeds} seeds in all"
             );
         }
         assert_eq!(cal.evaluations, ev.total());
@@ -545,4 +548,137 @@ fn extension_targets_run_only_when_asked_and_calibrate_friction_without_a_repose
         "{:?}",
         cal.warnings
     );
+}
+
+/// The stand-in's curves with noise that differs at every parameter and seed (uniform, up to
+/// `amplitude` deg): a noisy monotone response.
+struct Noisy {
+    inner: AnalyticEvaluator,
+    amplitude: f64,
+}
+
+impl Evaluator for Noisy {
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement> {
+        let mut m = self.inner.evaluate(kind, spec, opts)?;
+        if kind != TestKind::Volume {
+            let x = match kind {
+                TestKind::Slide => spec.surfaces.values().map(|s| s.friction).sum::<f64>(),
+                _ => spec.particle.friction,
+            };
+            // splitmix64 of (seed, parameter bits): a number in [-1, 1].
+            let mut z = opts.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ x.to_bits();
+            z = (z ^ (z >> 33)).wrapping_mul(0xff51_afd7_ed55_8ccd);
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^= z >> 31;
+            let u = (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            m.value += self.amplitude * u;
+            m.scatter = 0.0; // one run's own spread says nothing about the seed noise
+        }
+        Ok(m)
+    }
+}
+
+#[test]
+fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
+    let mut spec = fixture("glass_beads");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    let target = 20.0;
+    spec.targets.slide_angle.insert("steel".into(), target);
+    let tolerance = 0.5;
+    let noisy = Noisy {
+        inner: AnalyticEvaluator {
+            noise_deg: 0.0,
+            noise_rel: 0.0,
+            ..Default::default()
+        },
+        amplitude: 2.0 * tolerance,
+    };
+    let dir = temp_dir("noisy");
+    let cal = calibrate_with(&spec, &options(&dir), &noisy).expect("calibrates");
+    let stage = cal
+        .stages
+        .iter()
+        .find(|s| s.stage == "slide:steel" && !s.recheck)
+        .expect("stage");
+    assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
+    // The truth at the chosen friction: atan(mu) within the tolerance of the target.
+    let truth = stage.result.atan().to_degrees();
+    assert!(
+        (truth - target).abs() <= tolerance,
+        "chose mu {} = {truth:.2} deg",
+        stage.result
+    );
+    // Points near the target got extra seeds; the budget counts points.
+    assert!(stage.steps.len() <= 6, "{} points", stage.steps.len());
+    assert!(
+        stage.steps.iter().any(|p| p.seeds.len() > 1),
+        "{:?}",
+        stage.steps
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
+    /// The bed fails inside the bulk at 5 + 30 x particle friction deg: no surface friction
+    /// lifts the slide angle above that, until the repose stage strengthens the bulk.
+    struct WeakBed(AnalyticEvaluator);
+    impl Evaluator for WeakBed {
+        fn evaluate(
+            &self,
+            kind: TestKind,
+            spec: &MaterialSpec,
+            opts: &RunOptions,
+        ) -> Result<Measurement> {
+            let mut m = self.0.evaluate(kind, spec, opts)?;
+            if kind == TestKind::Slide {
+                m.value = m.value.min(5.0 + 30.0 * spec.particle.friction);
+            }
+            Ok(m)
+        }
+    }
+    let mut spec = fixture("dry_sand");
+    spec.particle.friction = 0.3; // fails at 14 deg
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    spec.targets.angle_of_repose = Some(33.0); // particle friction 0.6: fails at 23 deg
+    let dir = temp_dir("stage-loop");
+    let cal = calibrate_with(
+        &spec,
+        &options(&dir),
+        &WeakBed(AnalyticEvaluator::default()),
+    )
+    .expect("calibrates");
+    let first = cal
+        .stages
+        .iter()
+        .find(|s| s.stage == "slide:steel")
+        .expect("first slide stage");
+    assert!(!first.converged && first.round == 1, "{}", first.note);
+    assert!(
+        cal.all_converged(),
+        "{:?}\n{:?}",
+        cal.converged(),
+        cal.warnings
+    );
+    let mu = cal.spec.surfaces["steel"].friction;
+    assert!((mu.atan().to_degrees() - 20.0).abs() <= 0.6, "mu {mu}");
+    assert!(cal
+        .stages
+        .iter()
+        .any(|s| s.stage == "slide:steel" && s.round == 2 && !s.recheck));
+    assert!(
+        cal.warnings
+            .iter()
+            .any(|w| w.contains("stage loop, round 2") && w.contains("slide:steel")),
+        "{:?}",
+        cal.warnings
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -97,3 +97,48 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
     assert_eq!(again["evaluations"].as_u64(), Some(0), "{again}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_missed_target_exits_3_after_writing_every_output_with_the_verdict() {
+    let dir = std::env::temp_dir().join(format!("demcal-cli-cal-miss-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // atan(1.5) = 56 deg is the steepest slide the friction range reaches.
+    let out = demcal()
+        .args([
+            "calibrate",
+            "fixtures/materials/glass_beads.toml",
+            "--dry-run",
+            "--json",
+            "--out",
+        ])
+        .arg(&dir)
+        .args(["--set", "targets.slide_angle.steel=70.0"])
+        .output()
+        .expect("runs");
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("slide:steel"), "{stderr}");
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).expect("one JSON object");
+    assert_eq!(v["converged"]["slide:steel"], false, "{v}");
+    assert_eq!(v["converged"]["repose"], true, "{v}");
+    for f in [
+        "calibrated.toml",
+        "report.md",
+        "report.html",
+        "evaluations.jsonl",
+    ] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("report");
+    assert!(
+        report.contains("MISSED") && report.contains("[0.02, 1.50]"),
+        "{report}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -14,9 +14,10 @@ use argmin::core::{Executor, State, TerminationReason};
 
 use super::evaluator::Evaluator;
 use super::observer::{ConvergenceObserver, Progress};
+use super::problem::MAX_SEEDS;
 use super::problem::{Parameter, StageProblem};
 use super::session::Session;
-use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE};
+use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
 use super::store::EvaluationStore;
 use super::{Achieved, CalibrateOptions, Calibration, RollingCoupling, StageReport, Step, Stopped};
 use crate::error::{Error, Result};
@@ -597,9 +598,11 @@ fn iterate(
         target,
         surface,
         &steps,
-    );
+    )
+    .with_tolerance(tolerance, MAX_SEEDS.max(o.seeds_per_step));
     let max_iters = o.max_evaluations_per_stage.saturating_sub(1) as u64;
-    let result = Executor::new(problem, IllinoisSecant::new(lo, hi, model))
+    let solver = IllinoisSecant::new(lo, hi, model).tolerance(tolerance);
+    let result = Executor::new(problem, solver)
         .configure(|s| s.param(x0).max_iters(max_iters).target_cost(tolerance))
         .add_observer(observer.clone(), ObserverMode::Always)
         .run()
@@ -625,6 +628,7 @@ fn iterate(
     };
     let best = best_step(&steps, target).cloned();
     let mut unreachable = false;
+    let mut within_band = false;
     let outcome = match result {
         Err(e) => Err(match e.downcast::<Error>() {
             Ok(e) => e,
@@ -648,6 +652,7 @@ fn iterate(
                 Ok(())
             }
             reason => {
+                within_band = matches!(&reason, Some(TerminationReason::SolverExit(why)) if why == WITHIN_BAND);
                 report.note = reason.map_or("stopped".into(), |r| r.text().to_string());
                 Ok(())
             }
@@ -657,7 +662,7 @@ fn iterate(
         report.result = best.parameter;
         report.achieved = best.value;
         report.scatter = best.scatter;
-        report.converged = (best.value - target).abs() <= tolerance;
+        report.converged = within_band || (best.value - target).abs() <= tolerance;
         parameter.apply(&mut run.spec, best.parameter);
         if unreachable {
             run.warnings.push(format!(

@@ -121,7 +121,15 @@ pub struct StageProblem<'s, 'a> {
     target: f64,
     surface: Option<String>,
     steps: &'s Mutex<Vec<Step>>,
+    tolerance: f64,
+    max_seeds: usize,
 }
+
+/// Most seeds a step near the target grows to when its uncertainty is too large.
+pub const MAX_SEEDS: usize = 8;
+
+/// Fewest seeds whose scatter is taken as the step's error.
+pub const MIN_SEEDS_FOR_ERROR: usize = 3;
 
 impl<'s, 'a> StageProblem<'s, 'a> {
     /// A problem measuring `kind` for stage `stage`; every step is pushed onto `steps`.
@@ -145,26 +153,110 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             target,
             surface,
             steps,
+            tolerance: f64::INFINITY,
+            max_seeds: MAX_SEEDS,
         }
+    }
+
+    /// Noise-aware steps: a step within 3 tolerances of the target whose seed error is unknown
+    /// (fewer than [`MIN_SEEDS_FOR_ERROR`] seeds) or above a third of `tolerance` gets more seeds, up to `max_seeds` (and the
+    /// session's own count, whichever is larger).
+    pub fn with_tolerance(mut self, tolerance: f64, max_seeds: usize) -> Self {
+        self.tolerance = tolerance;
+        self.max_seeds = max_seeds;
+        self
+    }
+
+    /// Whether `step` should get another seed.
+    fn needs_seeds(&self, step: &Step) -> bool {
+        let n = step.seeds.len();
+        let near = (step.value - self.target).abs() <= 3.0 * self.tolerance;
+        // Two seeds that happen to agree say little: an error needs three.
+        let se = if n >= MIN_SEEDS_FOR_ERROR {
+            step.scatter / (n as f64).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        // An unknown (infinite) or NaN error asks for more seeds.
+        let precise = se <= self.tolerance / 3.0;
+        near && n < self.max_seeds && !precise
     }
 
     /// Measures the material with the parameter at `x` and records the step.
     pub fn measure(&self, x: f64) -> crate::Result<Step> {
         let mut spec = self.base.clone();
         self.parameter.apply(&mut spec, x);
-        let mut step = self.session.measure(
+        let mut seeds = self.session.seeds().to_vec();
+        let mut step = self.session.measure_seeds(
             self.kind,
             &self.stage,
             &spec,
             self.surface.as_deref(),
             self.parameter.short(),
             x,
+            &seeds,
         )?;
+        // Extra seeds at this point, one at a time: they count as one measurement point.
+        while self.needs_seeds(&step) {
+            let next = seeds.last().map_or(1, |s| s.wrapping_add(1));
+            seeds.push(next);
+            let more = self.session.measure_seeds(
+                self.kind,
+                &self.stage,
+                &spec,
+                self.surface.as_deref(),
+                self.parameter.short(),
+                x,
+                &[next],
+            )?;
+            step = merge(step, more);
+        }
         if let Ok(mut steps) = self.steps.lock() {
             step.iteration = steps.len();
             steps.push(step.clone());
         }
         Ok(step)
+    }
+}
+
+/// One step from the seeds of two at the same parameter: the mean, and the scatter over all
+/// seeds.
+fn merge(a: Step, b: Step) -> Step {
+    let values: Vec<f64> = a.values.iter().chain(&b.values).copied().collect();
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    Step {
+        iteration: a.iteration,
+        parameter: a.parameter,
+        value: mean,
+        scatter: sd,
+        wall_s: a.wall_s + b.wall_s,
+        seeds: a.seeds.iter().chain(&b.seeds).copied().collect(),
+        values,
+        resumed: a.resumed + b.resumed,
+        particles: a.particles.max(b.particles),
+    }
+}
+
+impl super::solver::Uncertain for StageProblem<'_, '_> {
+    fn uncertainty(&self, x: f64) -> f64 {
+        let steps = match self.steps.lock() {
+            Ok(s) => s,
+            Err(_) => return f64::NAN,
+        };
+        steps
+            .iter()
+            .rev()
+            .find(|s| s.parameter == x)
+            .map_or(f64::NAN, |s| {
+                let n = s.seeds.len();
+                if n >= MIN_SEEDS_FOR_ERROR {
+                    s.scatter / (n as f64).sqrt()
+                } else {
+                    f64::NAN
+                }
+            })
     }
 }
 

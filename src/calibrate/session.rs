@@ -79,8 +79,9 @@ impl<'a> Session<'a> {
             .unwrap_or_default()
     }
 
-    /// Measures `kind` on `spec` once per seed (in parallel) and returns the mean as a [`Step`]
-    /// whose `parameter` is `x`; `label` names the varied parameter in progress lines.
+    /// Measures `kind` on `spec` once per seed of the session (in parallel) and returns the
+    /// mean as a [`Step`] whose `parameter` is `x`; `label` names the varied parameter in
+    /// progress lines.
     pub fn measure(
         &self,
         kind: TestKind,
@@ -90,9 +91,28 @@ impl<'a> Session<'a> {
         label: &str,
         x: f64,
     ) -> Result<Step> {
+        self.measure_seeds(kind, stage, spec, surface, label, x, &self.seeds)
+    }
+
+    /// The session's seeds: every step measures at least these.
+    pub fn seeds(&self) -> &[u64] {
+        &self.seeds
+    }
+
+    /// [`Session::measure`] with the given seeds (seeds already in the log are not re-run).
+    #[allow(clippy::too_many_arguments)]
+    pub fn measure_seeds(
+        &self,
+        kind: TestKind,
+        stage: &str,
+        spec: &MaterialSpec,
+        surface: Option<&str>,
+        label: &str,
+        x: f64,
+        seeds: &[u64],
+    ) -> Result<Step> {
         let parameters = calibrated_parameters(spec);
-        let records: Vec<(EvaluationRecord, bool)> = self
-            .seeds
+        let records: Vec<(EvaluationRecord, bool)> = seeds
             .par_iter()
             .map(|&seed| self.one(kind, stage, spec, surface, &parameters, seed, label, x))
             .collect::<Result<_>>()?;

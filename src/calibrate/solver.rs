@@ -7,7 +7,13 @@
 //!    step is exact for a block sliding on a plane up to an offset; repose: a linear slope of
 //!    about 35 deg per unit friction);
 //! 3. secant steps through the two best points while the root is not bracketed, then
-//!    Illinois-modified regula falsi inside the bracket (superlinear, and never leaves it).
+//!    Illinois-modified regula falsi inside the bracket (superlinear, and never leaves it);
+//! 4. with a tolerance set and three points, the root of a weighted line through the
+//!    [`FIT_POINTS`] points nearest the target ([`LocalFit`], weights from each point's
+//!    standard error, [`Uncertain`]) instead: a secant through two noisy points chases the
+//!    noise. The search also stops when the fit's band at the best point is inside the
+//!    tolerance ([`WITHIN_BAND`]); a single point stops it only when |residual| plus twice its
+//!    error is.
 //!
 //! Every proposal is clamped to the allowed parameter range. When a clamped proposal lands on a
 //! bound already evaluated and the root is still not bracketed, the target is out of reach and
@@ -21,6 +27,97 @@ use super::observer::ScalarState;
 
 /// Exit message of [`IllinoisSecant`] when the target lies outside the parameter range.
 pub const UNREACHABLE: &str = "target not reachable within the parameter range";
+
+/// Exit message of [`IllinoisSecant`] when a fit of the points near the target says the best
+/// point meets it: its predicted residual and twice the prediction's standard error together
+/// are within the tolerance (noisy measurements need not land inside it one by one).
+pub const WITHIN_BAND: &str = "target within the fit's confidence band at the best point";
+
+/// The cost the executor compares with the tolerance: |residual| plus twice its standard
+/// error when known, so a noisy point stops the search only when its band is inside.
+fn band(residual: f64, error: f64) -> f64 {
+    residual.abs() + if error.is_finite() { 2.0 * error } else { 0.0 }
+}
+
+/// A cost function whose values carry an uncertainty.
+pub trait Uncertain {
+    /// The standard error of the cost last evaluated at `x` (NaN if unknown, e.g. one seed).
+    fn uncertainty(&self, x: f64) -> f64;
+}
+
+/// A weighted straight line through points near the target: residual = a + b (x - xm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalFit {
+    xm: f64,
+    a: f64,
+    b: f64,
+    /// Sum of the weights, and of the weighted squared distances from `xm`.
+    sw: f64,
+    sxx: f64,
+    /// Over-dispersion: reduced chi-square of the fit when above 1.
+    scale: f64,
+}
+
+impl LocalFit {
+    /// The fit through `(x, residual, standard error)`, weighted by 1 / (se^2 + (tol/3)^2)
+    /// (an unknown se counts as a tolerance); `None` with fewer than 3 points or no spread.
+    pub fn of(points: &[(f64, f64, f64)], tol: f64) -> Option<Self> {
+        if points.len() < 3 {
+            return None;
+        }
+        let floor = if tol.is_finite() { tol / 3.0 } else { 1.0 };
+        let w: Vec<f64> = points
+            .iter()
+            .map(|p| {
+                let se = if p.2.is_finite() { p.2 } else { 3.0 * floor };
+                1.0 / (se * se + floor * floor)
+            })
+            .collect();
+        let sw: f64 = w.iter().sum();
+        let xm = points.iter().zip(&w).map(|(p, w)| w * p.0).sum::<f64>() / sw;
+        let fm = points.iter().zip(&w).map(|(p, w)| w * p.1).sum::<f64>() / sw;
+        let sxx: f64 = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.0 - xm).powi(2))
+            .sum();
+        if sxx.is_nan() || sxx <= 0.0 {
+            return None;
+        }
+        let b = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.0 - xm) * (p.1 - fm))
+            .sum::<f64>()
+            / sxx;
+        let chi2: f64 = points
+            .iter()
+            .zip(&w)
+            .map(|(p, w)| w * (p.1 - fm - b * (p.0 - xm)).powi(2))
+            .sum();
+        let scale = (chi2 / (points.len() as f64 - 2.0)).max(1.0);
+        Some(Self {
+            xm,
+            a: fm,
+            b,
+            sw,
+            sxx,
+            scale,
+        })
+    }
+
+    /// The residual the fit predicts at `x`, and its standard error.
+    pub fn predict(&self, x: f64) -> (f64, f64) {
+        let var = (1.0 / self.sw + (x - self.xm).powi(2) / self.sxx) * self.scale;
+        (self.a + self.b * (x - self.xm), var.sqrt())
+    }
+
+    /// Where the fit crosses zero, if it rises with x.
+    pub fn root(&self) -> Option<f64> {
+        let x = self.xm - self.a / self.b;
+        (self.b > 0.0 && x.is_finite()).then_some(x)
+    }
+}
 
 /// How the measured value is expected to depend on the parameter, for the first step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,8 +164,14 @@ pub struct IllinoisSecant {
     hi: f64,
     model: StepModel,
     points: Vec<(f64, f64)>,
+    /// Standard error of each point's residual (NaN: unknown).
+    errors: Vec<f64>,
+    tolerance: f64,
     bracket: Option<Bracket>,
 }
+
+/// Points nearest the target a [`LocalFit`] uses.
+pub const FIT_POINTS: usize = 4;
 
 impl IllinoisSecant {
     /// A solver searching `[lo, hi]` with `model` for the first step.
@@ -78,7 +181,51 @@ impl IllinoisSecant {
             hi: hi.max(lo),
             model,
             points: Vec::new(),
+            errors: Vec::new(),
+            tolerance: f64::INFINITY,
             bracket: None,
+        }
+    }
+
+    /// The tolerance on |residual|: it weighs the points of the local fit and decides
+    /// [`WITHIN_BAND`]. Without it the solver is a plain secant / regula falsi.
+    pub fn tolerance(mut self, tolerance: f64) -> Self {
+        self.tolerance = tolerance;
+        self
+    }
+
+    /// The weighted line through the [`FIT_POINTS`] points nearest the target.
+    pub fn local_fit(&self) -> Option<LocalFit> {
+        if !self.tolerance.is_finite() {
+            return None;
+        }
+        let mut near: Vec<(f64, f64, f64)> = self
+            .points
+            .iter()
+            .zip(&self.errors)
+            .map(|(&(x, f), &e)| (x, f, e))
+            .collect();
+        near.sort_by(|p, q| p.1.abs().total_cmp(&q.1.abs()));
+        near.truncate(FIT_POINTS);
+        LocalFit::of(&near, self.tolerance)
+    }
+
+    /// The best point so far (smallest |residual|).
+    fn best(&self) -> Option<(f64, f64)> {
+        self.points
+            .iter()
+            .copied()
+            .min_by(|p, q| p.1.abs().total_cmp(&q.1.abs()))
+    }
+
+    /// Whether the local fit puts the best point within tolerance, noise included.
+    fn within_band(&self) -> bool {
+        match (self.local_fit(), self.best()) {
+            (Some(fit), Some((x, _))) => {
+                let (f, se) = fit.predict(x);
+                f.abs() + 2.0 * se <= self.tolerance
+            }
+            _ => false,
         }
     }
 
@@ -90,6 +237,19 @@ impl IllinoisSecant {
     /// The next parameter to evaluate, or `None` if the target is out of reach.
     fn propose(&self) -> Option<f64> {
         let &(xn, fnn) = self.points.last()?;
+        let seen = |x: f64| self.points.iter().any(|p| p.0 == x);
+        // Noisy measurements: the root of a weighted line through the points near the target,
+        // not of a secant through two of them (which chases the noise).
+        if let Some(x) = self.local_fit().and_then(|f| f.root()) {
+            let (l, h) = match self.bracket {
+                Some(br) => (br.a.min(br.b), br.a.max(br.b)),
+                None => (self.lo, self.hi),
+            };
+            let x = x.clamp(l, h);
+            if !seen(x) {
+                return Some(x);
+            }
+        }
         if let Some(br) = self.bracket {
             let (l, h) = (br.a.min(br.b), br.a.max(br.b));
             let x = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
@@ -115,7 +275,6 @@ impl IllinoisSecant {
         };
         let raw = if raw.is_finite() { raw } else { xb };
         let x = raw.clamp(self.lo, self.hi);
-        let seen = |x: f64| self.points.iter().any(|p| p.0 == x);
         if !seen(x) {
             return Some(x);
         }
@@ -138,7 +297,8 @@ impl IllinoisSecant {
     }
 
     /// Records a new point and updates the bracket.
-    fn push(&mut self, x: f64, f: f64) {
+    fn push(&mut self, x: f64, f: f64, error: f64) {
+        self.errors.push(error);
         match &mut self.bracket {
             Some(br) => {
                 if f.signum() == br.fb.signum() {
@@ -187,7 +347,7 @@ impl IllinoisSecant {
 
 impl<O> Solver<O, ScalarState> for IllinoisSecant
 where
-    O: CostFunction<Param = f64, Output = f64>,
+    O: CostFunction<Param = f64, Output = f64> + Uncertain,
 {
     fn name(&self) -> &str {
         "Illinois secant"
@@ -208,8 +368,12 @@ where
             0.5 * (self.lo + self.hi)
         };
         let f = problem.cost(&x)?;
-        self.push(x, f);
-        Ok((state.param(x).cost(f.abs()), Some(Self::kv(x, f))))
+        let e = problem
+            .problem
+            .as_ref()
+            .map_or(f64::NAN, |p| p.uncertainty(x));
+        self.push(x, f, e);
+        Ok((state.param(x).cost(band(f, e)), Some(Self::kv(x, f))))
     }
 
     fn next_iter(
@@ -224,8 +388,19 @@ where
             ));
         };
         let f = problem.cost(&x)?;
-        self.push(x, f);
-        Ok((state.param(x).cost(f.abs()), Some(Self::kv(x, f))))
+        let e = problem
+            .problem
+            .as_ref()
+            .map_or(f64::NAN, |p| p.uncertainty(x));
+        self.push(x, f, e);
+        let state = state.param(x).cost(band(f, e));
+        if band(f, e) > self.tolerance && self.within_band() {
+            return Ok((
+                state.terminate_with(TerminationReason::SolverExit(WITHIN_BAND.into())),
+                Some(Self::kv(x, f)),
+            ));
+        }
+        Ok((state, Some(Self::kv(x, f))))
     }
 }
 
@@ -235,6 +410,11 @@ mod tests {
     use argmin::core::Executor;
 
     struct Lin;
+    impl Uncertain for Lin {
+        fn uncertainty(&self, _: f64) -> f64 {
+            0.0
+        }
+    }
     impl CostFunction for Lin {
         type Param = f64;
         type Output = f64;
@@ -260,6 +440,11 @@ mod tests {
     #[test]
     fn out_of_range_exits() {
         struct High;
+        impl Uncertain for High {
+            fn uncertainty(&self, _: f64) -> f64 {
+                0.0
+            }
+        }
         impl CostFunction for High {
             type Param = f64;
             type Output = f64;
@@ -282,6 +467,11 @@ mod tests {
         // Regression: the slide onset is quantised (one sampling interval); two nearby frictions
         // measured the same angle, the secant slope was zero, and the solver gave up.
         struct Stepped;
+        impl Uncertain for Stepped {
+            fn uncertainty(&self, _: f64) -> f64 {
+                0.0
+            }
+        }
         impl CostFunction for Stepped {
             type Param = f64;
             type Output = f64;

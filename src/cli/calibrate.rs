@@ -64,6 +64,10 @@ pub struct CalibrateArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Run the whole loop in a second against closed-form stand-ins of the tests (no
+    /// simulation): checks a spec's targets, the options and the outputs, not the physics.
+    #[arg(long)]
+    pub dry_run: bool,
 }
 
 /// Runs the calibration and prints the outcome.
@@ -94,11 +98,13 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         quiet: args.quiet || args.json,
         ..CalibrateOptions::default()
     };
-    let evaluator = PlottingEvaluator {
+    let plotting = PlottingEvaluator {
         dir: args.out.join("runs"),
         count: AtomicUsize::new(0),
     };
-    let (cal, stopped) = match calibrate::calibrate_with(&spec, &options, &evaluator) {
+    let stand_in = calibrate::AnalyticEvaluator::default();
+    let evaluator: &dyn Evaluator = if args.dry_run { &stand_in } else { &plotting };
+    let (cal, stopped) = match calibrate::calibrate_with(&spec, &options, evaluator) {
         Ok(cal) => (cal, None),
         Err(stopped) => (*stopped.calibration, Some(stopped.error)),
     };
