@@ -17,11 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// Radii demcal simulates, m. Below 10 um a grain's moment of inertia (~ rho r^5) nears the
-/// bottom of f32's range and such powders are cohesive, which the dry contact model does not
-/// describe; above 1 m a scene of a few thousand grains spans tens of metres and the guard's
-/// limits (set for bench-top rigs) stop it.
-pub const RADIUS_RANGE: (f64, f64) = (1e-5, 1.0);
+/// Radii the calibration tests are verified for, m (`demcal run volume` on the shipped beads,
+/// quick preset: solid fraction 0.547-0.560 from 0.5 to 25 mm). Below, at 0.25 mm, the pour
+/// ends on the overlap guard and at 0.1 mm and less grains tunnel out of the box while it
+/// fills; above, at 50 mm, the scraper pushes grains 150 % of a radius into each other (the
+/// simulation core itself is stable from 0.5 to 50 mm: README, "Stable envelope").
+pub const RADIUS_RANGE: (f64, f64) = (5e-4, 0.025);
 
 /// Largest allowed ratio `radius_max / radius_min` of a size distribution.
 pub const MAX_RADIUS_RATIO: f64 = 10.0;
@@ -727,7 +728,8 @@ fn radius(field: &str, v: f64) -> Result<()> {
             field,
             &fmt(v),
             &format!(
-                "a radius from {} m (10 um) to {} m: f32 rapier and demcal's rigs cover that range",
+                "a radius from {} m to {} m (0.5 to 25 mm): the range demcal's test rigs are \
+                 verified for",
                 fmt(lo),
                 fmt(hi)
             ),

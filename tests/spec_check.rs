@@ -92,19 +92,19 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             "radius_one_nanometre",
             edit("radius = 0.0025", "radius = 1e-9"),
             vec![],
-            vec!["particle.radius", "0.000000001", "0.00001 m", "1 m"],
+            vec!["particle.radius", "0.000000001", "0.0005 m", "0.025 m"],
         ),
         (
             "radius_ten_metres",
             edit("radius = 0.0025", "radius = 10.0"),
             vec![],
-            vec!["particle.radius", "= 10", "1 m"],
+            vec!["particle.radius", "= 10", "0.025 m"],
         ),
         (
             "radius_max_too_large",
-            edit("radius = 0.0025", "radius_min = 0.5\nradius_max = 2.0"),
+            edit("radius = 0.0025", "radius_min = 0.01\nradius_max = 0.05"),
             vec![],
-            vec!["particle.radius_max", "= 2", "1 m"],
+            vec!["particle.radius_max", "= 0.05", "0.025 m"],
         ),
         (
             "radius_min_gt_max",
