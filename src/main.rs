@@ -205,7 +205,9 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
         println!("  target            {line}");
     }
     match &spec.rig.repose {
-        None => println!("  rig.repose        (none: the preset's lifted funnel)"),
+        None => println!(
+            "  rig.repose        (none: the preset's fixed-base heap, sized from the target angle)"
+        ),
         Some(r) => {
             let given: Vec<String> = r
                 .given()

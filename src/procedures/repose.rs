@@ -54,6 +54,14 @@ pub use crate::measure::pile::{
     fit_pile, heap_completeness, theil_sen, HeapCompleteness, PileFit, FLANK, SECTORS,
 };
 
+/// A fixed-base heap poured until full is full once this fraction of the grains placed over
+/// the last [`FULL_WINDOW_S`] has left the base (a growing heap keeps most of what it gets,
+/// even of bouncy grains).
+pub const FULL_SPILL: f64 = 0.75;
+
+/// The window of [`FULL_SPILL`], s.
+pub const FULL_WINDOW_S: f64 = 0.5;
+
 /// Below this height, in diameters, a heap has no angle (its flank is a few grains long).
 pub const MIN_HEIGHT_D: f64 = 8.0;
 
@@ -98,18 +106,40 @@ pub fn pile_height(f: Fidelity) -> f64 {
 /// Funnel geometry in diameters: (opening diameter, top diameter, height).
 pub const FUNNEL: (f64, f64, f64) = (8.0, 20.0, 8.0);
 
+/// The highest rate a pour region of `radius` keeps up with at `speed` (grains of diameter
+/// `d`), with room to spare: 60 % of a 30 % solid slab leaving at the pour speed. Faster, the
+/// region is full and the pour lags.
+pub fn pour_capacity(radius: f64, speed: f64, d: f64) -> f64 {
+    let grain = std::f64::consts::PI / 6.0 * d.powi(3);
+    0.6 * std::f64::consts::PI * radius * radius * 0.3 * speed / grain
+}
+
 /// How long a preset pours a poured rig when the spec gives no `pour_rate`, s.
 pub fn pour_time(f: Fidelity) -> f64 {
     common::pick(f, (2.0, 7.0, 7.0))
 }
 
-/// The rig a preset uses when the spec has no `[rig.repose]`: a method and any dimensions (SI,
-/// for grains of mean diameter `d`; a dimension left out follows the sizing rules). Every
-/// preset uses the paper's lifted funnel today; a preset that should pour on a fixed base
-/// returns e.g. `ReposeRigSpec { method: ReposeMethod::FixedBase, base_radius: Some(20.0 * d),
-/// ..Default::default() }`.
-pub fn preset_rig(_fidelity: Fidelity, _d: f64) -> ReposeRigSpec {
-    ReposeRigSpec::default()
+/// Height of the fixed-base heap a preset sizes its disc for, in diameters: the quick heap
+/// is just above [`MIN_HEIGHT_D`] at the target angle, the standard one is the size its value
+/// converges to (README, "Repose presets"; `demcal tradeoff --study repose-presets`).
+pub fn preset_heap_height(f: Fidelity) -> f64 {
+    common::pick(f, (9.0, 13.0, 17.0))
+}
+
+/// The rig a preset uses when the spec has no `[rig.repose]`, for grains of mean diameter `d`
+/// and a heap expected at `angle_deg`: a fixed-base heap (ISO 4324-style) on a disc sized so
+/// the heap stands [`preset_heap_height`] diameters high, poured from a region 6 diameters
+/// wide until the heap overflows the rim. The paper's lifted funnel is a spec's choice
+/// (`method = "lifted_funnel"`): its heap height follows the funnel, not the material, and a
+/// small one ends flat-topped.
+pub fn preset_rig(fidelity: Fidelity, d: f64, angle_deg: f64) -> ReposeRigSpec {
+    let h = preset_heap_height(fidelity) * d;
+    ReposeRigSpec {
+        method: ReposeMethod::FixedBase,
+        base_radius: Some(h / angle_deg.to_radians().tan()),
+        pour_radius: Some(3.0 * d),
+        ..ReposeRigSpec::default()
+    }
 }
 
 /// The rig a run builds: the spec's `[rig.repose]` (or the preset's), every dimension the
@@ -118,8 +148,13 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
     let sz = Sizes::of(spec);
     let d = sz.d;
     let f = opts.fidelity;
-    let given = spec.rig.repose.clone().unwrap_or_else(|| preset_rig(f, d));
     let size = opts.tuning.size;
+    let guess = spec.targets.angle_of_repose.unwrap_or(30.0);
+    let given = spec.rig.repose.clone().unwrap_or_else(|| {
+        let mut rig = preset_rig(f, d, guess);
+        rig.base_radius = rig.base_radius.map(|r| r * size);
+        rig
+    });
     let g = 9.81;
     let base = |r: Option<f64>| {
         if r.is_some() {
@@ -130,7 +165,6 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
     };
     // A grain's speed after falling two diameters: the pour region clears at about the rate.
     let pour_speed = given.pour_speed.unwrap_or((4.0 * g * d).sqrt());
-    let guess = spec.targets.angle_of_repose.unwrap_or(30.0);
     match given.method {
         ReposeMethod::LiftedFunnel => {
             let h_pile = pile_height(f) * size * d;
@@ -148,6 +182,7 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_height: d,
                 pour_rate: None,
                 pour_count: None,
+                until_full: false,
                 pour_speed: None,
                 lift_speed: Some(lift / (cone.end - cone.start)),
                 lift: Some(lift),
@@ -167,15 +202,19 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
             let pour_height = given
                 .pour_height
                 .unwrap_or(r * (guess + 10.0).to_radians().tan() + rim + 4.0 * d);
+            let pour_radius = given.pour_radius.unwrap_or(4.0 * 2.0 * sz.r_max);
             ReposeRig {
                 method: given.method,
                 base: BaseShape::Disc,
                 base_radius: r,
                 rim_height: rim,
-                pour_radius: given.pour_radius.unwrap_or(4.0 * 2.0 * sz.r_max),
+                pour_radius,
                 pour_height,
-                pour_rate: Some(given.pour_rate.unwrap_or(count as f64 / pour_time(f))),
+                pour_rate: Some(given.pour_rate.unwrap_or_else(|| {
+                    (count as f64 / pour_time(f)).min(pour_capacity(pour_radius, pour_speed, d))
+                })),
                 pour_count: Some(count),
+                until_full: given.pour_count.is_none(),
                 pour_speed: Some(pour_speed),
                 lift_speed: None,
                 lift: None,
@@ -207,6 +246,7 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_height,
                 pour_rate: Some(given.pour_rate.unwrap_or(count as f64 / pour_time(f))),
                 pour_count: Some(count),
+                until_full: false,
                 pour_speed: Some(pour_speed),
                 lift_speed: Some(given.lift_speed.unwrap_or(wall / 1.0)),
                 lift: Some(wall + 2.0 * d),
@@ -240,11 +280,6 @@ fn base_surface(
             Ok(common::grain_surface(spec))
         }
     }
-}
-
-/// Grains below this height have left the base over its edge.
-fn fell_off(d: f64) -> f32 {
-    (-2.0 * d) as f32
 }
 
 /// The paper's rig: a funnel rising from the plate as the pile grows.
@@ -323,7 +358,7 @@ fn run_funnel(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         opts.seed,
     ));
 
-    let mut pour = Pour::new(d);
+    let mut pour = Pour::new(rig, d);
     common::dump(&world, opts, TestKind::Repose, "start")?;
     pour.advance(&mut world, inj.end.max(cone.end), &mut |w, next| {
         w.set_injector_region(injector, region_at(next))
@@ -384,7 +419,10 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         if cylinder { lift / lift_speed } else { 0.0 },
     );
     let what = if cylinder { "cylinder" } else { "pour region" };
-    common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
+    if cylinder {
+        // A pour region has no walls to jam against; a cylinder's fill does.
+        common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
+    }
 
     let v_max = (pour_speed * pour_speed + 2.0 * 9.81 * (rig.pour_height + d)).sqrt() + 0.3;
     let column = if cylinder { rig.pour_height } else { 0.0 };
@@ -436,19 +474,38 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     .velocity(Vector::new(0.0, 0.0, -pour_speed as f32));
     let injector = world.add_injector(injector);
 
-    let mut pour = Pour::new(d);
+    let mut pour = Pour::new(rig, d);
     let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     let mut ends = serde_json::Map::new();
     common::dump(&world, opts, TestKind::Repose, "start")?;
     // The pour ends once the count is placed; a region that cannot clear fast enough makes it
     // lag, up to three times the nominal time.
     let cap = 3.0 * pour_s + 1.0;
+    let released = |w: &World| w.injectors().get(injector).map_or(0, |i| i.released());
+    // (time, placed, lost) after each chunk: a full heap spills what falls on it.
+    let mut history: Vec<(f64, usize, usize)> = Vec::new();
+    let mut full = false;
     while world.injecting() && world.time() < cap {
         let t = world.time() + 0.05;
         pour.advance(&mut world, t, &mut |_, _| {})?;
+        let now = (world.time(), released(&world), pour.lost);
+        let window = history
+            .iter()
+            .rev()
+            .find(|h| h.0 <= now.0 - FULL_WINDOW_S + 1e-9);
+        if let (true, Some(&(_, placed0, lost0))) = (rig.until_full, window) {
+            let (placed, lost) = (now.1 - placed0, now.2 - lost0);
+            if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
+                full = true;
+                break;
+            }
+        }
+        history.push(now);
     }
-    let placed = world.injectors().get(injector).map_or(0, |i| i.released());
-    if placed < count {
+    let placed = released(&world);
+    if full {
+        world.clear_injectors();
+    } else if placed < count {
         warnings.push(format!(
             "pour: only {placed} of {count} grains placed in {:.1} s (the pour region was full): \
              lower pour_rate or raise pour_speed",
@@ -461,6 +518,7 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         ));
     }
     ends.insert("pour_end_s".into(), json!(world.time()));
+    ends.insert("pour_ended_full".into(), json!(full));
     common::dump(&world, opts, TestKind::Repose, "poured")?;
     let mut t_stage = world.time();
     if let Some(tube) = tube {
@@ -575,18 +633,26 @@ fn duration(table: &[Stage], name: &str) -> f64 {
     s.end - s.start
 }
 
-/// Stepping in 0.05 s chunks, removing the grains that fell off the base, recording the
-/// kinetic energy.
+/// Stepping in 0.05 s chunks, removing the grains that left the base (fell below it, or were
+/// thrown sideways past its edge: neither comes back), recording the kinetic energy.
 struct Pour {
     floor: f32,
+    /// Horizontal distance from the axis beyond which a grain has left the base.
+    outside: f32,
     lost: usize,
     ke: Vec<(f64, f64)>,
 }
 
 impl Pour {
-    fn new(d: f64) -> Self {
+    fn new(rig: &ReposeRig, d: f64) -> Self {
+        // The far corner of a square plate, or the disc's edge, plus two diameters.
+        let corner = match rig.base {
+            BaseShape::Disc => rig.base_radius,
+            BaseShape::SquarePlate => std::f64::consts::SQRT_2 * rig.base_radius,
+        };
         Self {
-            floor: fell_off(d),
+            floor: (-2.0 * d) as f32,
+            outside: (corner + 2.0 * d) as f32,
             lost: 0,
             ke: Vec::new(),
         }
@@ -603,8 +669,10 @@ impl Pour {
             let next = (world.time() + 0.05).min(t);
             each(world, next);
             world.run_until(next)?;
-            let floor = self.floor;
-            self.lost += world.remove_particles_where(|p| p.position.z < floor);
+            let (floor, outside) = (self.floor, self.outside);
+            self.lost += world.remove_particles_where(|p| {
+                p.position.z < floor || p.position.x.hypot(p.position.y) > outside
+            });
             self.ke.push((world.time(), world.kinetic_energy()));
         }
         Ok(())
@@ -693,12 +761,21 @@ fn pile_warnings(
     f: Fidelity,
     opening: &str,
 ) {
-    if fit.plateau_radius > rig.pour_radius {
+    // A heap poured on a disc is rounded where the grains land, a diameter or two beyond the
+    // pour region; it may span a third of the base before the flank is too short to fit.
+    let (allowed, what) = match rig.base {
+        BaseShape::Disc => {
+            let allowed = (rig.pour_radius + 2.0 * d).max(rig.base_radius / 3.0);
+            (allowed, format!("the {opening} and its landing zone"))
+        }
+        BaseShape::SquarePlate => (rig.pour_radius, format!("the {opening}")),
+    };
+    if fit.plateau_radius > allowed {
         warnings.push(format!(
-            "flat top: the heap's top is flat over {:.1} diameters, wider than the {opening} \
+            "flat top: the heap's top is flat over {:.1} diameters, wider than {what} \
              ({:.1} diameters): its flank is short, the angle unreliable",
             2.0 * fit.plateau_radius / d,
-            2.0 * rig.pour_radius / d
+            2.0 * allowed / d
         ));
     }
     if fit.height < MIN_HEIGHT_D * d {
@@ -707,7 +784,10 @@ fn pile_warnings(
              few grains long",
             fit.height / d
         ));
-    } else if fit.height < 15.0 * d && f != Fidelity::Quick {
+    } else if fit.height < 15.0 * d
+        && f != Fidelity::Quick
+        && rig.method == ReposeMethod::LiftedFunnel
+    {
         warnings.push(format!(
             "sizing rule: pile is {:.1} diameters high (at least 15 recommended)",
             fit.height / d
