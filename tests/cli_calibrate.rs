@@ -92,6 +92,19 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
         .expect("per-run plots")
         .count();
     assert!(runs >= 1);
+    // The report shows the final simulation of the stage (its filled box), embedded in the HTML.
+    let md = std::fs::read_to_string(dir.join("report.md")).expect("report");
+    assert!(md.contains("## Final simulation of each stage"), "{md}");
+    let shown = md
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("![volume](")
+                .and_then(|l| l.strip_suffix(')'))
+        })
+        .expect("a picture of the volume stage");
+    assert!(dir.join(shown).is_file(), "{shown}");
+    let html = std::fs::read_to_string(dir.join("report.html")).expect("html");
+    assert!(html.contains("<img alt=\"volume\" src=\"data:image/png;base64,"));
     // Rerunning resumes: no new simulations.
     let again = calibrate();
     assert_eq!(again["evaluations"].as_u64(), Some(0), "{again}");

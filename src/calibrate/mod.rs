@@ -124,6 +124,10 @@ pub struct Step {
     pub resumed: usize,
     /// Most particles in one of the step's simulations.
     pub particles: usize,
+    /// Pictures of the step's first simulation that has them (`demcal calibrate` draws every
+    /// run it simulates), paths as written.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub plots: Vec<std::path::PathBuf>,
 }
 
 /// What one stage did.

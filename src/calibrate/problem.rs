@@ -236,6 +236,7 @@ fn merge(a: Step, b: Step) -> Step {
         values,
         resumed: a.resumed + b.resumed,
         particles: a.particles.max(b.particles),
+        plots: if a.plots.is_empty() { b.plots } else { a.plots },
     }
 }
 

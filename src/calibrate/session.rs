@@ -138,6 +138,11 @@ impl<'a> Session<'a> {
             values: records.iter().map(|(r, _)| r.measurement).collect(),
             resumed: records.iter().filter(|(_, resumed)| *resumed).count(),
             particles: records.iter().map(|(r, _)| r.particles).max().unwrap_or(0),
+            plots: records
+                .iter()
+                .find(|(r, _)| !r.plots.is_empty())
+                .map(|(r, _)| r.plots.iter().map(Into::into).collect())
+                .unwrap_or_default(),
         })
     }
 
@@ -206,6 +211,16 @@ impl<'a> Session<'a> {
             warnings: m.warnings.clone(),
             timestamp: now_unix(),
             bits: Default::default(),
+            plots: m
+                .extra
+                .get("plots")
+                .and_then(|v| v.as_array())
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|p| p.as_str().map(String::from))
+                        .collect()
+                })
+                .unwrap_or_default(),
         };
         self.lock_store()?.append(rec.clone())?;
         self.progress.line(&format!(

@@ -57,6 +57,9 @@ pub struct EvaluationRecord {
     /// Exact bit patterns (hex) of `parameters`, `measurement` and `scatter`.
     #[serde(default)]
     pub bits: BTreeMap<String, String>,
+    /// Pictures the evaluator drew of this run (`demcal calibrate`: `runs/<n>_<test>_seed<s>/`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub plots: Vec<String>,
 }
 
 impl EvaluationRecord {

@@ -20,12 +20,19 @@ impl Evaluator for PlottingEvaluator {
         spec: &MaterialSpec,
         opts: &RunOptions,
     ) -> demcal::Result<Measurement> {
-        let m = SimEvaluator.evaluate(kind, spec, opts)?;
+        let mut m = SimEvaluator.evaluate(kind, spec, opts)?;
         let n = self.count.fetch_add(1, Ordering::SeqCst);
         let dir = self
             .dir
             .join(format!("{:02}_{}_seed{}", n, kind.name(), opts.seed));
-        demcal::report::run_plots::write_run_plots(&m, &dir)?;
+        let files = demcal::report::run_plots::write_run_plots(&m, &dir)?;
+        // The report shows each stage's final simulation from these.
+        let pngs: Vec<String> = files
+            .iter()
+            .filter(|p| p.extension().is_some_and(|e| e == "png"))
+            .map(|p| p.display().to_string())
+            .collect();
+        m.extra.insert("plots".into(), serde_json::json!(pngs));
         Ok(m)
     }
 }

@@ -456,6 +456,18 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
     if has_plot {
         let _ = writeln!(o, "![convergence](convergence.png)\n");
     }
+    let finals = final_pictures(cal);
+    if !finals.is_empty() {
+        let _ = writeln!(o, "## Final simulation of each stage\n");
+        for (stage, pics) in &finals {
+            let _ = writeln!(o, "### {stage}\n");
+            for p in pics {
+                let shown = dir_relative(p);
+                let _ = writeln!(o, "![{stage}]({shown})");
+            }
+            let _ = writeln!(o);
+        }
+    }
     let _ = writeln!(o, "## Warnings\n");
     if cal.warnings.is_empty() {
         let _ = writeln!(o, "None.\n");
@@ -549,6 +561,23 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
             base64(png)
         );
     }
+    let finals = final_pictures(cal);
+    if !finals.is_empty() {
+        o.push_str("<h2>Final simulation of each stage</h2>\n");
+        for (stage, pics) in &finals {
+            let _ = writeln!(o, "<h3>{}</h3>", esc(stage));
+            for p in pics {
+                if let Ok(data) = std::fs::read(p) {
+                    let _ = writeln!(
+                        o,
+                        "<img alt=\"{}\" src=\"data:image/png;base64,{}\">",
+                        esc(stage),
+                        base64(&data)
+                    );
+                }
+            }
+        }
+    }
     o.push_str("<h2>Warnings</h2>\n");
     if cal.warnings.is_empty() {
         o.push_str("<p>None.</p>\n");
@@ -561,6 +590,37 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
     }
     o.push_str("</body></html>\n");
     o
+}
+
+/// Per stage, the pictures of the simulation at its final parameters (the chosen step of the
+/// last search, or its re-check): pile side view and profile, chute at onset, filled box.
+fn final_pictures(cal: &Calibration) -> Vec<(String, Vec<std::path::PathBuf>)> {
+    let converged = cal.converged();
+    converged
+        .keys()
+        .filter_map(|stage| {
+            let pics = cal
+                .stages
+                .iter()
+                .rev()
+                .filter(|s| &s.stage == stage)
+                .flat_map(|s| {
+                    let chosen = s.steps.iter().filter(move |p| p.parameter == s.result);
+                    chosen.map(|p| p.plots.clone())
+                })
+                .find(|p| !p.is_empty())?;
+            Some((stage.clone(), pics))
+        })
+        .collect()
+}
+
+/// A picture path as the report (in the output directory) links it: from `runs/` on.
+fn dir_relative(p: &std::path::Path) -> String {
+    let text = p.display().to_string();
+    match text.find("runs/") {
+        Some(i) => text[i..].to_string(),
+        None => text,
+    }
 }
 
 /// Standard base64 (RFC 4648, with padding).
