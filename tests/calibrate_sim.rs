@@ -19,6 +19,9 @@ fn calibrate_quick(spec: &MaterialSpec, name: &str) -> (Calibration, PathBuf) {
         seed: 1,
         out_dir: dir.clone(),
         quiet: true,
+        // The targets are measured with seed 1 and recovered with seed 1: no seed noise to
+        // average, so no extra seeds (tests/calibrate_loop.rs covers the noisy case).
+        max_seeds: 1,
         ..CalibrateOptions::default()
     };
     (calibrate(spec, &options).expect("calibration"), dir)
@@ -99,11 +102,20 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
 
 #[test]
 fn a_forward_angle_of_repose_is_recovered_by_the_internal_friction_stage() {
+    // A small fixed-base heap (1000 grains of 1 cm on a 10 d disc): a pile fast.
     let base: Vec<String> = [
         "particle.radius=0.005",
         "particle.restitution=0.3",
         "particle.friction=0.5",
         "particle.rolling_friction=0.5",
+        "rig.repose.method=fixed_base",
+        "rig.repose.base_radius=0.1",
+        "rig.repose.rim_height=0.01",
+        "rig.repose.pour_radius=0.03",
+        "rig.repose.pour_height=0.12",
+        "rig.repose.pour_rate=1000",
+        "rig.repose.pour_count=1000",
+        "rig.repose.pour_speed=0.3",
     ]
     .iter()
     .map(|s| s.to_string())

@@ -4,7 +4,7 @@ use demcal::procedures::{self, Fidelity, Measurement, RunOptions, TestKind};
 use demcal::MaterialSpec;
 
 mod common;
-use common::{beads, heap_beads};
+use common::{beads, heap_beads, SMALL_HEAP};
 
 fn run(kind: TestKind, spec: &MaterialSpec) -> Measurement {
     let opts = RunOptions {
@@ -181,12 +181,14 @@ fn a_seed_reproduces_a_run_exactly() {
 #[test]
 fn repose_angle_rises_with_particle_friction() {
     let pile = |mu: f64| {
-        beads(&[
-            &format!("particle.friction={mu}"),
-            &format!("particle.rolling_friction={mu}"),
-            "surfaces.steel.friction=0.5",
-            "surfaces.steel.rolling_friction=0.5",
-        ])
+        let mut set: Vec<String> = SMALL_HEAP.iter().map(|s| s.to_string()).collect();
+        set.extend([
+            format!("particle.friction={mu}"),
+            format!("particle.rolling_friction={mu}"),
+            "surfaces.steel.friction=0.5".into(),
+            "surfaces.steel.rolling_friction=0.5".into(),
+        ]);
+        beads(&set.iter().map(String::as_str).collect::<Vec<_>>())
     };
     let (low, high) = run_pair(TestKind::Repose, pile(0.1), pile(0.6));
     assert!(
@@ -230,12 +232,16 @@ fn a_fixed_base_heap_rises_with_rolling_friction() {
 #[test]
 fn without_rolling_resistance_on_a_smooth_plate_the_heap_spreads() {
     // rapier alone has no rolling resistance: frictional balls on a smooth plate roll apart.
-    let spec = beads(&[
+    // No rim: a lip would hold the bottom layer, and that is what builds a fixed-base heap.
+    let mut set: Vec<&str> = SMALL_HEAP.to_vec();
+    set.extend([
+        "rig.repose.rim_height=0",
         "particle.friction=0.5",
         "particle.rolling_friction=0",
         "surfaces.steel.friction=0.1",
         "surfaces.steel.rolling_friction=0",
     ]);
+    let spec = beads(&set);
     let opts = RunOptions {
         fidelity: Fidelity::Quick,
         seed: 1,

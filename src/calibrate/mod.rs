@@ -60,6 +60,9 @@ pub struct CalibrateOptions {
     pub density_tolerance: f64,
     /// Most steps (each `seeds_per_step` simulations) an iterative stage may take.
     pub max_evaluations_per_stage: usize,
+    /// Most seeds a step near its target grows to while its standard error is above a third
+    /// of the tolerance (1 = no extra seeds: a plain secant search).
+    pub max_seeds: usize,
     /// How particle sliding and rolling friction move together in the repose stage.
     pub rolling_coupling: RollingCoupling,
     /// No progress output.
@@ -79,6 +82,7 @@ impl Default for CalibrateOptions {
             repose_tolerance_deg: 1.0,
             density_tolerance: 0.01,
             max_evaluations_per_stage: 6,
+            max_seeds: problem::MAX_SEEDS,
             rolling_coupling: RollingCoupling::Equal,
             quiet: false,
             friction_bounds: (0.02, 1.5),

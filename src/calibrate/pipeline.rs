@@ -14,7 +14,6 @@ use argmin::core::{Executor, State, TerminationReason};
 
 use super::evaluator::Evaluator;
 use super::observer::{ConvergenceObserver, Progress};
-use super::problem::MAX_SEEDS;
 use super::problem::{Parameter, StageProblem};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
@@ -131,6 +130,9 @@ fn check_options(o: &CalibrateOptions) -> Result<()> {
     };
     if o.seeds_per_step == 0 {
         return Err(bad("seeds_per_step", "0".into(), "at least 1"));
+    }
+    if o.max_seeds == 0 {
+        return Err(bad("max_seeds", "0".into(), "at least 1"));
     }
     if o.max_evaluations_per_stage < 2 {
         return Err(bad(
@@ -599,7 +601,7 @@ fn iterate(
         surface,
         &steps,
     )
-    .with_tolerance(tolerance, MAX_SEEDS.max(o.seeds_per_step));
+    .with_tolerance(tolerance, o.max_seeds.max(o.seeds_per_step));
     let max_iters = o.max_evaluations_per_stage.saturating_sub(1) as u64;
     let solver = IllinoisSecant::new(lo, hi, model).tolerance(tolerance);
     let result = Executor::new(problem, solver)

@@ -59,6 +59,10 @@ pub struct CalibrateArgs {
     /// Simulations (seeds) averaged per step, run in parallel.
     #[arg(long, default_value_t = 1)]
     pub seeds: usize,
+    /// Most seeds a step near its target grows to while its seed error is above a third of
+    /// the tolerance (1: no extra seeds).
+    #[arg(long, default_value_t = demcal::calibrate::problem::MAX_SEEDS)]
+    pub max_seeds: usize,
     /// Tolerance on slide angles, deg.
     #[arg(long, default_value_t = 0.5)]
     pub slide_tolerance: f64,
@@ -100,6 +104,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         seed: args.seed,
         out_dir: args.out.clone(),
         seeds_per_step: args.seeds,
+        max_seeds: args.max_seeds,
         slide_tolerance_deg: args.slide_tolerance,
         repose_tolerance_deg: args.repose_tolerance,
         quiet: args.quiet || args.json,

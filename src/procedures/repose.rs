@@ -844,16 +844,46 @@ rolling_friction = 0.1
     }
 
     #[test]
-    fn without_a_rig_section_the_preset_keeps_the_papers_funnel() {
-        let opts = RunOptions::default();
-        let rig = resolve_rig(&spec_with(None), &opts);
+    fn without_a_rig_section_a_preset_pours_a_heap_of_its_height_at_the_target_angle() {
         let d = 0.005;
-        assert_eq!(rig.method, ReposeMethod::LiftedFunnel);
-        assert_eq!(rig.base, BaseShape::SquarePlate);
-        assert!((rig.pour_radius - 4.0 * d).abs() < 1e-12);
-        assert!((rig.funnel_top_radius.expect("top") - 10.0 * d).abs() < 1e-12);
-        assert!((rig.lift.expect("lift") - 8.0 * d).abs() < 1e-12);
-        assert_eq!(rig.pour_count, None);
+        for (fidelity, height_d) in [(Fidelity::Quick, 9.0), (Fidelity::Standard, 13.0)] {
+            for target in [22.0f64, 33.0] {
+                let mut spec = spec_with(None);
+                spec.targets.angle_of_repose = Some(target);
+                let opts = RunOptions {
+                    fidelity,
+                    ..RunOptions::default()
+                };
+                let rig = resolve_rig(&spec, &opts);
+                assert_eq!(rig.method, ReposeMethod::FixedBase);
+                assert_eq!(rig.base, BaseShape::Disc);
+                // A heap at the target angle on this disc stands `height_d` diameters high.
+                let h = rig.base_radius * target.to_radians().tan() / d;
+                assert!((h - height_d).abs() < 1e-9, "{fidelity:?} {target}: {h} d");
+                assert!((rig.pour_radius - 3.0 * d).abs() < 1e-12);
+                assert!((rig.rim_height - d).abs() < 1e-12);
+                assert!(rig.until_full, "a preset pours until the heap is full");
+                // Enough grains for a heap 5 deg steeper (solid fraction 0.6, 15 % spill).
+                let tan = (target + 5.0).to_radians().tan();
+                let cone = 1.2 * tan * (rig.base_radius / d).powi(3);
+                assert!(rig.pour_count.expect("count") as f64 >= cone, "{rig:?}");
+                // Poured no faster than the region clears.
+                let capacity = pour_capacity(rig.pour_radius, rig.pour_speed.expect("v"), d);
+                assert!(rig.pour_rate.expect("rate") <= capacity + 1e-9);
+                spec_with(Some(as_spec(&rig)))
+                    .validate()
+                    .expect("valid rig");
+            }
+        }
+        // A spec's own count is poured exactly.
+        let given = ReposeRigSpec {
+            method: ReposeMethod::FixedBase,
+            pour_count: Some(500),
+            ..Default::default()
+        };
+        let rig = resolve_rig(&spec_with(Some(given)), &RunOptions::default());
+        assert_eq!(rig.pour_count, Some(500));
+        assert!(!rig.until_full);
     }
 
     #[test]

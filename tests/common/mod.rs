@@ -42,3 +42,18 @@ pub fn heap_beads(mu: f64, mu_r: f64) -> MaterialSpec {
     let set: Vec<&str> = set.iter().map(String::as_str).collect();
     beads(&set)
 }
+
+/// A small fixed-base heap for [`beads`] (1 cm grains) where a test needs a pile fast, not a
+/// converged angle: 1000 grains poured onto a 10 d radius disc (the smallest the spec allows)
+/// with a 1 d rim.
+#[allow(dead_code)] // not every test file pours a heap
+pub const SMALL_HEAP: [&str; 8] = [
+    "rig.repose.method=fixed_base",
+    "rig.repose.base_radius=0.1",
+    "rig.repose.rim_height=0.01",
+    "rig.repose.pour_radius=0.03",
+    "rig.repose.pour_height=0.12",
+    "rig.repose.pour_rate=1000",
+    "rig.repose.pour_count=1000",
+    "rig.repose.pour_speed=0.3",
+];
