@@ -51,6 +51,23 @@ pub fn grid(knobs: &[String], standard: bool) -> Result<Vec<Setting>> {
     Ok(g)
 }
 
+/// The presets alone: quick, and standard as the reference (does quick read what the larger
+/// standard fixture reads? `demcal tradeoff --presets`, README "Repose presets").
+pub fn presets_grid() -> Vec<Setting> {
+    let quick = Setting {
+        label: "quick".into(),
+        fidelity: Fidelity::Quick,
+        tuning: Tuning::default(),
+        preset: Some("quick".into()),
+        reference: false,
+    };
+    let standard = Setting {
+        reference: true,
+        ..standard_preset()
+    };
+    vec![quick, standard]
+}
+
 /// The standard preset as a grid point.
 pub fn standard_preset() -> Setting {
     Setting {
@@ -450,6 +467,15 @@ fn first_line(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_presets_grid_compares_quick_with_standard_as_the_reference() {
+        let g = super::presets_grid();
+        let labels: Vec<&str> = g.iter().map(|s| s.label.as_str()).collect();
+        assert_eq!(labels, ["quick", "standard"]);
+        assert!(!g[0].reference && g[1].reference);
+        assert_eq!(g[1].fidelity, super::Fidelity::Standard);
+    }
+
     use super::*;
 
     fn row(wall: f64, err: Option<f64>) -> Row {

@@ -27,6 +27,10 @@ pub struct TradeoffArgs {
     /// for the repose pile).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub standard: Vec<StudyTest>,
+    /// Only the quick and standard presets, the standard one as the reference: whether quick
+    /// reads what the larger fixture reads (error = |quick - standard|).
+    #[arg(long, conflicts_with_all = ["knobs", "standard"])]
+    pub presets: bool,
     /// Surface for the slide test (default: the spec's first).
     #[arg(long)]
     pub surface: Option<String>,
@@ -91,6 +95,9 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
     let grids: Vec<(TestKind, Vec<tradeoff::Setting>)> = tests
         .iter()
         .map(|&t| {
+            if args.presets {
+                return Ok((t, tradeoff::presets_grid()));
+            }
             tradeoff::grid(&args.knobs, standard.contains(&t))
                 .map(|g| (t, g))
                 .map_err(crate::invalid_input)
