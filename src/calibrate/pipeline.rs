@@ -356,32 +356,20 @@ fn recheck(
         }
         Planned::Repose(_) => run.achieved.angle_of_repose = Some(step.value),
     }
-    run.stages.push(StageReport {
-        stage: name,
-        test: kind,
-        parameter: parameter.name(),
-        unit: kind.unit().into(),
-        target,
-        tolerance,
-        bounds: (x, x),
-        trace: Vec::new(),
-        converged: met,
-        result: x,
-        achieved: step.value,
-        scatter: step.scatter,
-        note: format!(
-            "round {} re-check with the final parameters: {}",
-            run.round,
-            if met {
-                "within tolerance"
-            } else {
-                "out of tolerance"
-            }
-        ),
-        steps: vec![step],
-        round: run.round,
-        recheck: true,
-    });
+    let note = format!(
+        "round {} re-check with the final parameters: {}",
+        run.round,
+        if met {
+            "within tolerance"
+        } else {
+            "out of tolerance"
+        }
+    );
+    let mut report = one_measurement(
+        &name, kind, &parameter, target, tolerance, step, note, run.round,
+    );
+    report.recheck = true;
+    run.stages.push(report);
     Ok((met, value, tolerance))
 }
 
@@ -451,7 +439,28 @@ fn check(
             u = kind.unit()
         ));
     }
-    run.stages.push(StageReport {
+    let value = step.value;
+    let note = "check of the calibrated material (one measurement)".to_string();
+    run.stages.push(one_measurement(
+        stage, kind, &parameter, target, tolerance, step, note, run.round,
+    ));
+    Ok(value)
+}
+
+/// The report of a stage that measured once at the current parameter (a check, a re-check).
+#[allow(clippy::too_many_arguments)]
+fn one_measurement(
+    stage: &str,
+    kind: TestKind,
+    parameter: &Parameter,
+    target: f64,
+    tolerance: f64,
+    step: Step,
+    note: String,
+    round: usize,
+) -> StageReport {
+    let x = step.parameter;
+    StageReport {
         stage: stage.into(),
         test: kind,
         parameter: parameter.name(),
@@ -460,16 +469,15 @@ fn check(
         tolerance,
         bounds: (x, x),
         trace: Vec::new(),
-        converged,
+        converged: (step.value - target).abs() <= tolerance,
         result: x,
         achieved: step.value,
         scatter: step.scatter,
-        note: "check of the calibrated material (one measurement)".into(),
-        steps: vec![step.clone()],
-        round: run.round,
+        note,
+        steps: vec![step],
+        round,
         recheck: false,
-    });
-    Ok(step.value)
+    }
 }
 
 /// Volume stage: scale the grain density by target / measured until a run confirms it.
