@@ -44,9 +44,10 @@ pub fn box_size(f: Fidelity) -> (f64, f64) {
     common::pick(f, ((8.0, 6.0), (10.0, 8.0), (14.0, 10.0)))
 }
 
-/// Height of the scraper's lower edge above the rim, in smallest radii. A grain lying wholly
-/// above the rim has its centre a radius above it, so the edge meets it below the centre and
-/// pushes it off. A grain poking up from the rim layer is met above its centre and pressed
+/// Height of the scraper's lower edge above the rim, in largest radii (a size distribution's
+/// big grains poke up furthest; measured from the smallest radius, the edge pinched a 1.5 mm
+/// sand grain to 51 % of the 1 mm radius). A grain lying wholly above the rim has its centre a
+/// radius above it, so the edge meets it below the centre and pushes it off. A grain poking up from the rim layer is met above its centre and pressed
 /// down into the bulk: the lower the edge, the more such grains. At the rim itself grains were
 /// crushed between the kinematic blade and the bed; at 0.8 radii a grain was left lying on
 /// the rim.
@@ -162,7 +163,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let duration = scrape.end - scrape.start;
     let blade_half = Vector::new((0.5 * d) as f32, (half + 2.0 * d) as f32, (4.0 * d) as f32);
     let (x_start, x_stop) = (-half - 2.5 * d, half - 1.5 * d);
-    let edge = h + SCRAPER_EDGE_RADII * sz.r_min;
+    let edge = h + SCRAPER_EDGE_RADII * sz.r_max;
     // The blade resists no rolling: grains it meets must roll away over the bed, and with the
     // wall's rolling friction (0.45) a grain pinched under its edge was crushed to 51 % of a
     // radius instead (quick preset, 1 cm beads).
