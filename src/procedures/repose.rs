@@ -119,11 +119,13 @@ pub fn pour_time(f: Fidelity) -> f64 {
     common::pick(f, (2.0, 7.0, 7.0))
 }
 
-/// Height of the fixed-base heap a preset sizes its disc for, in diameters: the quick heap
-/// is just above [`MIN_HEIGHT_D`] at the target angle, the standard one is the size its value
-/// converges to (README, "Repose presets"; `demcal tradeoff --study repose-presets`).
+/// Height of the fixed-base heap a preset sizes its disc for, in diameters, at the target
+/// angle. The angle grows with the heap until the rounded top where the grains land (about
+/// 5 d in radius) is a small part of the flank: dry sand read 24.2 / 32.6 / 37.7 / 38.4 deg
+/// at 6.75 / 9 / 11.25 / 13 d (2 seeds each; README, "Repose presets"). Quick is the smallest
+/// heap within 1 deg of the standard one measured there.
 pub fn preset_heap_height(f: Fidelity) -> f64 {
-    common::pick(f, (9.0, 13.0, 17.0))
+    common::pick(f, (11.25, 13.0, 17.0))
 }
 
 /// The rig a preset uses when the spec has no `[rig.repose]`, for grains of mean diameter `d`
@@ -846,7 +848,7 @@ rolling_friction = 0.1
     #[test]
     fn without_a_rig_section_a_preset_pours_a_heap_of_its_height_at_the_target_angle() {
         let d = 0.005;
-        for (fidelity, height_d) in [(Fidelity::Quick, 9.0), (Fidelity::Standard, 13.0)] {
+        for (fidelity, height_d) in [(Fidelity::Quick, 11.25), (Fidelity::Standard, 13.0)] {
             for target in [22.0f64, 33.0] {
                 let mut spec = spec_with(None);
                 spec.targets.angle_of_repose = Some(target);
