@@ -1,7 +1,8 @@
 //! Internal friction test: the poured angle of repose (stage 3).
 //!
 //! The heap is made on one of three rigs, the spec's `[rig.repose]` ([`ReposeRig`]); without
-//! that section the preset picks its own ([`preset_rig`]: today the paper's lifted funnel):
+//! that section the preset picks its own ([`preset_rig`]: a fixed-base heap sized from the
+//! target angle, [`preset_heap_height`]):
 //!
 //! - **lifted_funnel** (the paper): particles fall through a cone (funnel) onto a flat plate.
 //!   The cone starts with its opening just above the plate and rises while the pile grows, so
@@ -39,8 +40,9 @@
 //! | lift               | `lift / lift_speed`   | same                  |
 //! | settling           | at most 11            | at most 2.5           |
 //!
-//! Sizing rules: opening at least 8 diameters wide, pile at least 15 diameters high at the
-//! standard preset (the quick preset's pile is lower, and says so).
+//! Sizing rules: a funnel opening at least 8 diameters wide, a funnel pile at least 15 diameters
+//! high at the standard preset (the quick one is lower, and says so); a fixed-base heap is
+//! sized by [`preset_heap_height`].
 use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
