@@ -18,7 +18,7 @@ pub enum Error {
     /// A spec file is not valid TOML or has unknown keys or wrong types.
     #[error("{origin}: {message}")]
     Parse {
-        /// Where the text came from (a file path or "<string>").
+        /// Where the text came from (a file path or `"<string>"`).
         origin: String,
         /// What the parser said.
         message: String,
