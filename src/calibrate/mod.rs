@@ -134,6 +134,26 @@ pub struct Step {
     pub plots: Vec<std::path::PathBuf>,
 }
 
+impl Step {
+    /// The standard error of the mean over the step's seeds (`None` with one seed: its
+    /// `scatter` is then the simulation's own spread, not a seed error).
+    pub fn standard_error(&self) -> Option<f64> {
+        let n = self.seeds.len();
+        (n >= 2).then(|| self.scatter / (n as f64).sqrt())
+    }
+}
+
+/// Mean and sample standard deviation of `values` (the deviation is 0 for fewer than two).
+pub fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
 /// What one stage did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StageReport {

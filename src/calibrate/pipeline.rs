@@ -182,12 +182,58 @@ enum Planned {
     Repose(f64),
 }
 
+/// What a planned stage measures and varies, and how closely.
+struct Setup {
+    kind: TestKind,
+    parameter: Parameter,
+    surface: Option<String>,
+    target: f64,
+    tolerance: f64,
+}
+
 impl Planned {
     fn name(&self) -> String {
         match self {
             Planned::Volume(_) => "volume".into(),
             Planned::Slide(surface, _) => format!("slide:{surface}"),
             Planned::Repose(_) => "repose".into(),
+        }
+    }
+
+    fn setup(&self, o: &CalibrateOptions) -> Setup {
+        match self {
+            Planned::Volume(t) => Setup {
+                kind: TestKind::Volume,
+                parameter: Parameter::Density,
+                surface: None,
+                target: *t,
+                tolerance: o.density_tolerance * t,
+            },
+            Planned::Slide(s, t) => Setup {
+                kind: TestKind::Slide,
+                parameter: Parameter::SurfaceFriction(s.clone()),
+                surface: Some(s.clone()),
+                target: *t,
+                tolerance: o.slide_tolerance_deg,
+            },
+            Planned::Repose(t) => Setup {
+                kind: TestKind::Repose,
+                parameter: Parameter::ParticleFriction(o.rolling_coupling),
+                surface: None,
+                target: *t,
+                tolerance: o.repose_tolerance_deg,
+            },
+        }
+    }
+
+    /// Records `value` as what the calibration achieved for this stage's target.
+    fn record(&self, run: &mut Run, value: f64) {
+        match self {
+            Planned::Volume(_) => run.achieved.bulk_density = Some(value),
+            Planned::Slide(s, _) => {
+                run.achieved.slide_angle.insert(s.clone(), value);
+            }
+            Planned::Repose(_) => run.achieved.angle_of_repose = Some(value),
         }
     }
 }
@@ -261,43 +307,34 @@ fn run_stage(
     o: &CalibrateOptions,
     stage: &Planned,
 ) -> Result<()> {
-    match stage {
-        Planned::Volume(target) => volume(session, run, o, *target),
-        Planned::Slide(surface, target) => {
-            let report = iterate(
-                session,
-                run,
-                o,
-                TestKind::Slide,
-                &stage.name(),
-                Parameter::SurfaceFriction(surface.clone()),
-                *target,
-                o.slide_tolerance_deg,
-                StepModel::Atan,
-                Some(surface.clone()),
-            )?;
-            run.achieved.slide_angle.insert(surface.clone(), report);
-            Ok(())
-        }
-        Planned::Repose(target) => {
-            let achieved = iterate(
-                session,
-                run,
-                o,
-                TestKind::Repose,
-                "repose",
-                Parameter::ParticleFriction(o.rolling_coupling),
-                *target,
-                o.repose_tolerance_deg,
-                StepModel::Linear {
-                    slope: REPOSE_SLOPE_DEG,
-                },
-                None,
-            )?;
-            run.achieved.angle_of_repose = Some(achieved);
-            Ok(())
-        }
-    }
+    let model = match stage {
+        Planned::Volume(target) => return volume(session, run, o, *target),
+        Planned::Slide(..) => StepModel::Atan,
+        Planned::Repose(_) => StepModel::Linear {
+            slope: REPOSE_SLOPE_DEG,
+        },
+    };
+    let Setup {
+        kind,
+        parameter,
+        surface,
+        target,
+        tolerance,
+    } = stage.setup(o);
+    let achieved = iterate(
+        session,
+        run,
+        o,
+        kind,
+        &stage.name(),
+        parameter,
+        target,
+        tolerance,
+        model,
+        surface,
+    )?;
+    stage.record(run, achieved);
+    Ok(())
 }
 
 /// The last verdict of a stage and the value it achieved.
@@ -318,44 +355,29 @@ fn recheck(
     o: &CalibrateOptions,
     stage: &Planned,
 ) -> Result<(bool, f64, f64)> {
-    let (kind, parameter, surface, target, tolerance) = match stage {
-        Planned::Volume(t) => (
-            TestKind::Volume,
-            Parameter::Density,
-            None,
-            *t,
-            o.density_tolerance * t,
-        ),
-        Planned::Slide(s, t) => (
-            TestKind::Slide,
-            Parameter::SurfaceFriction(s.clone()),
-            Some(s.as_str()),
-            *t,
-            o.slide_tolerance_deg,
-        ),
-        Planned::Repose(t) => (
-            TestKind::Repose,
-            Parameter::ParticleFriction(o.rolling_coupling),
-            None,
-            *t,
-            o.repose_tolerance_deg,
-        ),
-    };
+    let Setup {
+        kind,
+        parameter,
+        surface,
+        target,
+        tolerance,
+    } = stage.setup(o);
     let name = stage.name();
     session
         .progress()
         .set_message(format!("round {}: re-check {name}", run.round));
     let x = parameter.get(&run.spec);
-    let step = session.measure(kind, &name, &run.spec, surface, parameter.short(), x)?;
+    let step = session.measure(
+        kind,
+        &name,
+        &run.spec,
+        surface.as_deref(),
+        parameter.short(),
+        x,
+    )?;
     let met = (step.value - target).abs() <= tolerance;
     let value = step.value;
-    match stage {
-        Planned::Volume(_) => run.achieved.bulk_density = Some(step.value),
-        Planned::Slide(s, _) => {
-            run.achieved.slide_angle.insert(s.clone(), step.value);
-        }
-        Planned::Repose(_) => run.achieved.angle_of_repose = Some(step.value),
-    }
+    stage.record(run, value);
     let note = format!(
         "round {} re-check with the final parameters: {}",
         run.round,

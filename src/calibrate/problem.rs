@@ -171,14 +171,8 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     fn needs_seeds(&self, step: &Step) -> bool {
         let n = step.seeds.len();
         let near = (step.value - self.target).abs() <= 3.0 * self.tolerance;
-        // Two seeds that happen to agree say little: an error needs three.
-        let se = if n >= MIN_SEEDS_FOR_ERROR {
-            step.scatter / (n as f64).sqrt()
-        } else {
-            f64::INFINITY
-        };
-        // An unknown (infinite) or NaN error asks for more seeds.
-        let precise = se <= self.tolerance / 3.0;
+        // An unknown or NaN error asks for more seeds.
+        let precise = seed_error(step).is_some_and(|se| se <= self.tolerance / 3.0);
         near && n < self.max_seeds && !precise
     }
 
@@ -219,13 +213,18 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 }
 
+/// A step's seed error, once it has enough seeds to trust one: two that happen to agree say
+/// little, so it takes [`MIN_SEEDS_FOR_ERROR`].
+fn seed_error(step: &Step) -> Option<f64> {
+    step.standard_error()
+        .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
+}
+
 /// One step from the seeds of two at the same parameter: the mean, and the scatter over all
 /// seeds.
 fn merge(a: Step, b: Step) -> Step {
     let values: Vec<f64> = a.values.iter().chain(&b.values).copied().collect();
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    let (mean, sd) = super::mean_sd(&values);
     Step {
         iteration: a.iteration,
         parameter: a.parameter,
@@ -250,14 +249,8 @@ impl super::solver::Uncertain for StageProblem<'_, '_> {
             .iter()
             .rev()
             .find(|s| s.parameter == x)
-            .map_or(f64::NAN, |s| {
-                let n = s.seeds.len();
-                if n >= MIN_SEEDS_FOR_ERROR {
-                    s.scatter / (n as f64).sqrt()
-                } else {
-                    f64::NAN
-                }
-            })
+            .and_then(seed_error)
+            .unwrap_or(f64::NAN)
     }
 }
 

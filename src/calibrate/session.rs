@@ -116,17 +116,13 @@ impl<'a> Session<'a> {
             .par_iter()
             .map(|&seed| self.one(kind, stage, spec, surface, &parameters, seed, label, x))
             .collect::<Result<_>>()?;
-        let n = records.len().max(1) as f64;
-        let mean = records.iter().map(|(r, _)| r.measurement).sum::<f64>() / n;
+        let values: Vec<f64> = records.iter().map(|(r, _)| r.measurement).collect();
+        let (mean, sd) = super::mean_sd(&values);
+        // One seed: the simulation's own spread (sector scatter, sampling step).
         let scatter = if records.len() == 1 {
             records[0].0.scatter
         } else {
-            let var = records
-                .iter()
-                .map(|(r, _)| (r.measurement - mean).powi(2))
-                .sum::<f64>()
-                / (n - 1.0);
-            var.sqrt()
+            sd
         };
         Ok(Step {
             iteration: 0,
@@ -135,7 +131,7 @@ impl<'a> Session<'a> {
             scatter,
             wall_s: records.iter().map(|(r, _)| r.wall_s).sum(),
             seeds: records.iter().map(|(r, _)| r.seed).collect(),
-            values: records.iter().map(|(r, _)| r.measurement).collect(),
+            values,
             resumed: records.iter().filter(|(_, resumed)| *resumed).count(),
             particles: records.iter().map(|(r, _)| r.particles).max().unwrap_or(0),
             plots: records

@@ -223,7 +223,7 @@ impl IllinoisSecant {
         match (self.local_fit(), self.best()) {
             (Some(fit), Some((x, _))) => {
                 let (f, se) = fit.predict(x);
-                f.abs() + 2.0 * se <= self.tolerance
+                se.is_finite() && band(f, se) <= self.tolerance
             }
             _ => false,
         }
@@ -294,6 +294,20 @@ impl IllinoisSecant {
             k *= 2.0;
         }
         None
+    }
+
+    /// Measures `x` (residual and its standard error) and records the point.
+    fn evaluate<O>(&mut self, problem: &mut Problem<O>, x: f64) -> Result<(f64, f64), ArgminError>
+    where
+        O: CostFunction<Param = f64, Output = f64> + Uncertain,
+    {
+        let f = problem.cost(&x)?;
+        let e = problem
+            .problem
+            .as_ref()
+            .map_or(f64::NAN, |p| p.uncertainty(x));
+        self.push(x, f, e);
+        Ok((f, e))
     }
 
     /// Records a new point and updates the bracket.
@@ -367,12 +381,7 @@ where
         } else {
             0.5 * (self.lo + self.hi)
         };
-        let f = problem.cost(&x)?;
-        let e = problem
-            .problem
-            .as_ref()
-            .map_or(f64::NAN, |p| p.uncertainty(x));
-        self.push(x, f, e);
+        let (f, e) = self.evaluate(problem, x)?;
         Ok((state.param(x).cost(band(f, e)), Some(Self::kv(x, f))))
     }
 
@@ -387,12 +396,7 @@ where
                 None,
             ));
         };
-        let f = problem.cost(&x)?;
-        let e = problem
-            .problem
-            .as_ref()
-            .map_or(f64::NAN, |p| p.uncertainty(x));
-        self.push(x, f, e);
+        let (f, e) = self.evaluate(problem, x)?;
         let state = state.param(x).cost(band(f, e));
         if band(f, e) > self.tolerance && self.within_band() {
             return Ok((

@@ -207,9 +207,8 @@ fn bar_kinds(runs: &[&StageReport]) -> String {
 /// several, else the one simulation's own spread, which is not a seed error (the repose pile's
 /// scatter over its sectors, the slide's sampling step of the tipping angle).
 pub fn uncertainty(test: TestKind, step: &Step) -> (f64, &'static str) {
-    let n = step.seeds.len();
-    if n >= 2 {
-        return (step.scatter / (n as f64).sqrt(), "seed SE");
+    if let Some(se) = step.standard_error() {
+        return (se, "seed SE");
     }
     let kind = match test {
         TestKind::Slide => "sampling step",
