@@ -100,6 +100,39 @@ fn lines(path: &Path) -> usize {
         .count()
 }
 
+/// The analytic stand-in, its answer changed by `tweak` (a failure, a halt, a weak bed, noise).
+struct Tweaked<F> {
+    inner: AnalyticEvaluator,
+    tweak: F,
+}
+
+impl<F> Tweaked<F>
+where
+    F: Fn(TestKind, &MaterialSpec, &RunOptions, Measurement) -> Result<Measurement> + Sync,
+{
+    fn new(tweak: F) -> Self {
+        Self {
+            inner: AnalyticEvaluator::default(),
+            tweak,
+        }
+    }
+}
+
+impl<F> Evaluator for Tweaked<F>
+where
+    F: Fn(TestKind, &MaterialSpec, &RunOptions, Measurement) -> Result<Measurement> + Sync,
+{
+    fn evaluate(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+    ) -> Result<Measurement> {
+        let m = self.inner.evaluate(kind, spec, opts)?;
+        (self.tweak)(kind, spec, opts, m)
+    }
+}
+
 #[test]
 fn recovers_parameters_that_produced_the_targets() {
     let stand_in = AnalyticEvaluator {
@@ -302,29 +335,15 @@ fn an_unreachable_target_is_a_verdict_with_its_range_and_the_next_stages_still_r
 
 #[test]
 fn a_stopped_calibration_returns_what_it_did_and_writes_a_partial_report() {
-    /// Fails every repose simulation (the guard halting it, say).
-    struct FailingRepose(AnalyticEvaluator);
-    impl Evaluator for FailingRepose {
-        fn evaluate(
-            &self,
-            kind: TestKind,
-            spec: &MaterialSpec,
-            opts: &RunOptions,
-        ) -> Result<Measurement> {
-            match kind {
-                TestKind::Repose => Err(Error::Setup("repose: the simulation blew up".into())),
-                k => self.0.evaluate(k, spec, opts),
-            }
-        }
-    }
+    // Every repose simulation fails (the guard halting it, say).
+    let failing_repose = Tweaked::new(|kind, _: &MaterialSpec, _: &RunOptions, m| match kind {
+        TestKind::Repose => Err(Error::Setup("repose: the simulation blew up".into())),
+        _ => Ok(m),
+    });
     let spec = fixture("glass_beads");
     let dir = temp_dir("stopped");
-    let stopped = calibrate_with(
-        &spec,
-        &options(&dir),
-        &FailingRepose(AnalyticEvaluator::default()),
-    )
-    .expect_err("repose cannot run");
+    let stopped =
+        calibrate_with(&spec, &options(&dir), &failing_repose).expect_err("repose cannot run");
     assert!(stopped.to_string().contains("blew up"), "{stopped}");
     let cal = &stopped.calibration;
     assert!(cal.achieved.bulk_density.is_some() && cal.achieved.slide_angle.contains_key("steel"));
@@ -341,34 +360,22 @@ fn a_stopped_calibration_returns_what_it_did_and_writes_a_partial_report() {
 
 #[test]
 fn a_halted_simulation_is_retried_and_the_calibration_goes_on() {
-    /// The guard halts every repose run at the preset's step; half the step runs.
-    struct HaltsAtFullStep(AnalyticEvaluator);
-    impl Evaluator for HaltsAtFullStep {
-        fn evaluate(
-            &self,
-            kind: TestKind,
-            spec: &MaterialSpec,
-            opts: &RunOptions,
-        ) -> Result<Measurement> {
-            if kind == TestKind::Repose && opts.tuning.dt == 1.0 {
-                return Err(Error::Unstable {
-                    time: 2.49,
-                    step: 2402,
-                    what: "overlap of 0.506 mm (51 % of the smallest radius)".into(),
-                    advice: "reduce the time step or stiffen the contacts".into(),
-                });
-            }
-            self.0.evaluate(kind, spec, opts)
+    // The guard halts every repose run at the preset's step; half the step runs.
+    let halts_at_full_step = Tweaked::new(|kind, _: &MaterialSpec, opts: &RunOptions, m| {
+        if kind == TestKind::Repose && opts.tuning.dt == 1.0 {
+            return Err(Error::Unstable {
+                time: 2.49,
+                step: 2402,
+                what: "overlap of 0.506 mm (51 % of the smallest radius)".into(),
+                advice: "reduce the time step or stiffen the contacts".into(),
+            });
         }
-    }
+        Ok(m)
+    });
     let spec = fixture("dry_sand");
     let dir = temp_dir("halted");
-    let cal = calibrate_with(
-        &spec,
-        &options(&dir),
-        &HaltsAtFullStep(AnalyticEvaluator::default()),
-    )
-    .expect("retries save the calibration");
+    let cal = calibrate_with(&spec, &options(&dir), &halts_at_full_step)
+        .expect("retries save the calibration");
     assert!(cal.converged()["repose"], "{:?}", cal.converged());
     let said = cal.warnings.join("\n");
     assert!(
@@ -550,38 +557,15 @@ fn extension_targets_run_only_when_asked_and_calibrate_friction_without_a_repose
     );
 }
 
-/// The stand-in's curves with noise that differs at every parameter and seed (uniform, up to
-/// `amplitude` deg): a noisy monotone response.
-struct Noisy {
-    inner: AnalyticEvaluator,
-    amplitude: f64,
-}
-
-impl Evaluator for Noisy {
-    fn evaluate(
-        &self,
-        kind: TestKind,
-        spec: &MaterialSpec,
-        opts: &RunOptions,
-    ) -> Result<Measurement> {
-        let mut m = self.inner.evaluate(kind, spec, opts)?;
-        if kind != TestKind::Volume {
-            let x = match kind {
-                TestKind::Slide => spec.surfaces.values().map(|s| s.friction).sum::<f64>(),
-                _ => spec.particle.friction,
-            };
-            // splitmix64 of (seed, parameter bits): a number in [-1, 1].
-            let mut z = opts.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ x.to_bits();
-            z = (z ^ (z >> 33)).wrapping_mul(0xff51_afd7_ed55_8ccd);
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^= z >> 31;
-            let u = (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-            m.value += self.amplitude * u;
-            m.scatter = 0.0; // one run's own spread says nothing about the seed noise
-        }
-        Ok(m)
-    }
+/// A number in [-1, 1] from a seed and a parameter (splitmix64): noise that differs at every
+/// parameter and seed, unlike the stand-in's own (an offset per seed).
+fn noise(seed: u64, x: f64) -> f64 {
+    let mut z = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ x.to_bits();
+    z = (z ^ (z >> 33)).wrapping_mul(0xff51_afd7_ed55_8ccd);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
 }
 
 #[test]
@@ -592,13 +576,25 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
     let target = 20.0;
     spec.targets.slide_angle.insert("steel".into(), target);
     let tolerance = 0.5;
-    let noisy = Noisy {
-        inner: AnalyticEvaluator {
-            noise_deg: 0.0,
-            noise_rel: 0.0,
-            ..Default::default()
+    // The stand-in's curves with uniform noise up to `amplitude` deg: a noisy monotone response.
+    let amplitude = 2.0 * tolerance;
+    let mut noisy = Tweaked::new(
+        |kind, spec: &MaterialSpec, opts: &RunOptions, mut m: Measurement| {
+            if kind != TestKind::Volume {
+                let x = match kind {
+                    TestKind::Slide => spec.surfaces.values().map(|s| s.friction).sum::<f64>(),
+                    _ => spec.particle.friction,
+                };
+                m.value += amplitude * noise(opts.seed, x);
+                m.scatter = 0.0; // one run's own spread says nothing about the seed noise
+            }
+            Ok(m)
         },
-        amplitude: 2.0 * tolerance,
+    );
+    noisy.inner = AnalyticEvaluator {
+        noise_deg: 0.0,
+        noise_rel: 0.0,
+        ..Default::default()
     };
     let dir = temp_dir("noisy");
     let cal = calibrate_with(&spec, &options(&dir), &noisy).expect("calibrates");
@@ -627,34 +623,22 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
 
 #[test]
 fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
-    /// The bed fails inside the bulk at 5 + 30 x particle friction deg: no surface friction
-    /// lifts the slide angle above that, until the repose stage strengthens the bulk.
-    struct WeakBed(AnalyticEvaluator);
-    impl Evaluator for WeakBed {
-        fn evaluate(
-            &self,
-            kind: TestKind,
-            spec: &MaterialSpec,
-            opts: &RunOptions,
-        ) -> Result<Measurement> {
-            let mut m = self.0.evaluate(kind, spec, opts)?;
+    // The bed fails inside the bulk at 5 + 30 x particle friction deg: no surface friction
+    // lifts the slide angle above that, until the repose stage strengthens the bulk.
+    let weak_bed = Tweaked::new(
+        |kind, spec: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
             if kind == TestKind::Slide {
                 m.value = m.value.min(5.0 + 30.0 * spec.particle.friction);
             }
             Ok(m)
-        }
-    }
+        },
+    );
     let mut spec = fixture("dry_sand");
     spec.particle.friction = 0.3; // fails at 14 deg
     spec.targets.slide_angle.insert("steel".into(), 20.0);
     spec.targets.angle_of_repose = Some(33.0); // particle friction 0.6: fails at 23 deg
     let dir = temp_dir("stage-loop");
-    let cal = calibrate_with(
-        &spec,
-        &options(&dir),
-        &WeakBed(AnalyticEvaluator::default()),
-    )
-    .expect("calibrates");
+    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
     let first = cal
         .stages
         .iter()
