@@ -181,6 +181,7 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
             s.restitution_or(p.restitution)
         );
     }
+    print_mapping(&spec);
     let t = &spec.targets;
     let mut targets = Vec::new();
     if let Some(b) = t.bulk_density {
@@ -223,6 +224,14 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `demcal check`: the rapier values the DEM parameters map to.
+fn print_mapping(spec: &MaterialSpec) {
+    println!("  rapier (mapped from the DEM values above, demcal::sim::mapping):");
+    for line in demcal::sim::mapping::describe(spec) {
+        println!("    {line}");
+    }
 }
 
 /// The unit of a `[rig.repose]` key, for `demcal check`.

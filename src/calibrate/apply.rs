@@ -1,7 +1,8 @@
 //! Using a calibrated material in your own rapier scene.
 //!
 //! rapier stores one friction and one restitution per collider and combines the two colliders'
-//! values by a rule. demcal encodes exact pair values the way its own simulations do:
+//! values by a rule. demcal encodes exact pair values the way its own simulations do (the DEM
+//! to rapier mapping and its evidence: [`crate::sim::mapping`]):
 //! - a grain collider ([`apply_to_collider`]) holds the grain's value with the `Average` rule, so
 //!   grain-grain pairs get exactly that value;
 //! - a surface collider ([`surface_collider`]) holds `surface / grain` with the `Multiply` rule,
@@ -21,6 +22,7 @@ pub use crate::sim::rolling::RollingResistance;
 
 use crate::error::Result;
 use crate::material::MaterialSpec;
+use crate::sim::mapping;
 
 /// Sets a grain (ball) collider's density, friction and restitution from a calibrated spec.
 ///
@@ -53,12 +55,12 @@ use crate::material::MaterialSpec;
 /// # Ok::<(), demcal::Error>(())
 /// ```
 pub fn apply_to_collider(builder: ColliderBuilder, spec: &MaterialSpec) -> ColliderBuilder {
-    let p = &spec.particle;
+    let c = mapping::grain_pair(&spec.particle);
     builder
-        .density(p.density as Real)
-        .friction(p.friction as Real)
+        .density(spec.particle.density as Real)
+        .friction(c.friction)
         .friction_combine_rule(CoefficientCombineRule::Average)
-        .restitution(p.restitution as Real)
+        .restitution(c.restitution)
         .restitution_combine_rule(CoefficientCombineRule::Average)
 }
 
@@ -69,10 +71,10 @@ pub fn surface_collider(
     spec: &MaterialSpec,
     surface: &str,
 ) -> Result<ColliderBuilder> {
-    let s = spec.surface(surface)?;
-    let p = &spec.particle;
-    let (fr, fr_rule) = encode(s.friction, p.friction);
-    let (re, re_rule) = encode(s.restitution_or(p.restitution), p.restitution);
+    let grain = mapping::grain_pair(&spec.particle);
+    let pair = mapping::surface_pair(&spec.particle, spec.surface(surface)?);
+    let (fr, fr_rule) = mapping::surface_encoding(pair.friction, grain.friction);
+    let (re, re_rule) = mapping::surface_encoding(pair.restitution, grain.restitution);
     Ok(builder
         .friction(fr)
         .friction_combine_rule(fr_rule)
@@ -85,13 +87,4 @@ pub fn surface_collider(
 /// with `add_surface(handle, spec.surface(name)?.rolling_friction)`.
 pub fn rolling_resistance(spec: &MaterialSpec) -> RollingResistance {
     RollingResistance::new(spec.particle.rolling_model)
-}
-
-/// The value and rule a surface collider holds so that its pair with a grain gets `surface`.
-fn encode(surface: f64, grain: f64) -> (Real, CoefficientCombineRule) {
-    if grain > 0.0 {
-        ((surface / grain) as Real, CoefficientCombineRule::Multiply)
-    } else {
-        (surface as Real, CoefficientCombineRule::Max)
-    }
 }

@@ -3,7 +3,7 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::Surface;
 use crate::material::MaterialSpec;
-use crate::sim::{Grain, Injector, Region, Stop, World};
+use crate::sim::{mapping, Grain, Injector, Region, Stop, World};
 use std::time::Instant;
 
 /// One row of a test's stage table: a named interval of simulated time, s.
@@ -74,22 +74,14 @@ pub fn grain(spec: &MaterialSpec) -> Grain {
 
 /// The named surface of a spec as fixture contact properties.
 pub fn surface(spec: &MaterialSpec, name: &str) -> Result<Surface> {
-    let s = spec.surface(name)?;
-    Ok(Surface::new(
-        s.friction as f32,
-        s.rolling_friction as f32,
-        s.restitution_or(spec.particle.restitution) as f32,
-    ))
+    let c = mapping::surface_pair(&spec.particle, spec.surface(name)?);
+    Ok(Surface::new(c.friction, c.rolling_friction, c.restitution))
 }
 
 /// A wall made of the particle material itself, for fixtures whose surface is not under test.
 pub fn grain_surface(spec: &MaterialSpec) -> Surface {
-    let p = &spec.particle;
-    Surface::new(
-        p.friction as f32,
-        p.rolling_friction as f32,
-        p.restitution as f32,
-    )
+    let c = mapping::grain_pair(&spec.particle);
+    Surface::new(c.friction, c.rolling_friction, c.restitution)
 }
 
 /// Whether the bulk is at rest: every particle slower than `v`, m/s.

@@ -46,6 +46,10 @@ pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Re
             }
         );
     }
+    text.push_str("# rapier values these DEM values map to (demcal::sim::mapping):\n");
+    for line in crate::sim::mapping::describe(&cal.spec) {
+        let _ = writeln!(text, "#   {line}");
+    }
     text.push('\n');
     text.push_str(&cal.spec.to_toml_string()?);
     write_file(&toml_path, &text)?;

@@ -2,6 +2,7 @@
 //! exact per-pair contact properties, rolling resistance, injection and a stability guard.
 pub mod guard;
 pub mod inject;
+pub mod mapping;
 pub mod rolling;
 pub mod settings;
 pub mod snapshot;
@@ -9,6 +10,7 @@ pub mod world;
 
 pub use guard::GuardSettings;
 pub use inject::{Injector, Region, Stop};
+pub use mapping::ContactMapping;
 pub use rapier3d::math::{Pose, Rotation, Vector};
 pub use settings::SimSettings;
 pub use world::{FixtureId, Grain, ParticleId, ParticleState, StepTimings, World};

@@ -41,12 +41,13 @@ pub struct Grain {
 impl Grain {
     /// The grain of a material spec.
     pub fn from_spec(p: &ParticleSpec) -> Self {
+        let c = super::mapping::grain_pair(p);
         Self {
             density: p.density as f32,
-            friction: p.friction as f32,
-            restitution: p.restitution as f32,
-            rolling_friction: p.rolling_friction as f32,
-            rolling_model: p.rolling_model,
+            friction: c.friction,
+            restitution: c.restitution,
+            rolling_friction: c.rolling_friction,
+            rolling_model: c.rolling_model,
         }
     }
 }
@@ -410,19 +411,9 @@ impl World {
         load: Option<Vector>,
     ) -> Result<FixtureId> {
         let id = self.fixtures.len() as u32;
-        // Exact pair properties through rapier's combine rules, so contact recycling stays on:
-        // a particle collider holds the grain's value with the `Average` rule (grain-grain pairs
-        // average two equal values), a fixture holds `surface / grain` with `Multiply`, which
-        // outranks `Average`, so a grain-fixture pair gets `grain * surface / grain = surface`.
-        // A frictionless grain cannot be divided by: then the fixture uses `Max` with its own
-        // value, and `max(0, surface) = surface`.
-        let encode = |surface: f32, grain: f32| {
-            if grain > 0.0 {
-                (surface / grain, CoefficientCombineRule::Multiply)
-            } else {
-                (surface, CoefficientCombineRule::Max)
-            }
-        };
+        // Exact pair properties through rapier's combine rules (sim::mapping), so contact
+        // recycling stays on.
+        let encode = super::mapping::surface_encoding;
         let (fr, fr_rule) = encode(f.surface.friction, self.grain.friction);
         let (re, re_rule) = encode(f.surface.restitution, self.grain.restitution);
         for part in &f.parts {
