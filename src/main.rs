@@ -210,11 +210,14 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
             "  rig.repose        (none: the preset's fixed-base heap, sized from the target angle)"
         ),
         Some(r) => {
-            let given: Vec<String> = r
+            let mut given: Vec<String> = r
                 .given()
                 .into_iter()
                 .map(|(k, v)| format!("{k} {v} {}", rig_unit(k)))
                 .collect();
+            if let Some(reading) = r.reading {
+                given.push(format!("reading {}", reading.name()));
+            }
             let rest = if given.is_empty() {
                 "every dimension from the preset".to_string()
             } else {

@@ -55,6 +55,28 @@ pub struct RigSpec {
     pub repose: Option<ReposeRigSpec>,
 }
 
+/// Which reading of a fixed-base heap is the measured angle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReposeReading {
+    /// A line fitted over the flank (20-80 % of the height) in each of 8 sectors, averaged.
+    #[default]
+    Flank,
+    /// ISO 4324's reading: `atan((height - rim_height) / base_radius)`, from the top of the
+    /// heap standing on the full disc.
+    Height,
+}
+
+impl ReposeReading {
+    /// The name used in the spec and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReposeReading::Flank => "flank",
+            ReposeReading::Height => "height",
+        }
+    }
+}
+
 /// How the angle-of-repose heap is made.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -91,6 +113,8 @@ impl ReposeMethod {
                 "pour_rate",
                 "pour_count",
                 "pour_speed",
+                "pour_gap",
+                "reading",
             ],
             ReposeMethod::LiftedCylinder => &[
                 "base_radius",
@@ -136,6 +160,13 @@ pub struct ReposeRigSpec {
     /// Downward speed of a grain when it is inserted, m/s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pour_speed: Option<f64>,
+    /// fixed_base: the pour region's bottom rides this far above the heap's apex (a funnel
+    /// raised with the heap), never above `pour_height`, m. Unset: fixed at `pour_height`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_gap: Option<f64>,
+    /// fixed_base: which reading is the angle, `"flank"` (default) or `"height"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reading: Option<ReposeReading>,
     /// Speed the cylinder is lifted at, m/s (lifted_cylinder).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lift_speed: Option<f64>,
@@ -506,6 +537,7 @@ impl ReposeRigSpec {
             ("pour_rate", self.pour_rate),
             ("pour_count", self.pour_count.map(|n| n as f64)),
             ("pour_speed", self.pour_speed),
+            ("pour_gap", self.pour_gap),
             ("lift_speed", self.lift_speed),
             ("cylinder_height", self.cylinder_height),
         ]
@@ -518,6 +550,17 @@ impl ReposeRigSpec {
     fn validate(&self, d: f64) -> Result<()> {
         let f = |k: &str| format!("rig.repose.{k}");
         let method = self.method;
+        if let (Some(r), false) = (self.reading, method.keys().contains(&"reading")) {
+            return Err(invalid(
+                &f("reading"),
+                r.name(),
+                &format!(
+                    "not used by method `{}`, which reads {}",
+                    method.name(),
+                    method.keys().join(", ")
+                ),
+            ));
+        }
         for (key, v) in self.given() {
             if !method.keys().contains(&key) {
                 return Err(invalid(
@@ -604,6 +647,9 @@ impl ReposeRigSpec {
         }
         if let Some(v) = self.pour_speed {
             non_negative(&f("pour_speed"), v)?;
+        }
+        if let Some(g) = self.pour_gap {
+            non_negative(&f("pour_gap"), g)?;
         }
         if let Some(v) = self.lift_speed {
             positive(&f("lift_speed"), v)?;

@@ -254,6 +254,18 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             vec!["--set", "rig.repose.pour_rate=-5"],
             vec!["rig.repose.pour_rate", "-5", "> 0"],
         ),
+        (
+            "rig_negative_pour_gap",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\npour_gap = -0.01\n"),
+            vec![],
+            vec!["rig.repose.pour_gap", "-0.01", ">= 0"],
+        ),
+        (
+            "rig_reading_unused_by_method",
+            format!("{GOOD}\n[rig.repose]\nmethod = \"lifted_cylinder\"\nreading = \"height\"\n"),
+            vec![],
+            vec!["rig.repose.reading", "height", "lifted_cylinder"],
+        ),
     ];
     assert!(cases.len() >= 15);
     let mut failures = Vec::new();

@@ -27,6 +27,8 @@ pub struct PileFit {
     /// Radius of the flat top, m: the bins out from the axis whose median top (over the
     /// sectors) lies within one diameter of the highest median top.
     pub plateau_radius: f64,
+    /// The highest grain top of each sector that has grains, m.
+    pub sector_heights: Vec<f64>,
     /// The highest grain of every (sector, radial bin) cell as (radius, top height), for the
     /// profile plot.
     pub profile: Vec<(f64, f64)>,
@@ -55,10 +57,14 @@ pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
     let mut angles = Vec::new();
     let mut flank = Vec::new();
     let mut profile = Vec::new();
+    let mut sector_heights = Vec::new();
     for row in &top {
         let pts: Vec<(f64, f64)> = row.iter().copied().filter(|p| p.1.is_finite()).collect();
         profile.extend(&pts);
         let h = pts.iter().map(|p| p.1).fold(0.0, f64::max);
+        if !pts.is_empty() {
+            sector_heights.push(h);
+        }
         let sel: Vec<(f64, f64)> = pts
             .into_iter()
             .filter(|p| p.1 >= FLANK.0 * h && p.1 <= FLANK.1 * h)
@@ -80,6 +86,7 @@ pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
                 height,
                 intercept: height,
                 plateau_radius,
+                sector_heights,
                 profile,
             });
         }
@@ -102,6 +109,7 @@ pub fn fit_pile(tops: &[(f64, f64, f64)], d: f64) -> Result<PileFit> {
         height,
         intercept,
         plateau_radius,
+        sector_heights,
         profile,
     })
 }

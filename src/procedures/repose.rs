@@ -9,7 +9,9 @@
 //!   the pile builds up from below.
 //! - **fixed_base** (ISO 4324-style): exactly `pour_count` grains are poured at `pour_rate`
 //!   from a round region (`pour_radius`, centred `pour_height` above the base) onto a disc of
-//!   `base_radius` with a rim of `rim_height`; grains that fall off the disc are removed. The
+//!   `base_radius` with a rim of `rim_height`; grains that fall off the disc are removed. With
+//!   `pour_gap` the region instead rides that far above the heap's apex (a funnel raised as the
+//!   heap grows, at most to `pour_height`), so every grain lands after the same short fall. The
 //!   heap is complete only once it has grown out to the rim ([`heap_completeness`]).
 //! - **lifted_cylinder** (EDEM's kit, many labs): a cylinder of `pour_radius` standing on the
 //!   base is filled with `pour_count` grains, they settle, and the cylinder is lifted at
@@ -47,7 +49,9 @@ use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::{shapes, BaseShape, Curve, FixtureBuilder, Motion, ReposeRig, Surface};
-use crate::material::{MaterialSpec, ReposeMethod, ReposeRigSpec};
+use crate::material::{
+    MaterialSpec, ReposeMethod, ReposeReading, ReposeRigSpec, MIN_BASE_RADIUS_D,
+};
 use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
 use serde_json::json;
 use std::time::Instant;
@@ -122,26 +126,41 @@ pub fn pour_time(f: Fidelity) -> f64 {
 }
 
 /// Height of the fixed-base heap a preset sizes its disc for, in diameters, at the target
-/// angle. The angle grows with the heap until the rounded top where the grains land (about
-/// 5 d in radius) is a small part of the flank: dry sand read 24.2 / 32.6 / 37.7 / 38.4 deg
-/// at 6.75 / 9 / 11.25 / 13 d (2 seeds each; README, "Repose presets"). Quick is the smallest
-/// heap within 1 deg of the standard one measured there.
+/// angle. The preset pours with the region riding the apex ([`PRESET_POUR_GAP_D`]), until the
+/// heap is full ([`HEADROOM_DEG`]), and reads the angle from the heap's height (ISO 4324):
+/// shipped dry sand read 36.7 / 37.1 / 37.8 deg (seed means) at 6.75 / 9 / 11.25 d, seed SD
+/// 0.8 deg at 6.75 d, for 27-46 / 220-290 / 880-900 s CPU a heap. The flank fit of the same
+/// heaps rose 35.3 / 38.2 / 39.3 deg. README, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
-    common::pick(f, (11.25, 13.0, 17.0))
+    common::pick(f, (8.0, 10.0, 12.5))
 }
 
+/// How much steeper than the spec's target a preset's fixed-base heap may stand, deg: its grain
+/// count and pour height are sized for it.
+pub const HEADROOM_DEG: f64 = 15.0;
+
+/// Gap between the heap's apex and the bottom of the preset's pour region, in diameters: the
+/// region rides up with the heap (a funnel raised as the heap grows), so every grain lands
+/// after the same short fall whatever the heap's size.
+pub const PRESET_POUR_GAP_D: f64 = 2.0;
+
 /// The rig a preset uses when the spec has no `[rig.repose]`, for grains of mean diameter `d`
-/// and a heap expected at `angle_deg`: a fixed-base heap (ISO 4324-style) on a disc sized so
-/// the heap stands [`preset_heap_height`] diameters high, poured from a region 6 diameters
-/// wide until the heap overflows the rim. The paper's lifted funnel is a spec's choice
-/// (`method = "lifted_funnel"`): its heap height follows the funnel, not the material, and a
-/// small one ends flat-topped.
-pub fn preset_rig(fidelity: Fidelity, d: f64, angle_deg: f64) -> ReposeRigSpec {
+/// (largest `d_max`) and a heap expected at `angle_deg`: a fixed-base heap (ISO 4324-style) on
+/// a disc sized so the heap stands [`preset_heap_height`] diameters high (the disc at least
+/// [`MIN_BASE_RADIUS_D`] largest diameters in radius), poured from a region 6 diameters wide
+/// that rides the apex, until the heap overflows the rim, read from its height. The paper's
+/// lifted funnel is a spec's choice (`method = "lifted_funnel"`): its heap height follows the
+/// funnel, not the material, and a small one ends flat-topped.
+pub fn preset_rig(fidelity: Fidelity, d: f64, d_max: f64, angle_deg: f64) -> ReposeRigSpec {
     let h = preset_heap_height(fidelity) * d;
+    // A steep or coarse material's disc still keeps the spec's sizing rule.
+    let base = (h / angle_deg.to_radians().tan()).max(MIN_BASE_RADIUS_D * d_max);
     ReposeRigSpec {
         method: ReposeMethod::FixedBase,
-        base_radius: Some(h / angle_deg.to_radians().tan()),
+        base_radius: Some(base),
         pour_radius: Some(3.0 * d),
+        pour_gap: Some(PRESET_POUR_GAP_D * d),
+        reading: Some(ReposeReading::Height),
         ..ReposeRigSpec::default()
     }
 }
@@ -155,7 +174,7 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
     let size = opts.tuning.size;
     let guess = spec.targets.angle_of_repose.unwrap_or(30.0);
     let given = spec.rig.repose.clone().unwrap_or_else(|| {
-        let mut rig = preset_rig(f, d, guess);
+        let mut rig = preset_rig(f, d, 2.0 * sz.r_max, guess);
         rig.base_radius = rig.base_radius.map(|r| r * size);
         rig
     });
@@ -188,6 +207,8 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_count: None,
                 until_full: false,
                 pour_speed: None,
+                pour_gap: None,
+                reading: None,
                 lift_speed: Some(lift / (cone.end - cone.start)),
                 lift: Some(lift),
                 wall_height: Some(FUNNEL.2 * d * scale),
@@ -198,14 +219,16 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
             let h = pile_height(f).max(MIN_HEIGHT_D) * size * d;
             let r = given.base_radius.unwrap_or(h / 25f64.to_radians().tan());
             let rim = given.rim_height.unwrap_or(d);
-            // Enough for a heap 5 deg steeper than expected, at a solid fraction of 0.6.
+            // Enough for a heap steeper than expected, at a solid fraction of 0.6: the pour
+            // ends once the heap is full, and a heap that runs out of grains first is low
+            // (dry sand aimed at 33 deg stood at 38 deg with 5 deg to spare, 4 deg below the
+            // rim-full height).
+            let steepest = (guess + HEADROOM_DEG).min(60.0).to_radians().tan();
             let count = given.pour_count.map(|n| n as usize).unwrap_or_else(|| {
-                let tan = (guess + 5.0).to_radians().tan();
+                let tan = steepest;
                 (1.15 * 2.0 * 0.6 * tan * (r / d).powi(3)).ceil() as usize
             });
-            let pour_height = given
-                .pour_height
-                .unwrap_or(r * (guess + 10.0).to_radians().tan() + rim + 4.0 * d);
+            let pour_height = given.pour_height.unwrap_or(r * steepest + rim + 4.0 * d);
             let pour_radius = given.pour_radius.unwrap_or(4.0 * 2.0 * sz.r_max);
             ReposeRig {
                 method: given.method,
@@ -220,6 +243,8 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_count: Some(count),
                 until_full: given.pour_count.is_none(),
                 pour_speed: Some(pour_speed),
+                pour_gap: given.pour_gap,
+                reading: Some(given.reading.unwrap_or_default()),
                 lift_speed: None,
                 lift: None,
                 wall_height: None,
@@ -252,6 +277,8 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_count: Some(count),
                 until_full: false,
                 pour_speed: Some(pour_speed),
+                pour_gap: None,
+                reading: None,
                 lift_speed: Some(given.lift_speed.unwrap_or(wall / 1.0)),
                 lift: Some(wall + 2.0 * d),
                 wall_height: Some(wall),
@@ -428,7 +455,12 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
     }
 
-    let v_max = (pour_speed * pour_speed + 2.0 * 9.81 * (rig.pour_height + d)).sqrt() + 0.3;
+    // The fastest grain is one that fell from the pour region (riding the heap: the gap).
+    let drop = rig
+        .pour_gap
+        .map_or(rig.pour_height, |g| g + 2.0 * d)
+        .min(rig.pour_height);
+    let v_max = (pour_speed * pour_speed + 2.0 * 9.81 * (drop + d)).sqrt() + 0.3;
     let column = if cylinder { rig.pour_height } else { 0.0 };
     let layers = (rig.base_radius * 35f64.to_radians().tan()).max(column) / d;
     let mut world = World::new(
@@ -462,10 +494,13 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     } else {
         rig.pour_radius
     } as f32;
-    let region = Region {
+    let mut region = Region {
         center: Vector::new(0.0, 0.0, rig.pour_height as f32),
         half: Vector::new(half, half, d as f32),
     };
+    if let Some(gap) = rig.pour_gap {
+        region.center.z = region.center.z.min((gap + d) as f32);
+    }
     let injector = Injector::new(
         region,
         rate * sz.mean_mass(spec.particle.density),
@@ -491,6 +526,13 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     let mut full = false;
     while world.injecting() && world.time() < cap {
         let t = world.time() + 0.05;
+        if let Some(gap) = rig.pour_gap {
+            let z = ride_apex(&world, &region, gap, d).min(rig.pour_height as f32);
+            if z > region.center.z {
+                region.center.z = z;
+                world.set_injector_region(injector, region);
+            }
+        }
         pour.advance(&mut world, t, &mut |_, _| {})?;
         let now = (world.time(), released(&world), pour.lost);
         let window = history
@@ -521,6 +563,14 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
             world.time()
         ));
     }
+    // The pour's progress every 0.25 s, [time s, grains placed, grains lost]: when the heap
+    // filled up, and how much of what fell on it ran off.
+    let progress: Vec<[f64; 3]> = history
+        .iter()
+        .step_by(5)
+        .map(|&(t, placed, lost)| [t, placed as f64, lost as f64])
+        .collect();
+    ends.insert("pour_progress".into(), json!(progress));
     ends.insert("pour_end_s".into(), json!(world.time()));
     ends.insert("pour_ended_full".into(), json!(full));
     common::dump(&world, opts, TestKind::Repose, "poured")?;
@@ -600,10 +650,15 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
             }
         }
     }
+    let from_height = heap.map(|_| height_angle(&fit, rig));
+    let (value, scatter) = match (rig.reading, from_height) {
+        (Some(ReposeReading::Height), Some(reading)) => reading,
+        _ => (fit.angle_deg, fit.scatter_deg),
+    };
     let mut m = common::measurement(
         TestKind::Repose,
-        fit.angle_deg,
-        fit.scatter_deg,
+        value,
+        scatter,
         &world,
         started,
         opts,
@@ -611,6 +666,8 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         trace,
     );
     pile_extra(&mut m, &fit, rig);
+    m.extra
+        .insert("flank_angle_deg".into(), json!(fit.angle_deg));
     m.extra.insert("poured".into(), json!(placed));
     m.extra
         .insert("on_base".into(), json!(world.particle_count()));
@@ -618,17 +675,28 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     for (k, v) in ends {
         m.extra.insert(k, v);
     }
-    if let Some(c) = heap {
-        let above_rim = (fit.height - rig.rim_height).max(0.0);
-        m.extra.insert(
-            "angle_from_height_deg".into(),
-            json!((above_rim / rig.base_radius).atan().to_degrees()),
-        );
+    if let (Some(c), Some((angle, _))) = (heap, from_height) {
+        m.extra.insert("angle_from_height_deg".into(), json!(angle));
         m.extra.insert("reached_rim".into(), json!(c.complete));
         m.extra.insert("foot_radius_m".into(), json!(c.foot_radius));
         m.extra.insert("edge_sectors".into(), json!(c.edge_sectors));
     }
     Ok(m)
+}
+
+/// ISO 4324's reading of a heap on a full disc, deg: `atan((height - rim) / base_radius)` from
+/// its highest grain, with the spread of the same reading from each sector's highest grain.
+fn height_angle(fit: &PileFit, rig: &ReposeRig) -> (f64, f64) {
+    let angle = |h: f64| {
+        ((h - rig.rim_height).max(0.0) / rig.base_radius)
+            .atan()
+            .to_degrees()
+    };
+    let sectors: Vec<f64> = fit.sector_heights.iter().map(|&h| angle(h)).collect();
+    let n = sectors.len() as f64;
+    let mean = sectors.iter().sum::<f64>() / n.max(1.0);
+    let sd = (sectors.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    (angle(fit.height), sd)
 }
 
 /// The length of a stage of a table, s.
@@ -639,6 +707,19 @@ fn duration(table: &[Stage], name: &str) -> f64 {
 
 /// Stepping in 0.05 s chunks, removing the grains that left the base (fell below it, or were
 /// thrown sideways past its edge: neither comes back), recording the kinetic energy.
+/// Where a pour region riding `gap` above the heap's apex has its centre, m: the apex is the
+/// highest grain below the region that is not falling (slower than a fall of a quarter diameter).
+fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
+    let below = region.center.z - region.half.z - d as f32;
+    let slow = (0.5 * 9.81 * d).sqrt() as f32;
+    let apex = world
+        .particles()
+        .filter(|p| p.position.z < below && p.velocity.length() < slow)
+        .map(|p| p.position.z + p.radius)
+        .fold(0.0f32, f32::max);
+    apex + (gap + d) as f32
+}
+
 struct Pour {
     floor: f32,
     /// Horizontal distance from the axis beyond which a grain has left the base.
@@ -842,6 +923,8 @@ rolling_friction = 0.1
             pour_rate: r.pour_rate,
             pour_count: r.pour_count.map(|n| n as u64),
             pour_speed: r.pour_speed,
+            pour_gap: r.pour_gap,
+            reading: r.reading,
             lift_speed: r.lift_speed.filter(|_| cyl),
             cylinder_height: r.wall_height.filter(|_| cyl),
         }
@@ -850,7 +933,7 @@ rolling_friction = 0.1
     #[test]
     fn without_a_rig_section_a_preset_pours_a_heap_of_its_height_at_the_target_angle() {
         let d = 0.005;
-        for (fidelity, height_d) in [(Fidelity::Quick, 11.25), (Fidelity::Standard, 13.0)] {
+        for (fidelity, height_d) in [(Fidelity::Quick, 8.0), (Fidelity::Standard, 10.0)] {
             for target in [22.0f64, 33.0] {
                 let mut spec = spec_with(None);
                 spec.targets.angle_of_repose = Some(target);
@@ -867,8 +950,12 @@ rolling_friction = 0.1
                 assert!((rig.pour_radius - 3.0 * d).abs() < 1e-12);
                 assert!((rig.rim_height - d).abs() < 1e-12);
                 assert!(rig.until_full, "a preset pours until the heap is full");
-                // Enough grains for a heap 5 deg steeper (solid fraction 0.6, 15 % spill).
-                let tan = (target + 5.0).to_radians().tan();
+                // ISO 4324's reading, from the heap's height.
+                assert_eq!(rig.reading, Some(ReposeReading::Height));
+                // The pour region rides the heap's apex.
+                assert!((rig.pour_gap.expect("gap") - PRESET_POUR_GAP_D * d).abs() < 1e-12);
+                // Enough grains for a heap steeper by the headroom (solid fraction 0.6).
+                let tan = (target + HEADROOM_DEG).min(60.0).to_radians().tan();
                 let cone = 1.2 * tan * (rig.base_radius / d).powi(3);
                 assert!(rig.pour_count.expect("count") as f64 >= cone, "{rig:?}");
                 // Poured no faster than the region clears.
@@ -879,6 +966,17 @@ rolling_friction = 0.1
                     .expect("valid rig");
             }
         }
+        // A steep material's disc keeps the sizing rule instead of the heap height.
+        let mut spec = spec_with(None);
+        spec.targets.angle_of_repose = Some(50.0);
+        let rig = resolve_rig(&spec, &RunOptions::default());
+        assert!(
+            (rig.base_radius - MIN_BASE_RADIUS_D * d).abs() < 1e-12,
+            "{rig:?}"
+        );
+        spec_with(Some(as_spec(&rig)))
+            .validate()
+            .expect("valid rig");
         // A spec's own count is poured exactly.
         let given = ReposeRigSpec {
             method: ReposeMethod::FixedBase,
@@ -888,6 +986,39 @@ rolling_friction = 0.1
         let rig = resolve_rig(&spec_with(Some(given)), &RunOptions::default());
         assert_eq!(rig.pour_count, Some(500));
         assert!(!rig.until_full);
+    }
+
+    #[test]
+    fn a_riding_pour_region_stays_the_gap_above_the_highest_grain_that_is_not_falling() {
+        let d = 0.0025;
+        let spec = spec_with(None);
+        let mut world = World::new(
+            common::grain(&spec),
+            SimSettings::for_scene(0.5 * d, 0.5 * d, 1.0, 4.0),
+        );
+        let region = Region {
+            center: Vector::new(0.0, 0.0, 0.1),
+            half: Vector::new(0.01, 0.01, d as f32),
+        };
+        let r = (0.5 * d) as f32;
+        // A resting column three grains high, and a grain falling below the region.
+        for k in 0..3 {
+            world.add_particle(Vector::new(0.0, 0.0, r + k as f32 * 2.0 * r), r);
+        }
+        world.add_particle_with_velocity(
+            Vector::new(0.005, 0.0, 0.05),
+            r,
+            Vector::new(0.0, 0.0, -0.5),
+        );
+        let apex = 6.0 * r;
+        let z = ride_apex(&world, &region, 2.0 * d, d);
+        assert!((z - (apex + 3.0 * d as f32)).abs() < 1e-6, "{z}");
+        // Nothing on the base yet: the region sits the gap above the base.
+        let empty = World::new(
+            common::grain(&spec),
+            SimSettings::for_scene(r as f64, r as f64, 1.0, 4.0),
+        );
+        assert!((ride_apex(&empty, &region, 2.0 * d, d) - 3.0 * d as f32).abs() < 1e-6);
     }
 
     #[test]
