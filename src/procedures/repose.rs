@@ -220,14 +220,14 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
             let r = given.base_radius.unwrap_or(h / 25f64.to_radians().tan());
             let rim = given.rim_height.unwrap_or(d);
             // Enough for a heap steeper than expected, at a solid fraction of 0.6: the pour
-            // ends once the heap is full, and a heap that runs out of grains first is low
-            // (dry sand aimed at 33 deg stood at 38 deg with 5 deg to spare, 4 deg below the
-            // rim-full height).
+            // ends once the heap is full, and one that runs out of grains first stands low
+            // (dry sand aimed at 33 deg stands near 38; with 5 deg to spare the grains ran
+            // out before the heap filled the disc).
             let steepest = (guess + HEADROOM_DEG).min(60.0).to_radians().tan();
-            let count = given.pour_count.map(|n| n as usize).unwrap_or_else(|| {
-                let tan = steepest;
-                (1.15 * 2.0 * 0.6 * tan * (r / d).powi(3)).ceil() as usize
-            });
+            let count = given
+                .pour_count
+                .map(|n| n as usize)
+                .unwrap_or_else(|| (1.15 * 2.0 * 0.6 * steepest * (r / d).powi(3)).ceil() as usize);
             let pour_height = given.pour_height.unwrap_or(r * steepest + rim + 4.0 * d);
             let pour_radius = given.pour_radius.unwrap_or(4.0 * 2.0 * sz.r_max);
             ReposeRig {
