@@ -616,7 +616,8 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
             ));
         }
     } else {
-        let (r, z) = (rig.pour_radius, rig.pour_height);
+        // Where the region ended (riding the apex, it rose with the heap).
+        let (r, z) = (rig.pour_radius, region.center.z as f64);
         trace.outlines.push((
             "pour region".into(),
             vec![
@@ -651,6 +652,13 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         }
     }
     let from_height = heap.map(|_| height_angle(&fit, rig));
+    if let Some((angle, _)) = from_height {
+        // ISO 4324's cone: from the top of the heap to the rim.
+        trace.outlines.push((
+            format!("height reading {angle:.1} deg"),
+            vec![(0.0, fit.height), (rig.base_radius, rig.rim_height)],
+        ));
+    }
     let (value, scatter) = match (rig.reading, from_height) {
         (Some(ReposeReading::Height), Some(reading)) => reading,
         _ => (fit.angle_deg, fit.scatter_deg),
@@ -708,9 +716,10 @@ fn duration(table: &[Stage], name: &str) -> f64 {
 /// Stepping in 0.05 s chunks, removing the grains that left the base (fell below it, or were
 /// thrown sideways past its edge: neither comes back), recording the kinetic energy.
 /// Where a pour region riding `gap` above the heap's apex has its centre, m: the apex is the
-/// highest grain below the region that is not falling (slower than a fall of a quarter diameter).
+/// top of the highest grain centred below the region (a grain just placed is centred inside
+/// it) that is not falling (slower than a fall of a quarter diameter).
 fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
-    let below = region.center.z - region.half.z - d as f32;
+    let below = region.center.z - region.half.z;
     let slow = (0.5 * 9.81 * d).sqrt() as f32;
     let apex = world
         .particles()
