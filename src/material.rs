@@ -550,28 +550,20 @@ impl ReposeRigSpec {
     fn validate(&self, d: f64) -> Result<()> {
         let f = |k: &str| format!("rig.repose.{k}");
         let method = self.method;
+        let unused = |key: &str, value: &str| {
+            let why = format!(
+                "not used by method `{}`, which reads {}",
+                method.name(),
+                method.keys().join(", ")
+            );
+            invalid(&f(key), value, &why)
+        };
         if let (Some(r), false) = (self.reading, method.keys().contains(&"reading")) {
-            return Err(invalid(
-                &f("reading"),
-                r.name(),
-                &format!(
-                    "not used by method `{}`, which reads {}",
-                    method.name(),
-                    method.keys().join(", ")
-                ),
-            ));
+            return Err(unused("reading", r.name()));
         }
         for (key, v) in self.given() {
             if !method.keys().contains(&key) {
-                return Err(invalid(
-                    &f(key),
-                    &fmt(v),
-                    &format!(
-                        "not used by method `{}`, which reads {}",
-                        method.name(),
-                        method.keys().join(", ")
-                    ),
-                ));
+                return Err(unused(key, &fmt(v)));
             }
         }
         let at_least_d = |key: &str, v: f64, n: f64| -> Result<()> {

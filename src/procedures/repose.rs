@@ -130,7 +130,9 @@ pub fn pour_time(f: Fidelity) -> f64 {
 /// heap is full ([`HEADROOM_DEG`]), and reads the angle from the heap's height (ISO 4324):
 /// shipped dry sand read 36.7 / 37.1 / 37.8 deg (seed means) at 6.75 / 9 / 11.25 d, seed SD
 /// 0.8 deg at 6.75 d, for 27-46 / 220-290 / 880-900 s CPU a heap. The flank fit of the same
-/// heaps rose 35.3 / 38.2 / 39.3 deg. README, "Repose presets".
+/// heaps rose 35.3 / 38.2 / 39.3 deg. The presets (3 seeds): dry sand 37.0 (quick) / 39.2
+/// (standard), pellets 31.1 / 31.3; the standard pours slower ([`pour_time`]), and dry sand's
+/// 10 d heap poured at quick's rate read 37.5. README, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
     common::pick(f, (8.0, 10.0, 12.5))
 }
