@@ -132,7 +132,7 @@ pub fn pour_time(f: Fidelity) -> f64 {
 /// 0.8 deg at 6.75 d, for 27-46 / 220-290 / 880-900 s CPU a heap. The flank fit of the same
 /// heaps rose 35.3 / 38.2 / 39.3 deg. The presets (3 seeds): dry sand 37.0 (quick) / 39.2
 /// (standard), pellets 31.1 / 31.3; the standard pours slower ([`pour_time`]), and dry sand's
-/// 10 d heap poured at quick's rate read 37.5. README, "Repose presets".
+/// 10 d heap poured at quick's rate read 37.3 (3 seeds). README, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
     common::pick(f, (8.0, 10.0, 12.5))
 }
