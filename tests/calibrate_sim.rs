@@ -3,11 +3,13 @@
 use demcal::calibrate::{calibrate, CalibrateOptions, Calibration};
 use demcal::procedures::{self, Fidelity, RunOptions, TestKind};
 use demcal::MaterialSpec;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+mod common;
 
 fn beads(set: &[String]) -> MaterialSpec {
-    MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), set)
-        .expect("shipped spec")
+    let set: Vec<&str> = set.iter().map(String::as_str).collect();
+    common::beads(&set)
 }
 
 /// Calibrates `spec` on the quick preset, seed 1, quietly, in a fresh temporary directory.
@@ -29,10 +31,8 @@ fn calibrate_quick(spec: &MaterialSpec, name: &str) -> (Calibration, PathBuf) {
 
 #[test]
 fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
-    let base: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    // [`common::beads`]: 5 mm radius, restitution 0.3.
+    let base: Vec<String> = Vec::new();
     // Forward runs at the "true" parameters: particle density 2500, steel friction 0.45.
     let truth = {
         let mut s = base.clone();
@@ -103,23 +103,11 @@ fn forward_targets_are_recovered_by_the_volume_and_slide_stages() {
 #[test]
 fn a_forward_angle_of_repose_is_recovered_by_the_internal_friction_stage() {
     // A small fixed-base heap (1000 grains of 1 cm on a 10 d disc): a pile fast.
-    let base: Vec<String> = [
-        "particle.radius=0.005",
-        "particle.restitution=0.3",
-        "particle.friction=0.5",
-        "particle.rolling_friction=0.5",
-        "rig.repose.method=fixed_base",
-        "rig.repose.base_radius=0.1",
-        "rig.repose.rim_height=0.01",
-        "rig.repose.pour_radius=0.03",
-        "rig.repose.pour_height=0.12",
-        "rig.repose.pour_rate=1000",
-        "rig.repose.pour_count=1000",
-        "rig.repose.pour_speed=0.3",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let base: Vec<String> = ["particle.friction=0.5", "particle.rolling_friction=0.5"]
+        .iter()
+        .chain(common::SMALL_HEAP.iter())
+        .map(|s| s.to_string())
+        .collect();
     let opts = RunOptions {
         fidelity: Fidelity::Quick,
         seed: 1,

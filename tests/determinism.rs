@@ -4,28 +4,17 @@
 //! rapier's narrow-phase order nor a hash map may leak into the result.
 use std::process::Command;
 
-const SMALL_HEAP: [&str; 20] = [
-    "--set",
-    "particle.radius=0.005",
-    "--set",
-    "particle.restitution=0.3",
-    "--set",
-    "rig.repose.method=fixed_base",
-    "--set",
-    "rig.repose.base_radius=0.1",
-    "--set",
-    "rig.repose.rim_height=0.01",
-    "--set",
-    "rig.repose.pour_radius=0.03",
-    "--set",
-    "rig.repose.pour_height=0.12",
-    "--set",
-    "rig.repose.pour_rate=1000",
-    "--set",
-    "rig.repose.pour_count=1000",
-    "--set",
-    "rig.repose.pour_speed=0.3",
-];
+mod common;
+
+/// `--set` flags for [`common::SMALL_HEAP`] with 1 cm beads at restitution 0.3 (the repose
+/// preset's heap takes minutes).
+fn small_heap_flags() -> Vec<String> {
+    ["particle.radius=0.005", "particle.restitution=0.3"]
+        .iter()
+        .chain(common::SMALL_HEAP.iter())
+        .flat_map(|kv| ["--set".to_string(), kv.to_string()])
+        .collect()
+}
 
 fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_demcal"))
@@ -42,11 +31,10 @@ fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
             "--out",
         ])
         .arg(dir)
-        // A small fixed-base heap of 1 cm beads (the repose preset's heap takes minutes).
         .args(if test == "repose" {
-            SMALL_HEAP.as_slice()
+            small_heap_flags()
         } else {
-            &[]
+            Vec::new()
         })
         .output()
         .expect("run demcal");

@@ -4,6 +4,7 @@ use std::path::Path;
 
 /// The shipped glass beads at 5 mm radius and restitution 0.3 (larger grains allow larger
 /// steps: fast scenes), with `overrides` as `--set` takes them.
+#[allow(dead_code)] // determinism.rs takes only the rig flags
 pub fn beads(overrides: &[&str]) -> MaterialSpec {
     let mut set: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
         .iter()
