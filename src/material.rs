@@ -151,7 +151,8 @@ pub struct ReposeRigSpec {
     /// Height of the pour region's centre above the base, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pour_height: Option<f64>,
-    /// Grains poured per second.
+    /// Grains poured per second (fixed_base default: the heap's surface rises one diameter a
+    /// second over the disc, `procedures::repose::heap_pour_rate`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pour_rate: Option<f64>,
     /// Grains poured in all (fixed_base; the cylinder's fill).

@@ -120,9 +120,23 @@ pub fn pour_capacity(radius: f64, speed: f64, d: f64) -> f64 {
     0.6 * std::f64::consts::PI * radius * radius * 0.3 * speed / grain
 }
 
-/// How long a preset pours a poured rig when the spec gives no `pour_rate`, s.
+/// How long a preset fills a lifted cylinder when the spec gives no `pour_rate`, s.
 pub fn pour_time(f: Fidelity) -> f64 {
     common::pick(f, (2.0, 7.0, 7.0))
+}
+
+/// How fast a fixed-base heap's surface rises while it is poured, diameters per second (the
+/// poured volume spread over the disc). A heap poured faster stands lower: shipped dry sand's
+/// 10 d heap read 37.3 deg at 1.4 d/s and 39.2 at 0.94 d/s; the 8 d heap read the same at 1.5
+/// and 2.2 d/s. Pouring every heap at the same rise speed makes a small heap and a large one
+/// comparable; a rate in grains per second would pour the large heap slower.
+pub const POUR_RISE_D_PER_S: f64 = 1.0;
+
+/// The fixed-base pour rate when the spec gives none, grains/s: the heap's surface rises
+/// [`POUR_RISE_D_PER_S`] over a disc of `radius` (solid fraction 0.6, grains of diameter `d`).
+pub fn heap_pour_rate(radius: f64, d: f64) -> f64 {
+    let grain = std::f64::consts::PI / 6.0 * d.powi(3);
+    POUR_RISE_D_PER_S * d * 0.6 * std::f64::consts::PI * radius * radius / grain
 }
 
 /// Height of the fixed-base heap a preset sizes its disc for, in diameters, at the target
@@ -130,9 +144,9 @@ pub fn pour_time(f: Fidelity) -> f64 {
 /// heap is full ([`HEADROOM_DEG`]), and reads the angle from the heap's height (ISO 4324):
 /// shipped dry sand read 36.7 / 37.1 / 37.8 deg (seed means) at 6.75 / 9 / 11.25 d, seed SD
 /// 0.8 deg at 6.75 d, for 27-46 / 220-290 / 880-900 s CPU a heap. The flank fit of the same
-/// heaps rose 35.3 / 38.2 / 39.3 deg. The presets (3 seeds): dry sand 37.0 (quick) / 39.2
-/// (standard), pellets 31.1 / 31.3; the standard pours slower ([`pour_time`]), and dry sand's
-/// 10 d heap poured at quick's rate read 37.3 (3 seeds). README, "Repose presets".
+/// heaps rose 35.3 / 38.2 / 39.3 deg. Both presets pour at the same rise speed
+/// ([`POUR_RISE_D_PER_S`]): at different rates dry sand's quick heap read 2.2 deg under the
+/// standard one. README, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
     common::pick(f, (8.0, 10.0, 12.5))
 }
@@ -240,7 +254,7 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 pour_radius,
                 pour_height,
                 pour_rate: Some(given.pour_rate.unwrap_or_else(|| {
-                    (count as f64 / pour_time(f)).min(pour_capacity(pour_radius, pour_speed, d))
+                    heap_pour_rate(r, d).min(pour_capacity(pour_radius, pour_speed, d))
                 })),
                 pour_count: Some(count),
                 until_full: given.pour_count.is_none(),
@@ -969,9 +983,24 @@ rolling_friction = 0.1
                 let tan = (target + HEADROOM_DEG).min(60.0).to_radians().tan();
                 let cone = 1.2 * tan * (rig.base_radius / d).powi(3);
                 assert!(rig.pour_count.expect("count") as f64 >= cone, "{rig:?}");
-                // Poured no faster than the region clears.
+                // Poured no faster than the region clears, and otherwise so that the heap's
+                // surface rises at the same speed on every disc (here the 22 deg discs are
+                // wide enough for the region to cap the rate).
                 let capacity = pour_capacity(rig.pour_radius, rig.pour_speed.expect("v"), d);
-                assert!(rig.pour_rate.expect("rate") <= capacity + 1e-9);
+                let rate = rig.pour_rate.expect("rate");
+                assert!(rate <= capacity + 1e-9);
+                let grain = std::f64::consts::PI / 6.0 * d.powi(3);
+                let disc = 0.6 * std::f64::consts::PI * rig.base_radius.powi(2);
+                let rise = rate * grain / disc / d;
+                let capped = (rate - capacity).abs() < 1e-9;
+                assert_eq!(
+                    capped,
+                    target < 30.0,
+                    "{fidelity:?} {target}: {rate} grains/s"
+                );
+                if !capped {
+                    assert!((rise - POUR_RISE_D_PER_S).abs() < 1e-9, "{rise} d/s");
+                }
                 spec_with(Some(as_spec(&rig)))
                     .validate()
                     .expect("valid rig");
