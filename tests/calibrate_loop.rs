@@ -618,6 +618,13 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
         "{:?}",
         stage.steps
     );
+    // Uniform noise of +-1 deg has an SD of 0.58 deg: a standard error of a third of the
+    // tolerance takes about 12 seeds, which the scatter asks for (in one batch), within the cap.
+    let most = stage.steps.iter().map(|p| p.seeds.len()).max().unwrap_or(0);
+    assert!(
+        (10..=demcal::calibrate::problem::MAX_SEEDS).contains(&most),
+        "{most} seeds at the busiest point"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -125,8 +125,11 @@ pub struct StageProblem<'s, 'a> {
     max_seeds: usize,
 }
 
-/// Most seeds a step near the target grows to when its uncertainty is too large.
-pub const MAX_SEEDS: usize = 8;
+/// Most seeds a step near the target grows to when its uncertainty is too large. The quick
+/// chute's onset scatters about 1 deg between seeds (shipped dry sand): 8 seeds left a 0.35 deg
+/// standard error a point against a 0.5 deg tolerance; 16 bring it to 0.25, and the local fit
+/// over the points near the target below that.
+pub const MAX_SEEDS: usize = 16;
 
 /// Fewest seeds whose scatter is taken as the step's error.
 pub const MIN_SEEDS_FOR_ERROR: usize = 3;
@@ -159,21 +162,33 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 
     /// Noise-aware steps: a step within 3 tolerances of the target whose seed error is unknown
-    /// (fewer than [`MIN_SEEDS_FOR_ERROR`] seeds) or above a third of `tolerance` gets more seeds, up to `max_seeds` (and the
-    /// session's own count, whichever is larger).
+    /// (fewer than [`MIN_SEEDS_FOR_ERROR`] seeds) or above a third of `tolerance` gets more
+    /// seeds, up to `max_seeds` (and the session's own count, whichever is larger).
     pub fn with_tolerance(mut self, tolerance: f64, max_seeds: usize) -> Self {
         self.tolerance = tolerance;
         self.max_seeds = max_seeds;
         self
     }
 
-    /// Whether `step` should get another seed.
-    fn needs_seeds(&self, step: &Step) -> bool {
+    /// How many more seeds `step` needs (0: none): near the target, enough to estimate the
+    /// seed error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring
+    /// the standard error down to a third of the tolerance, capped at `max_seeds`. They run
+    /// as one batch, in parallel; the count depends on the values only, not on the machine.
+    fn seeds_wanted(&self, step: &Step) -> usize {
         let n = step.seeds.len();
         let near = (step.value - self.target).abs() <= 3.0 * self.tolerance;
-        // An unknown or NaN error asks for more seeds.
-        let precise = seed_error(step).is_some_and(|se| se <= self.tolerance / 3.0);
-        near && n < self.max_seeds && !precise
+        if !near || n >= self.max_seeds {
+            return 0;
+        }
+        let goal = self.tolerance / 3.0;
+        let want = match seed_error(step) {
+            Some(se) if se <= goal => return 0,
+            // The standard error falls as 1 / sqrt(seeds).
+            Some(se) => (n as f64 * (se / goal).powi(2)).ceil() as usize,
+            // An unknown (or NaN) error asks for enough seeds to estimate it.
+            None => MIN_SEEDS_FOR_ERROR,
+        };
+        want.clamp(n + 1, self.max_seeds) - n
     }
 
     /// Measures the material with the parameter at `x` and records the step.
@@ -190,10 +205,15 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             x,
             &seeds,
         )?;
-        // Extra seeds at this point, one at a time: they count as one measurement point.
-        while self.needs_seeds(&step) {
-            let next = seeds.last().map_or(1, |s| s.wrapping_add(1));
-            seeds.push(next);
+        // Extra seeds at this point: they count as one measurement point.
+        loop {
+            let wanted = self.seeds_wanted(&step);
+            if wanted == 0 {
+                break;
+            }
+            let last = seeds.last().copied().unwrap_or(0);
+            let batch: Vec<u64> = (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
+            seeds.extend(&batch);
             let more = self.session.measure_seeds(
                 self.kind,
                 &self.stage,
@@ -201,7 +221,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
                 self.surface.as_deref(),
                 self.parameter.short(),
                 x,
-                &[next],
+                &batch,
             )?;
             step = merge(step, more);
         }
