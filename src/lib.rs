@@ -3,6 +3,7 @@
 //! Data flows one way (lower layers never import higher ones):
 //!
 //! ```text
+//! validation   the LIGGGHTS reference scenes in demcal, side by side with the reference
 //! report/      plots, markdown/HTML reports, calibrated-material output
 //! calibrate/   argmin problems and the sequential pipeline (Jensen, Fraser & Laird 2014)
 //! procedures/  one file a test: volume, slide, repose (fixture + stage table + measurement)
@@ -28,6 +29,7 @@ pub mod report;
 pub mod sim;
 pub mod timestep;
 pub mod tradeoff;
+pub mod validation;
 
 pub use error::{Error, Result};
 pub use material::MaterialSpec;

@@ -35,6 +35,8 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Measure speed against accuracy: each test over a grid of fidelity knobs and seeds.
     Tradeoff(cli::tradeoff::TradeoffArgs),
+    /// Run the LIGGGHTS validation scenes in demcal and print both codes' results side by side.
+    Validate(cli::validate::ValidateArgs),
 }
 
 /// Arguments of `demcal check`.
@@ -106,6 +108,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cli::run::run_cmd(&args),
         Command::Calibrate(args) => cli::calibrate::calibrate_cmd(&args),
         Command::Tradeoff(args) => cli::tradeoff::tradeoff_cmd(&args),
+        Command::Validate(args) => cli::validate::validate_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

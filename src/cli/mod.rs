@@ -4,3 +4,4 @@ pub mod bench;
 pub mod calibrate;
 pub mod run;
 pub mod tradeoff;
+pub mod validate;

@@ -1,0 +1,338 @@
+//! The demcal side of the LIGGGHTS validation suite (`validation/`, issue #11): the reference
+//! scenes built with demcal's mapping and procedures, next to what LIGGGHTS 3.8 measured
+//! (`validation/liggghts/results.json`), with the CPU seconds of both codes.
+//!
+//! Every scene uses the decks' grains: 2.5 mm radius, density 2500, E = 5e6 Pa, nu 0.3,
+//! restitution 0.5 unless varied, walls of the grain material (`material.inc`).
+//!
+//! | scene  | LIGGGHTS deck | demcal                                                    |
+//! |--------|---------------|-----------------------------------------------------------|
+//! | binary | `in.binary`   | one ball on a plate, two balls head on, no gravity        |
+//! | heap   | `in.heap`     | `run repose` with the deck's fixed-base rig (flank fit)   |
+//!
+//! The packing box, the tilted bed and the drum have decks but no demcal scene yet: their
+//! rows say so instead of comparing different scenes.
+use crate::cpu;
+use crate::error::{Error, Result};
+use crate::fixture::{shapes, FixtureBuilder};
+use crate::material::MaterialSpec;
+use crate::procedures::{self, common, Fidelity, RunOptions, TestKind};
+use crate::sim::{SimSettings, Vector, World};
+use serde::Serialize;
+use serde_json::Value;
+
+/// Grain radius of every scene, m.
+pub const RADIUS: f64 = 0.0025;
+
+/// Impact speeds of the binary scene, m/s (the deck's keys in `rebound_ratio`).
+pub const IMPACT_SPEEDS: [(&str, f64); 3] = [("0.5", 0.5), ("1", 1.0), ("2", 2.0)];
+
+/// Scenes demcal builds.
+pub const SCENES: [&str; 2] = ["binary", "heap"];
+
+/// One row of the validation table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// The LIGGGHTS run name (`results.json`).
+    pub run: String,
+    /// Scene name.
+    pub scene: String,
+    /// What LIGGGHTS measured.
+    pub liggghts: String,
+    /// LIGGGHTS' CPU seconds (user + sys of its one process).
+    pub liggghts_cpu_s: Option<f64>,
+    /// What demcal measured (or why it has no number).
+    pub demcal: String,
+    /// CPU seconds of demcal's simulating thread.
+    pub demcal_cpu_s: Option<f64>,
+    /// demcal minus LIGGGHTS in the scene's main number (largest |gap| for the binary rows).
+    pub gap: Option<f64>,
+    /// The issue's acceptance band for the scene, in the main number's unit.
+    pub allowed: Option<f64>,
+}
+
+/// The validation spec: the decks' grains, sliding friction `mu`, rolling friction `mur`,
+/// restitution `e`.
+pub fn grains(mu: f64, mur: f64, e: f64) -> Result<MaterialSpec> {
+    let text = format!(
+        r#"name = "validation beads (material.inc)"
+[particle]
+radius = {RADIUS}
+density = 2500.0
+youngs_modulus = 5.0e6
+poisson_ratio = 0.3
+restitution = {e}
+friction = {mu}
+rolling_friction = {mur}
+"#
+    );
+    MaterialSpec::from_toml_str(&text, "<validation grains>", &[])
+}
+
+/// Rebound ratio of one ball dropped on a plate of the grain material at `v` m/s, and of two
+/// balls meeting head on at a relative `v`, without gravity, with the contacts demcal designs
+/// for a scene `layers` grains deep (1: the softest, 30: the stiffest).
+pub fn rebound(spec: &MaterialSpec, v: f64, layers: f64) -> Result<(f64, f64)> {
+    let world = |v_max: f64| {
+        let mut settings = SimSettings::for_scene(RADIUS, RADIUS, v_max, layers);
+        settings.gravity = 0.0;
+        let mut w = World::new(common::grain(spec), settings);
+        // The guard's energy check counts in M g r: there is no g here.
+        w.set_guard_enabled(false);
+        w
+    };
+    let r = RADIUS as f32;
+    let vf = v as f32;
+    let mut w = world(2.0 * v);
+    w.add_fixture(
+        FixtureBuilder::new("plate", common::grain_surface(spec))
+            .parts(shapes::plate(0.05, 0.05, 0.005)),
+    )?;
+    let ball = w.add_particle_with_velocity(
+        Vector::new(0.0, 0.0, 3.0 * r),
+        r,
+        Vector::new(0.0, 0.0, -vf),
+    );
+    w.run_until(0.05)?;
+    let plate = w.particle(ball).map_or(f32::NAN, |p| p.velocity.z) / vf;
+
+    let mut w = world(v);
+    let a = w.add_particle_with_velocity(
+        Vector::new(-2.0 * r, 0.0, 0.0),
+        r,
+        Vector::new(0.5 * vf, 0.0, 0.0),
+    );
+    let b = w.add_particle_with_velocity(
+        Vector::new(2.0 * r, 0.0, 0.0),
+        r,
+        Vector::new(-0.5 * vf, 0.0, 0.0),
+    );
+    w.run_until(0.05)?;
+    let va = w.particle(a).map_or(f32::NAN, |p| p.velocity.x);
+    let vb = w.particle(b).map_or(f32::NAN, |p| p.velocity.x);
+    Ok((plate as f64, ((vb - va) / vf) as f64))
+}
+
+/// `in.heap`'s rig: a 0.075 m disc with a 5 mm rim, 5000 grains poured at 1000 grains/s from
+/// a region of radius 0.015 m centred 0.10 m up, inserted at 0.3 m/s; read by the flank fit.
+pub fn heap_spec(mu: f64, mur: f64) -> Result<MaterialSpec> {
+    let mut spec = grains(mu, mur, 0.5)?;
+    spec.rig.repose = Some(crate::material::ReposeRigSpec {
+        method: crate::material::ReposeMethod::FixedBase,
+        base_radius: Some(0.075),
+        rim_height: Some(0.005),
+        pour_radius: Some(0.015),
+        pour_height: Some(0.10),
+        pour_rate: Some(1000.0),
+        pour_count: Some(5000),
+        pour_speed: Some(0.3),
+        ..Default::default()
+    });
+    spec.validate()?;
+    Ok(spec)
+}
+
+fn num(v: &Value, key: &str) -> Option<f64> {
+    v.get(key).and_then(Value::as_f64)
+}
+
+fn var(run: &Value, key: &str) -> Option<f64> {
+    run.get("vars").and_then(|v| num(v, key))
+}
+
+/// The binary row of one LIGGGHTS run (`vars.e`).
+fn binary_row(run: &Value, mut row: Row) -> Result<Row> {
+    let e = var(run, "e").ok_or_else(|| bad(&row.run, "vars.e"))?;
+    let spec = grains(0.5, 0.0, e)?;
+    let (ratios, cpu) = cpu::timed(|| {
+        IMPACT_SPEEDS
+            .iter()
+            .map(|&(_, v)| rebound(&spec, v, 1.0))
+            .collect::<Result<Vec<_>>>()
+    });
+    let ratios = ratios?;
+    let theirs = |pair: &str, key: &str| {
+        run.get("rebound_ratio")
+            .and_then(|r| r.get(pair))
+            .and_then(|p| num(p, key))
+    };
+    let fmt = |xs: Vec<f64>| {
+        xs.iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(" / ")
+    };
+    let mut gap: f64 = 0.0;
+    let (mut ours_p, mut ours_b, mut them_p, mut them_b) = (vec![], vec![], vec![], vec![]);
+    for (&(key, _), &(p, b)) in IMPACT_SPEEDS.iter().zip(&ratios) {
+        ours_p.push(p);
+        ours_b.push(b);
+        // The acceptance is against e itself (LIGGGHTS' own ratio is dt-limited at e 0.1).
+        gap = [p - e, b - e]
+            .into_iter()
+            .fold(gap, |g, x| if x.abs() > g.abs() { x } else { g });
+        them_p.push(theirs("plate", key).unwrap_or(f64::NAN));
+        them_b.push(theirs("ball_ball", key).unwrap_or(f64::NAN));
+    }
+    row.liggghts = format!("plate {}, ball-ball {}", fmt(them_p), fmt(them_b));
+    row.demcal = format!("plate {}, ball-ball {}", fmt(ours_p), fmt(ours_b));
+    row.demcal_cpu_s = Some(cpu);
+    row.gap = Some(gap);
+    row.allowed = Some(0.05);
+    Ok(row)
+}
+
+/// The heap row of one LIGGGHTS run (`vars.mu`, `vars.mur`); `seed` is demcal's.
+fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
+    let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
+    let mur = var(run, "mur").ok_or_else(|| bad(&row.run, "vars.mur"))?;
+    let spec = heap_spec(mu, mur)?;
+    let opts = RunOptions {
+        fidelity: Fidelity::Standard,
+        seed,
+        ..RunOptions::default()
+    };
+    let (m, cpu) = cpu::timed(|| procedures::run(TestKind::Repose, &spec, &opts));
+    let m = m?;
+    let theirs = num(run, "angle_deg").unwrap_or(f64::NAN);
+    let height = m.extra.get("heap_height_m").and_then(Value::as_f64);
+    row.liggghts = format!(
+        "{theirs:.1} +- {:.1} deg",
+        num(run, "angle_scatter_deg").unwrap_or(f64::NAN)
+    );
+    row.demcal = format!(
+        "{:.1} +- {:.1} deg, {} on the disc, H {:.1} d",
+        m.value,
+        m.scatter,
+        m.particles,
+        height.unwrap_or(f64::NAN) / (2.0 * RADIUS)
+    );
+    row.demcal_cpu_s = Some(cpu);
+    row.gap = Some(m.value - theirs);
+    row.allowed = Some(3.0);
+    Ok(row)
+}
+
+/// The main number of a LIGGGHTS run of a scene demcal does not build.
+fn headline(run: &Value) -> String {
+    let keys = [
+        ("angle_deg", "deg"),
+        ("onset_deg_mean_all", "deg onset (mean displacement)"),
+        ("solid_fraction", "solid fraction"),
+    ];
+    keys.iter()
+        .find_map(|(k, what)| num(run, k).map(|x| format!("{x:.3} {what}")))
+        .unwrap_or_else(|| "see validation/README.md".into())
+}
+
+fn bad(run: &str, key: &str) -> Error {
+    Error::Setup(format!("results.json: run '{run}' has no {key}"))
+}
+
+/// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
+/// scene is in `scenes`; `progress` hears each run's name before it starts. Scenes demcal does
+/// not build yet get a row that says so.
+pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
+    let runs = reference
+        .get("results")
+        .and_then(Value::as_array)
+        .ok_or_else(|| Error::Setup("results.json has no 'results' list".into()))?;
+    let mut rows = Vec::new();
+    // demcal's seeds for LIGGGHTS' repeated heaps: 1 for the first of a pair, then 2, 3.
+    let mut heap_seed = 0;
+    for r in runs {
+        let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
+        let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
+        // Variants (heap_seeds, binary_dt, tilt_epsd2...) belong to their scene.
+        let family = scene.split('_').next().unwrap_or(scene);
+        if !scenes.iter().any(|s| s == family) {
+            continue;
+        }
+        let row = Row {
+            run: name.to_string(),
+            scene: scene.to_string(),
+            liggghts: String::new(),
+            liggghts_cpu_s: num(r, "cpu_s"),
+            demcal: String::new(),
+            demcal_cpu_s: None,
+            gap: None,
+            allowed: None,
+        };
+        progress(name);
+        rows.push(match scene {
+            // LIGGGHTS' dt variant: demcal's side is the same impact.
+            "binary" | "binary_dt" => binary_row(r, row)?,
+            "heap" | "heap_seeds" => {
+                heap_seed = if scene == "heap" { 1 } else { heap_seed + 1 };
+                heap_row(r, row, heap_seed)?
+            }
+            "heap_long" => Row {
+                liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
+                demcal: "as the 7 s run: demcal settles until at rest".into(),
+                ..row
+            },
+            _ => Row {
+                liggghts: headline(r),
+                demcal: "no demcal scene yet".into(),
+                ..row
+            },
+        });
+    }
+    Ok(rows)
+}
+
+/// The rows as a markdown table.
+pub fn table(rows: &[Row]) -> String {
+    let opt = |x: Option<f64>, p: usize| x.map_or("-".into(), |x| format!("{x:.p$}"));
+    let mut s = String::from(
+        "| run | LIGGGHTS | CPU s | demcal | CPU s | gap (allowed) |\n|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let gap = match (r.gap, r.allowed) {
+            (Some(g), Some(a)) => {
+                let verdict = if g.abs() <= a { "ok" } else { "out" };
+                format!("{g:+.2} ({a}) {verdict}")
+            }
+            _ => "-".into(),
+        };
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.run,
+            r.liggghts,
+            opt(r.liggghts_cpu_s, 2),
+            r.demcal,
+            opt(r.demcal_cpu_s, 2),
+            gap
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_heap_scene_is_the_decks_rig_and_a_valid_spec() {
+        let spec = heap_spec(0.5, 0.1).expect("valid");
+        let rig = procedures::repose::resolve_rig(&spec, &RunOptions::default());
+        assert_eq!(rig.pour_count, Some(5000));
+        assert_eq!(rig.pour_rate, Some(1000.0));
+        assert!((rig.base_radius - 0.075).abs() < 1e-12);
+        assert!((rig.rim_height - 0.005).abs() < 1e-12);
+        assert!((spec.particle.rolling_friction - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rows_without_a_demcal_scene_say_so_and_unasked_scenes_are_skipped() {
+        let reference = serde_json::json!({"results": [
+            {"run": "drum_a", "scene": "drum", "cpu_s": 221.0},
+            {"run": "binary_e0.5", "scene": "binary", "vars": {"e": 0.5}},
+        ]});
+        let rows = run(&reference, &["drum".to_string()], &|_| {}).expect("rows");
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].demcal, "no demcal scene yet");
+        assert_eq!(rows[0].liggghts_cpu_s, Some(221.0));
+        assert!(table(&rows).contains("| drum_a |"));
+    }
+}
