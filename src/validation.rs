@@ -9,9 +9,10 @@
 //! |--------|---------------|-----------------------------------------------------------|
 //! | binary | `in.binary`   | one ball on a plate, two balls head on, no gravity        |
 //! | heap   | `in.heap`     | `run repose` with the deck's fixed-base rig (flank fit)   |
+//! | drum   | `in.drum`     | `run drum`: 40 d x 10 d drum, 40 % fill, Fr 3e-3          |
 //!
-//! The packing box, the tilted bed and the drum have decks but no demcal scene yet: their
-//! rows say so instead of comparing different scenes.
+//! The packing box and the tilted bed have decks but no demcal scene yet: their rows say so
+//! instead of comparing different scenes.
 use crate::cpu;
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, FixtureBuilder};
@@ -28,7 +29,7 @@ pub const RADIUS: f64 = 0.0025;
 pub const IMPACT_SPEEDS: [(&str, f64); 3] = [("0.5", 0.5), ("1", 1.0), ("2", 2.0)];
 
 /// Scenes demcal builds.
-pub const SCENES: [&str; 2] = ["binary", "heap"];
+pub const SCENES: [&str; 3] = ["binary", "heap", "drum"];
 
 /// One row of the validation table.
 #[derive(Debug, Clone, Serialize)]
@@ -225,6 +226,36 @@ fn headline(run: &Value) -> String {
         .unwrap_or_else(|| "see validation/README.md".into())
 }
 
+/// The drum row: `in.drum`'s drum (diameter 40 d, length 10 d, 40 % fill, Fr 3e-3; grains
+/// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
+fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
+    use crate::procedures::drum::{self, DrumConfig};
+    let spec = grains(0.5, 0.1, 0.5)?;
+    let cfg = DrumConfig::preset(Fidelity::Standard)
+        .diameter(40.0)
+        .length(10.0)
+        .fill(0.4)
+        .froude(3e-3);
+    let opts = RunOptions {
+        fidelity: Fidelity::Standard,
+        ..RunOptions::default()
+    };
+    let (m, cpu) = cpu::timed(|| drum::run_with(&spec, &opts, &cfg));
+    let m = m?;
+    let theirs = num(run, "angle_deg").unwrap_or(f64::NAN);
+    let spread = num(run, "angle_scatter_deg").unwrap_or(f64::NAN);
+    row.liggghts = format!("{theirs:.1} +- {spread:.1} deg over the snapshots");
+    row.demcal = format!(
+        "{:.1} +- {:.1} deg, {} grains",
+        m.value, m.scatter, m.particles
+    );
+    row.demcal_cpu_s = Some(cpu);
+    row.gap = Some(m.value - theirs);
+    // The acceptance: within LIGGGHTS' own snapshot scatter.
+    row.allowed = Some(spread);
+    Ok(row)
+}
+
 fn bad(run: &str, key: &str) -> Error {
     Error::Setup(format!("results.json: run '{run}' has no {key}"))
 }
@@ -266,6 +297,7 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
                 heap_seed = if scene == "heap" { 1 } else { heap_seed + 1 };
                 heap_row(r, row, heap_seed)?
             }
+            "drum" => drum_row(r, row)?,
             "heap_long" => Row {
                 liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
                 demcal: "as the 7 s run: demcal settles until at rest".into(),
@@ -326,13 +358,13 @@ mod tests {
     #[test]
     fn rows_without_a_demcal_scene_say_so_and_unasked_scenes_are_skipped() {
         let reference = serde_json::json!({"results": [
-            {"run": "drum_a", "scene": "drum", "cpu_s": 221.0},
+            {"run": "packing_a", "scene": "packing", "cpu_s": 22.7, "solid_fraction": 0.65},
             {"run": "binary_e0.5", "scene": "binary", "vars": {"e": 0.5}},
         ]});
-        let rows = run(&reference, &["drum".to_string()], &|_| {}).expect("rows");
+        let rows = run(&reference, &["packing".to_string()], &|_| {}).expect("rows");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].demcal, "no demcal scene yet");
-        assert_eq!(rows[0].liggghts_cpu_s, Some(221.0));
-        assert!(table(&rows).contains("| drum_a |"));
+        assert_eq!(rows[0].liggghts_cpu_s, Some(22.7));
+        assert!(table(&rows).contains("| packing_a | 0.650 solid fraction |"));
     }
 }
