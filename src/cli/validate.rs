@@ -10,8 +10,7 @@ pub struct ValidateArgs {
     /// LIGGGHTS results (written by `validation/liggghts/run_all.sh`).
     #[arg(long, default_value = "validation/liggghts/results.json")]
     pub reference: PathBuf,
-    /// Scenes, comma-separated: binary (seconds), heap, drum (minutes a run), or any scene
-    /// name of the reference to list it.
+    /// Scenes, comma-separated: binary (seconds), packing, tilt, heap, drum (minutes a run).
     #[arg(long, value_delimiter = ',', default_value = "binary")]
     pub scenes: Vec<String>,
     /// Print exactly one JSON object (the rows) on stdout instead of the table.

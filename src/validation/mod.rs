@@ -10,13 +10,18 @@
 //! | binary | `in.binary`   | one ball on a plate, two balls head on, no gravity        |
 //! | heap   | `in.heap`     | `run repose` with the deck's fixed-base rig (flank fit)   |
 //! | drum   | `in.drum`     | `run drum`: 40 d x 10 d drum, 40 % fill, Fr 3e-3          |
+//! | packing| `in.packing`  | [`beds::packing`]: 2500 grains poured into a 15 d box      |
+//! | tilt   | `in.tilt`     | [`beds::tilt`]: an 800-grain bed on a plate tipped 1 deg/s |
 //!
-//! The packing box and the tilted bed have decks but no demcal scene yet: their rows say so
-//! instead of comparing different scenes.
+//! The decks' rolling model is LIGGGHTS' `cdt` (a constant torque, type A) unless a run says
+//! `epsd2`: demcal's rows use its clamped type A ([`RollingModel::Constant`]) and its
+//! elastic-plastic spring ([`RollingModel::Epsd`], demcal's default) for them.
+pub mod beds;
+
 use crate::cpu;
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, FixtureBuilder};
-use crate::material::MaterialSpec;
+use crate::material::{MaterialSpec, RollingModel};
 use crate::procedures::{self, common, Fidelity, RunOptions, TestKind};
 use crate::sim::{SimSettings, Vector, World};
 use serde::Serialize;
@@ -29,7 +34,7 @@ pub const RADIUS: f64 = 0.0025;
 pub const IMPACT_SPEEDS: [(&str, f64); 3] = [("0.5", 0.5), ("1", 1.0), ("2", 2.0)];
 
 /// Scenes demcal builds.
-pub const SCENES: [&str; 3] = ["binary", "heap", "drum"];
+pub const SCENES: [&str; 5] = ["binary", "heap", "drum", "packing", "tilt"];
 
 /// One row of the validation table.
 #[derive(Debug, Clone, Serialize)]
@@ -53,7 +58,7 @@ pub struct Row {
 }
 
 /// The validation spec: the decks' grains, sliding friction `mu`, rolling friction `mur`,
-/// restitution `e`.
+/// restitution `e`, demcal's default rolling model.
 pub fn grains(mu: f64, mur: f64, e: f64) -> Result<MaterialSpec> {
     let text = format!(
         r#"name = "validation beads (material.inc)"
@@ -133,6 +138,18 @@ pub fn heap_spec(mu: f64, mur: f64) -> Result<MaterialSpec> {
     Ok(spec)
 }
 
+/// demcal's rolling model for a LIGGGHTS run (`vars.rmodel`, `cdt` when absent).
+fn rolling_model(run: &Value) -> RollingModel {
+    match run
+        .get("vars")
+        .and_then(|v| v.get("rmodel"))
+        .and_then(Value::as_str)
+    {
+        Some("epsd2") => RollingModel::Epsd,
+        _ => RollingModel::Constant,
+    }
+}
+
 fn num(v: &Value, key: &str) -> Option<f64> {
     v.get(key).and_then(Value::as_f64)
 }
@@ -187,7 +204,8 @@ fn binary_row(run: &Value, mut row: Row) -> Result<Row> {
 fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let mur = var(run, "mur").ok_or_else(|| bad(&row.run, "vars.mur"))?;
-    let spec = heap_spec(mu, mur)?;
+    let mut spec = heap_spec(mu, mur)?;
+    spec.particle.rolling_model = rolling_model(run);
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
         seed,
@@ -230,7 +248,8 @@ fn headline(run: &Value) -> String {
 /// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
 fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
     use crate::procedures::drum::{self, DrumConfig};
-    let spec = grains(0.5, 0.1, 0.5)?;
+    let mut spec = grains(0.5, 0.1, 0.5)?;
+    spec.particle.rolling_model = rolling_model(run);
     let cfg = DrumConfig::preset(Fidelity::Standard)
         .diameter(40.0)
         .length(10.0)
@@ -253,6 +272,57 @@ fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
     row.gap = Some(m.value - theirs);
     // The acceptance: within LIGGGHTS' own snapshot scatter.
     row.allowed = Some(spread);
+    Ok(row)
+}
+
+/// The packing row (`vars.mu`: grains and walls).
+fn packing_row(run: &Value, mut row: Row) -> Result<Row> {
+    let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
+    let spec = grains(mu, 0.0, 0.5)?;
+    let (p, cpu) = cpu::timed(|| beds::packing(&spec, 1));
+    let p = p?;
+    let theirs = num(run, "solid_fraction").unwrap_or(f64::NAN);
+    row.liggghts = format!(
+        "solid fraction {theirs:.3}, surface {:.1} mm",
+        1e3 * num(run, "surface_height_m").unwrap_or(f64::NAN)
+    );
+    row.demcal = format!(
+        "solid fraction {:.3}, surface {:.1} mm, {} grains",
+        p.solid_fraction,
+        1e3 * p.surface_m,
+        p.grains
+    );
+    row.demcal_cpu_s = Some(cpu);
+    // The acceptance: within 2 % (relative).
+    row.gap = Some(p.solid_fraction / theirs - 1.0);
+    row.allowed = Some(0.02);
+    Ok(row)
+}
+
+/// The tilted-bed row (`vars.mu` grains, `vars.muw` plate, `vars.mur` both).
+fn tilt_row(run: &Value, mut row: Row) -> Result<Row> {
+    let get = |k: &str| var(run, k).ok_or_else(|| bad(&row.run, &format!("vars.{k}")));
+    let (mu, muw, mur) = (get("mu")?, get("muw")?, get("mur")?);
+    let mut spec = grains(mu, mur, 0.5)?;
+    spec.particle.rolling_model = rolling_model(run);
+    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, 1));
+    let t = t?;
+    let theirs = num(run, "onset_deg_mean_all");
+    let onset = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.1} deg"));
+    row.liggghts = format!(
+        "onset {} (atan muw {:.1})",
+        onset(theirs),
+        muw.atan().to_degrees()
+    );
+    row.demcal = format!(
+        "onset {} (run to {:.1} deg), {} grains",
+        onset(t.onset_deg),
+        t.max_tilt_deg,
+        t.grains
+    );
+    row.demcal_cpu_s = Some(cpu);
+    row.gap = t.onset_deg.zip(theirs).map(|(a, b)| a - b);
+    row.allowed = Some(2.0);
     Ok(row)
 }
 
@@ -298,6 +368,8 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
                 heap_row(r, row, heap_seed)?
             }
             "drum" => drum_row(r, row)?,
+            "packing" => packing_row(r, row)?,
+            "tilt" | "tilt_epsd2" => tilt_row(r, row)?,
             "heap_long" => Row {
                 liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
                 demcal: "as the 7 s run: demcal settles until at rest".into(),
@@ -323,7 +395,7 @@ pub fn table(rows: &[Row]) -> String {
         let gap = match (r.gap, r.allowed) {
             (Some(g), Some(a)) => {
                 let verdict = if g.abs() <= a { "ok" } else { "out" };
-                format!("{g:+.2} ({a}) {verdict}")
+                format!("{g:+.3} ({a}) {verdict}")
             }
             _ => "-".into(),
         };
@@ -358,13 +430,13 @@ mod tests {
     #[test]
     fn rows_without_a_demcal_scene_say_so_and_unasked_scenes_are_skipped() {
         let reference = serde_json::json!({"results": [
-            {"run": "packing_a", "scene": "packing", "cpu_s": 22.7, "solid_fraction": 0.65},
+            {"run": "shear_a", "scene": "shear", "cpu_s": 22.7, "angle_deg": 31.0},
             {"run": "binary_e0.5", "scene": "binary", "vars": {"e": 0.5}},
         ]});
-        let rows = run(&reference, &["packing".to_string()], &|_| {}).expect("rows");
+        let rows = run(&reference, &["shear".to_string()], &|_| {}).expect("rows");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].demcal, "no demcal scene yet");
         assert_eq!(rows[0].liggghts_cpu_s, Some(22.7));
-        assert!(table(&rows).contains("| packing_a | 0.650 solid fraction |"));
+        assert!(table(&rows).contains("| shear_a | 31.000 deg |"));
     }
 }
