@@ -215,12 +215,15 @@ pub fn tilt(spec: &MaterialSpec, plate_mu: f64, plate_mur: f64, seed: u64) -> Re
     let mut onset = None;
     loop {
         w.run_until(w.time() + 0.1 / TILT_RATE_DEG)?;
+        // LIGGGHTS' plate is unbounded: a grain that rolled off this one's end has gone
+        // further than any criterion, so it is removed and counts as a plate length.
+        w.remove_particles_where(|p| p.position.z < -0.05);
         let inv = w.fixture_pose(floor).unwrap_or(Pose::IDENTITY).inverse();
-        let mean = start
-            .iter()
-            .map(|(id, x0)| w.particle(*id).map_or(0.0, |p| (inv * p.position).x - x0) as f64)
-            .sum::<f64>()
-            / grains.max(1) as f64;
+        let moved = |(id, x0): &(crate::sim::ParticleId, f32)| {
+            w.particle(*id)
+                .map_or(plate_len, |p| (inv * p.position).x - x0) as f64
+        };
+        let mean = start.iter().map(moved).sum::<f64>() / grains.max(1) as f64;
         if onset.is_none() && mean > 0.5 * D {
             onset = Some(angle(&w));
         }

@@ -360,27 +360,34 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
             allowed: None,
         };
         progress(name);
-        rows.push(match scene {
+        // A scene that fails is a row that says why; the other rows still run.
+        let failed = |e: Error, row: Row| Row {
+            liggghts: headline(r),
+            demcal: format!("failed: {e}"),
+            ..row
+        };
+        let result = match scene {
             // LIGGGHTS' dt variant: demcal's side is the same impact.
-            "binary" | "binary_dt" => binary_row(r, row)?,
+            "binary" | "binary_dt" => binary_row(r, row.clone()),
             "heap" | "heap_seeds" => {
                 heap_seed = if scene == "heap" { 1 } else { heap_seed + 1 };
-                heap_row(r, row, heap_seed)?
+                heap_row(r, row.clone(), heap_seed)
             }
-            "drum" => drum_row(r, row)?,
-            "packing" => packing_row(r, row)?,
-            "tilt" | "tilt_epsd2" => tilt_row(r, row)?,
-            "heap_long" => Row {
+            "drum" => drum_row(r, row.clone()),
+            "packing" => packing_row(r, row.clone()),
+            "tilt" | "tilt_epsd2" => tilt_row(r, row.clone()),
+            "heap_long" => Ok(Row {
                 liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
                 demcal: "as the 7 s run: demcal settles until at rest".into(),
-                ..row
-            },
-            _ => Row {
+                ..row.clone()
+            }),
+            _ => Ok(Row {
                 liggghts: headline(r),
                 demcal: "no demcal scene yet".into(),
-                ..row
-            },
-        });
+                ..row.clone()
+            }),
+        };
+        rows.push(result.unwrap_or_else(|e| failed(e, row)));
     }
     Ok(rows)
 }
