@@ -127,9 +127,10 @@ pub fn pour_time(f: Fidelity) -> f64 {
 
 /// How fast a fixed-base heap's surface rises while it is poured, diameters per second (the
 /// poured volume spread over the disc). A heap poured faster stands lower: shipped dry sand's
-/// 10 d heap read 37.3 deg at 1.4 d/s and 39.2 at 0.94 d/s; the 8 d heap read the same at 1.5
-/// and 2.2 d/s. Pouring every heap at the same rise speed makes a small heap and a large one
-/// comparable; a rate in grains per second would pour the large heap slower.
+/// 8 d heap read 37.4 / 37.5 / 38.9 / 40.1 deg at 2.2 / 1.5 / 1.0 / 0.5 d/s, its 10 d heap
+/// 37.3 at 1.4 d/s and 39.2 at 0.94 d/s. Pouring every heap at the same rise speed makes a
+/// small heap and a large one comparable (a rate in grains per second pours the large heap
+/// slower); 1 d/s is not the slow-pour limit, which costs more.
 pub const POUR_RISE_D_PER_S: f64 = 1.0;
 
 /// The fixed-base pour rate when the spec gives none, grains/s: the heap's surface rises
@@ -145,8 +146,10 @@ pub fn heap_pour_rate(radius: f64, d: f64) -> f64 {
 /// shipped dry sand read 36.7 / 37.1 / 37.8 deg (seed means) at 6.75 / 9 / 11.25 d, seed SD
 /// 0.8 deg at 6.75 d, for 27-46 / 220-290 / 880-900 s CPU a heap. The flank fit of the same
 /// heaps rose 35.3 / 38.2 / 39.3 deg. Both presets pour at the same rise speed
-/// ([`POUR_RISE_D_PER_S`]): at different rates dry sand's quick heap read 2.2 deg under the
-/// standard one. README, "Repose presets".
+/// ([`POUR_RISE_D_PER_S`]); quick then reads the standard heap +1.1 deg (dry sand, 39.3
+/// against 38.2) and +1.0 deg (pellets, 32.3 against 31.3), seed SD 0.65 / 0.49 deg (3 seeds);
+/// pouring each in a fixed time, dry sand's quick heap read 2.2 deg under the standard one.
+/// README, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
     common::pick(f, (8.0, 10.0, 12.5))
 }
