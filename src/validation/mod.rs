@@ -339,7 +339,7 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
         .and_then(Value::as_array)
         .ok_or_else(|| Error::Setup("results.json has no 'results' list".into()))?;
     let mut rows = Vec::new();
-    // demcal's seeds for LIGGGHTS' repeated heaps: 1 for the first of a pair, then 2, 3.
+    // demcal seed 1 for every heap; LIGGGHTS' further seeds of one heap get 2, 3, ...
     let mut heap_seed = 0;
     for r in runs {
         let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
