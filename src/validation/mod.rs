@@ -331,8 +331,8 @@ fn bad(run: &str, key: &str) -> Error {
 }
 
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
-/// scene is in `scenes`; `progress` hears each run's name before it starts. Scenes demcal does
-/// not build yet get a row that says so.
+/// scene is in `scenes`; `progress` hears each run's name before it starts and its result when
+/// it ends. Scenes demcal does not build yet get a row that says so.
 pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
     let runs = reference
         .get("results")
@@ -387,7 +387,10 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
                 ..row.clone()
             }),
         };
-        rows.push(result.unwrap_or_else(|e| failed(e, row)));
+        let done = result.unwrap_or_else(|e| failed(e, row));
+        let cpu = done.demcal_cpu_s.map_or(String::new(), |c| format!(" ({c:.1} s CPU)"));
+        progress(&format!("{name}: {}{cpu}", done.demcal));
+        rows.push(done);
     }
     Ok(rows)
 }
