@@ -388,7 +388,9 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
             }),
         };
         let done = result.unwrap_or_else(|e| failed(e, row));
-        let cpu = done.demcal_cpu_s.map_or(String::new(), |c| format!(" ({c:.1} s CPU)"));
+        let cpu = done
+            .demcal_cpu_s
+            .map_or(String::new(), |c| format!(" ({c:.1} s CPU)"));
         progress(&format!("{name}: {}{cpu}", done.demcal));
         rows.push(done);
     }
