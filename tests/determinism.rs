@@ -6,10 +6,10 @@ use std::process::Command;
 
 mod common;
 
-/// `--set` flags for [`common::SMALL_HEAP`] with 1 cm beads at restitution 0.3 (the repose
-/// preset's heap takes minutes).
+/// `--set` flags for [`common::SMALL_HEAP`] with [`common::BEADS`] (the repose preset's heap
+/// takes minutes).
 fn small_heap_flags() -> Vec<String> {
-    ["particle.radius=0.005", "particle.restitution=0.3"]
+    common::BEADS
         .iter()
         .chain(common::SMALL_HEAP.iter())
         .flat_map(|kv| ["--set".to_string(), kv.to_string()])

@@ -32,7 +32,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
         .map(|runs| {
             runs.iter()
                 .filter_map(|r| r.get("scene").and_then(|s| s.as_str()))
-                .filter_map(|s| s.split('_').next())
+                .map(validation::family)
                 .collect()
         })
         .unwrap_or_default();

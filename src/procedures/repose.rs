@@ -116,8 +116,12 @@ pub const FUNNEL: (f64, f64, f64) = (8.0, 20.0, 8.0);
 /// `d`), with room to spare: 60 % of a 30 % solid slab leaving at the pour speed. Faster, the
 /// region is full and the pour lags.
 pub fn pour_capacity(radius: f64, speed: f64, d: f64) -> f64 {
-    let grain = std::f64::consts::PI / 6.0 * d.powi(3);
-    0.6 * std::f64::consts::PI * radius * radius * 0.3 * speed / grain
+    0.6 * std::f64::consts::PI * radius * radius * 0.3 * speed / grain_volume(d)
+}
+
+/// Volume of a grain of diameter `d`, m^3.
+fn grain_volume(d: f64) -> f64 {
+    std::f64::consts::PI / 6.0 * d.powi(3)
 }
 
 /// How long a preset fills a lifted cylinder when the spec gives no `pour_rate`, s.
@@ -136,8 +140,7 @@ pub const POUR_RISE_D_PER_S: f64 = 1.0;
 /// The fixed-base pour rate when the spec gives none, grains/s: the heap's surface rises
 /// [`POUR_RISE_D_PER_S`] over a disc of `radius` (solid fraction 0.6, grains of diameter `d`).
 pub fn heap_pour_rate(radius: f64, d: f64) -> f64 {
-    let grain = std::f64::consts::PI / 6.0 * d.powi(3);
-    POUR_RISE_D_PER_S * d * 0.6 * std::f64::consts::PI * radius * radius / grain
+    POUR_RISE_D_PER_S * d * 0.6 * std::f64::consts::PI * radius * radius / grain_volume(d)
 }
 
 /// Height of the fixed-base heap a preset sizes its disc for, in diameters, at the target
@@ -282,7 +285,7 @@ pub fn resolve_rig(spec: &MaterialSpec, opts: &RunOptions) -> ReposeRig {
                 .map(|n| n as usize)
                 .unwrap_or((3.6 * rc * rc * fill / d.powi(3)).ceil() as usize);
             // The heap's base at 20 deg (generous), from the poured volume.
-            let volume = count as f64 * std::f64::consts::PI / 6.0 * d.powi(3) / 0.6;
+            let volume = count as f64 * grain_volume(d) / 0.6;
             let r_heap =
                 (3.0 * volume / (std::f64::consts::PI * 20f64.to_radians().tan())).powf(1.0 / 3.0);
             ReposeRig {
@@ -992,9 +995,8 @@ rolling_friction = 0.1
                 let capacity = pour_capacity(rig.pour_radius, rig.pour_speed.expect("v"), d);
                 let rate = rig.pour_rate.expect("rate");
                 assert!(rate <= capacity + 1e-9);
-                let grain = std::f64::consts::PI / 6.0 * d.powi(3);
                 let disc = 0.6 * std::f64::consts::PI * rig.base_radius.powi(2);
-                let rise = rate * grain / disc / d;
+                let rise = rate * grain_volume(d) / disc / d;
                 let capped = (rate - capacity).abs() < 1e-9;
                 assert_eq!(
                     capped,

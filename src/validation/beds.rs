@@ -24,13 +24,13 @@ fn world(spec: &MaterialSpec, v_max: f64, layers: f64, reach: f32) -> World {
 /// `count` grains placed at random without overlap in `region` at once, falling at 0.5 m/s
 /// (LIGGGHTS' `insert/pack`).
 fn insert_pack(spec: &MaterialSpec, region: Region, count: usize, seed: u64) -> Injector {
-    let m = spec.particle.density * 4.0 / 3.0 * std::f64::consts::PI * RADIUS.powi(3);
-    let r = RADIUS as f32;
+    let sz = common::Sizes::of(spec);
+    let m = sz.mean_mass(spec.particle.density);
     // Due within a step or two: the injector places what fits and the rest on the next step.
     Injector::new(
         region,
         1e3 * m * count as f64,
-        (r, r),
+        (sz.r_min as f32, sz.r_max as f32),
         spec.particle.density as f32,
         Stop::Count(count),
         seed,

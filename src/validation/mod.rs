@@ -330,6 +330,12 @@ fn bad(run: &str, key: &str) -> Error {
     Error::Setup(format!("results.json: run '{run}' has no {key}"))
 }
 
+/// The scene a LIGGGHTS scene name belongs to: variants (heap_seeds, binary_dt,
+/// tilt_epsd2...) belong to their scene.
+pub fn family(scene: &str) -> &str {
+    scene.split('_').next().unwrap_or(scene)
+}
+
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// scene is in `scenes`; `progress` hears each run's name before it starts and its result when
 /// it ends. Scenes demcal does not build yet get a row that says so.
@@ -344,9 +350,7 @@ pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Res
     for r in runs {
         let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
         let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
-        // Variants (heap_seeds, binary_dt, tilt_epsd2...) belong to their scene.
-        let family = scene.split('_').next().unwrap_or(scene);
-        if !scenes.iter().any(|s| s == family) {
+        if !scenes.iter().any(|s| s == family(scene)) {
             continue;
         }
         let row = Row {

@@ -2,14 +2,14 @@
 use demcal::MaterialSpec;
 use std::path::Path;
 
-/// The shipped glass beads at 5 mm radius and restitution 0.3 (larger grains allow larger
-/// steps: fast scenes), with `overrides` as `--set` takes them.
-#[allow(dead_code)] // determinism.rs takes only the rig flags
+/// The `--set` overrides that make the shipped glass beads [`beads`]: 5 mm radius, restitution
+/// 0.3 (larger grains allow larger steps: fast scenes).
+pub const BEADS: [&str; 2] = ["particle.radius=0.005", "particle.restitution=0.3"];
+
+/// The shipped glass beads with the [`BEADS`] overrides, then `overrides` as `--set` takes them.
+#[allow(dead_code)] // determinism.rs takes only the flags
 pub fn beads(overrides: &[&str]) -> MaterialSpec {
-    let mut set: Vec<String> = ["particle.radius=0.005", "particle.restitution=0.3"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let mut set: Vec<String> = BEADS.iter().map(|s| s.to_string()).collect();
     set.extend(overrides.iter().map(|s| s.to_string()));
     MaterialSpec::from_path(Path::new("fixtures/materials/glass_beads.toml"), &set)
         .expect("shipped spec")
