@@ -48,6 +48,25 @@ pub enum Error {
     /// A setup that cannot be simulated (e.g. a fixture too small for the particles).
     #[error("impossible setup: {0}")]
     Setup(String),
+    /// A slide target above the angle at which the bed fails inside the bulk: the surface
+    /// already holds the base layer, so no surface friction reaches it.
+    #[error(
+        "{stage}: the bed fails inside the bulk at {angle:.2} deg ({parameter} = {at:.4}), below \
+         the target {target:.2} deg: the surface holds, the bulk's internal friction limits the \
+         angle (a stronger bulk, from the repose stage, can lift it)"
+    )]
+    FailsInside {
+        /// The calibration stage, e.g. `slide:steel`.
+        stage: String,
+        /// The surface parameter at that point.
+        parameter: String,
+        /// Its value.
+        at: f64,
+        /// The measured angle, deg.
+        angle: f64,
+        /// The target, deg.
+        target: f64,
+    },
     /// A calibration target that no parameter value in the allowed range reaches.
     #[error(
         "{stage}: target {target:.1} {unit} not reachable with {parameter} in [{:.2}, {:.2}]: \

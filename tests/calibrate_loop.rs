@@ -630,12 +630,16 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
 
 #[test]
 fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
-    // The bed fails inside the bulk at 5 + 30 x particle friction deg: no surface friction
-    // lifts the slide angle above that, until the repose stage strengthens the bulk.
+    // The bed fails inside the bulk at 5 + 30 x particle friction deg (and says so, as the
+    // slide test does): no surface friction lifts the slide angle above that, until the
+    // repose stage strengthens the bulk.
     let weak_bed = Tweaked::new(
         |kind, spec: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
-            if kind == TestKind::Slide {
-                m.value = m.value.min(5.0 + 30.0 * spec.particle.friction);
+            let inside = 5.0 + 30.0 * spec.particle.friction;
+            if kind == TestKind::Slide && m.value > inside {
+                m.value = inside;
+                m.extra
+                    .insert("failure_mode".into(), serde_json::json!("internal"));
             }
             Ok(m)
         },
@@ -652,6 +656,16 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
         .find(|s| s.stage == "slide:steel")
         .expect("first slide stage");
     assert!(!first.converged && first.round == 1, "{}", first.note);
+    // The failure mode decides at the first point that fails inside below the target: no
+    // extra seeds, no search along a flat response.
+    assert!(
+        first.note.contains("fails inside the bulk"),
+        "{}",
+        first.note
+    );
+    assert_eq!(first.steps.len(), 1, "{:?}", first.steps);
+    assert_eq!(first.steps[0].seeds.len(), options(&dir).seeds_per_step);
+    assert!(first.steps[0].fails_inside());
     assert!(
         cal.all_converged(),
         "{:?}\n{:?}",

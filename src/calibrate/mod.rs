@@ -128,13 +128,26 @@ pub struct Step {
     pub resumed: usize,
     /// Most particles in one of the step's simulations.
     pub particles: usize,
+    /// Seeds whose slide-test bed failed inside the bulk instead of sliding on the surface.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub failed_inside: usize,
     /// Pictures of the step's first simulation that has them (`demcal calibrate` draws every
     /// run it simulates), paths as written.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub plots: Vec<std::path::PathBuf>,
 }
 
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 impl Step {
+    /// Whether most of the step's seeds failed inside the bulk (the slide test): the angle
+    /// is then the bulk's internal failure, which surface friction cannot raise.
+    pub fn fails_inside(&self) -> bool {
+        2 * self.failed_inside > self.seeds.len()
+    }
+
     /// The standard error of the mean over the step's seeds (`None` with one seed: its
     /// `scatter` is then the simulation's own spread, not a seed error).
     pub fn standard_error(&self) -> Option<f64> {

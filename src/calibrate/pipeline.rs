@@ -662,10 +662,16 @@ fn iterate(
     let mut unreachable = false;
     let mut within_band = false;
     let outcome = match result {
-        Err(e) => Err(match e.downcast::<Error>() {
-            Ok(e) => e,
-            Err(e) => Error::Setup(format!("{stage}: solver failed: {e}")),
-        }),
+        Err(e) => match e.downcast::<Error>() {
+            // A verdict, not a failure: the closest point is kept and the stages go on.
+            Ok(e @ Error::FailsInside { .. }) => {
+                report.note = e.to_string();
+                unreachable = true;
+                Ok(())
+            }
+            Ok(e) => Err(e),
+            Err(e) => Err(Error::Setup(format!("{stage}: solver failed: {e}"))),
+        },
         Ok(reason) => match reason {
             Some(TerminationReason::SolverExit(why)) if why == UNREACHABLE => {
                 let mut measured: Vec<(f64, f64)> =

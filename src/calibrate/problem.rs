@@ -191,6 +191,16 @@ impl<'s, 'a> StageProblem<'s, 'a> {
         want.clamp(n + 1, self.max_seeds) - n
     }
 
+    /// Whether `step` says the slide target is out of the surface's reach: most of its beds
+    /// failed inside the bulk, below the target. The surface already holds the base layer
+    /// there, so more surface friction (or more seeds) cannot lift the angle; only a stronger
+    /// bulk can (the repose stage, then the stage loop).
+    fn bulk_fails_first(&self, step: &Step) -> bool {
+        self.kind == TestKind::Slide
+            && step.fails_inside()
+            && step.value < self.target - self.tolerance
+    }
+
     /// Measures the material with the parameter at `x` and records the step.
     pub fn measure(&self, x: f64) -> crate::Result<Step> {
         let mut spec = self.base.clone();
@@ -206,7 +216,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             &seeds,
         )?;
         // Extra seeds at this point: they count as one measurement point.
-        loop {
+        while !self.bulk_fails_first(&step) {
             let wanted = self.seeds_wanted(&step);
             if wanted == 0 {
                 break;
@@ -255,6 +265,7 @@ fn merge(a: Step, b: Step) -> Step {
         values,
         resumed: a.resumed + b.resumed,
         particles: a.particles.max(b.particles),
+        failed_inside: a.failed_inside + b.failed_inside,
         plots: if a.plots.is_empty() { b.plots } else { a.plots },
     }
 }
@@ -280,6 +291,16 @@ impl CostFunction for StageProblem<'_, '_> {
 
     fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
         let step = self.measure(*x)?;
+        if self.bulk_fails_first(&step) {
+            return Err(crate::Error::FailsInside {
+                stage: self.stage.clone(),
+                parameter: self.parameter.short().into(),
+                at: *x,
+                angle: step.value,
+                target: self.target,
+            }
+            .into());
+        }
         Ok(step.value - self.target)
     }
 }

@@ -15,6 +15,7 @@ use super::store::{
 use super::Step;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
+use crate::procedures::slide::FailureKind;
 use crate::procedures::{Fidelity, RunOptions, TestKind};
 
 /// The seed of the last retry is the original one plus this.
@@ -134,6 +135,10 @@ impl<'a> Session<'a> {
             values,
             resumed: records.iter().filter(|(_, resumed)| *resumed).count(),
             particles: records.iter().map(|(r, _)| r.particles).max().unwrap_or(0),
+            failed_inside: records
+                .iter()
+                .filter(|(r, _)| r.failure_mode == Some(FailureKind::Internal))
+                .count(),
             plots: records
                 .iter()
                 .find(|(r, _)| !r.plots.is_empty())
@@ -207,6 +212,10 @@ impl<'a> Session<'a> {
             warnings: m.warnings.clone(),
             timestamp: now_unix(),
             bits: Default::default(),
+            failure_mode: m
+                .extra
+                .get("failure_mode")
+                .and_then(|v| serde_json::from_value(v.clone()).ok()),
             plots: m
                 .extra
                 .get("plots")

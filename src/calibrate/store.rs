@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
+use crate::procedures::slide::FailureKind;
 use crate::procedures::{Fidelity, TestKind};
 
 /// File name of the evaluation log inside the output directory.
@@ -57,6 +58,9 @@ pub struct EvaluationRecord {
     /// Exact bit patterns (hex) of `parameters`, `measurement` and `scatter`.
     #[serde(default)]
     pub bits: BTreeMap<String, String>,
+    /// How the slide test's bed gave way (sliding on the surface or inside the bulk).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure_mode: Option<FailureKind>,
     /// Pictures the evaluator drew of this run (`demcal calibrate`: `runs/<n>_<test>_seed<s>/`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub plots: Vec<String>,

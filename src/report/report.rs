@@ -356,10 +356,15 @@ fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
                 format!("{:+.3}", s.value - st.target),
                 format!("{:.1}", s.wall_s),
                 format!(
-                    "{}{}",
+                    "{}{}{}",
                     seeds.join(" "),
                     if s.resumed > 0 {
                         format!(" ({} resumed)", s.resumed)
+                    } else {
+                        String::new()
+                    },
+                    if s.failed_inside > 0 {
+                        format!("; {} failed inside the bulk", s.failed_inside)
                     } else {
                         String::new()
                     }
