@@ -17,12 +17,13 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The knobs of the study, by the names `--knobs` takes.
-pub const KNOBS: [&str; 6] = [
+pub const KNOBS: [&str; 7] = [
     "size",
     "dt",
     "substeps",
     "iterations",
     "stiffness",
+    "damping",
     "settle",
 ];
 
@@ -133,6 +134,18 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
             ..base
         });
     }
+    if on("damping") {
+        // Not finer or coarser: a less damped contact row (ratio 1 and 0.2 against 10) returns
+        // more of its overlap as rebound, the way a DEM dashpot at e 0.5 does.
+        variants.push(Tuning {
+            damping: 0.1,
+            ..base
+        });
+        variants.push(Tuning {
+            damping: 0.02,
+            ..base
+        });
+    }
     if on("settle") {
         variants.push(Tuning {
             settle: 3.0,
@@ -144,12 +157,13 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
         });
         finest.settle = 0.3;
     }
+    // Knobs with no finer end (stiffness, damping) alone leave the preset as the reference.
     let mut out = vec![Setting {
         label: "quick".into(),
         fidelity: Fidelity::Quick,
         tuning: base,
         preset: Some("quick".into()),
-        reference: false,
+        reference: finest == base,
     }];
     for t in variants {
         if t != finest {
@@ -162,13 +176,15 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
             });
         }
     }
-    out.push(Setting {
-        label: format!("reference ({})", finest.label()),
-        fidelity: Fidelity::Quick,
-        tuning: finest,
-        preset: None,
-        reference: true,
-    });
+    if finest != base {
+        out.push(Setting {
+            label: format!("reference ({})", finest.label()),
+            fidelity: Fidelity::Quick,
+            tuning: finest,
+            preset: None,
+            reference: true,
+        });
+    }
     Ok(out)
 }
 
@@ -525,6 +541,13 @@ mod tests {
         // Only dt: quick, dt x2 and the reference (dt x0.5, not listed twice).
         let dt = grid(&["dt".into()], false).expect("grid");
         assert_eq!(dt.len(), 3, "{dt:?}");
+        // A knob with no finer end: the preset itself is the reference, run once.
+        let damping = grid(&["damping".into()], false).expect("grid");
+        assert_eq!(damping.len(), 3, "{damping:?}");
+        assert!(damping[0].reference && damping[0].preset.is_some());
+        let base = crate::sim::SimSettings::for_particles(0.0025, 0.0025, 1.0);
+        let ratio = damping[1].tuning.sim(base, 0.0025, 1.0).contact_damping;
+        assert!((ratio - 1.0).abs() < 1e-6, "{ratio}");
         assert!(matches!(
             grid(&["speed".into()], false),
             Err(Error::Invalid { .. })

@@ -1,6 +1,6 @@
 //! The fidelity knobs one run can turn away from its preset, for the speed/accuracy study
 //! (`demcal tradeoff`): fixture size in particle diameters, time step, substeps, solver
-//! iterations, contact stiffness and the settle criterion.
+//! iterations, contact stiffness, contact damping and the settle criterion.
 use crate::sim::settings::PGS_ITERATIONS;
 use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
@@ -18,6 +18,9 @@ pub struct Tuning {
     pub iterations: usize,
     /// Contact natural frequency: stiffer contacts overlap less.
     pub stiffness: f64,
+    /// Contact damping ratio (rapier's spring-like contact rows; demcal's default is 10).
+    #[serde(default = "one")]
+    pub damping: f64,
     /// Settle speed: below 1 a stage waits for a quieter bulk before it ends early.
     pub settle: f64,
 }
@@ -30,9 +33,14 @@ impl Default for Tuning {
             substeps: 1.0,
             iterations: PGS_ITERATIONS,
             stiffness: 1.0,
+            damping: 1.0,
             settle: 1.0,
         }
     }
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Tuning {
@@ -51,6 +59,7 @@ impl Tuning {
             base.contact_hz as f64 * self.stiffness,
         );
         s.pgs_iterations = self.iterations.max(1);
+        s.contact_damping = base.contact_damping * self.damping as f32;
         s
     }
 
@@ -67,6 +76,7 @@ impl Tuning {
         factor("dt", self.dt, d.dt);
         factor("substeps", self.substeps, d.substeps);
         factor("stiffness", self.stiffness, d.stiffness);
+        factor("damping", self.damping, d.damping);
         factor("settle", self.settle, d.settle);
         if self.iterations != d.iterations {
             parts.push(format!("iterations {}", self.iterations));
