@@ -286,10 +286,15 @@ pub fn run(
             let (r, cpu) = crate::cpu::timed(|| procedures::run(test, spec, &opts));
             let r = r.map(|m| (m, cpu)).map_err(|e| e.to_string());
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            // The value with the run, so a long study's log says something before it ends.
+            let outcome = match &r {
+                Ok((m, cpu)) => format!("{:.2} {}, {cpu:.0} s CPU", m.value, m.unit),
+                Err(e) => format!("failed: {e}"),
+            };
             progress(
                 n,
                 total,
-                &format!("{} {} seed {seed}", test.name(), s.label),
+                &format!("{} {} seed {seed}: {outcome}", test.name(), s.label),
             );
             (k, r)
         })
