@@ -169,3 +169,51 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
         }
     }
 }
+
+/// A resting bed with rolling resistance on must cost nothing: its joints stop changing and
+/// rapier puts its grains to sleep (the EPSD rotation of a held contact must not random-walk,
+/// and spin about a normal must be resisted, or a resting bed never sleeps).
+#[test]
+fn a_poured_bed_with_rolling_resistance_comes_to_rest_and_sleeps() {
+    for model in [RollingModel::Epsd, RollingModel::Constant] {
+        let grain = Grain {
+            rolling_model: model,
+            ..demcal::bench::glass_beads()
+        };
+        let r = demcal::bench::RADIUS;
+        let settings = SimSettings::for_particles(r as f64, r as f64, demcal::bench::V_MAX);
+        let mut w = demcal::bench::box_pour_of(grain, 300, 1, settings);
+        let mut asleep_at = None;
+        // Measured: both asleep by 1.5 s; with the EPSD rotation summing held contacts'
+        // noise the bed took 3.9 s (300 grains) and never slept at 1000.
+        while w.time() < 2.0 {
+            w.step().expect("stable");
+            if w.sleeping_count() == w.particle_count() {
+                asleep_at = Some(w.time());
+                break;
+            }
+        }
+        let t = asleep_at.unwrap_or_else(|| {
+            panic!(
+                "{model:?}: {} of {} asleep after 2 s, max speed {:.4} m/s",
+                w.sleeping_count(),
+                w.particle_count(),
+                w.max_speed()
+            )
+        });
+        assert!(
+            w.rolling_joint_count() > 300,
+            "{model:?}: the bed is resisted"
+        );
+        let before = w.rolling_changes();
+        for _ in 0..50 {
+            w.step().expect("stable");
+        }
+        assert_eq!(
+            w.rolling_changes(),
+            before,
+            "{model:?}: joints changed in a sleeping bed (asleep at {t:.2} s)"
+        );
+        assert_eq!(w.sleeping_count(), w.particle_count());
+    }
+}

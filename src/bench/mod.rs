@@ -90,8 +90,13 @@ pub fn box_pour(n: usize, seed: u64) -> World {
 
 /// [`box_pour`] stepped with the given settings.
 pub fn box_pour_with(n: usize, seed: u64, settings: SimSettings) -> World {
+    box_pour_of(glass_beads(), n, seed, settings)
+}
+
+/// [`box_pour_with`] of another grain.
+pub fn box_pour_of(grain: Grain, n: usize, seed: u64, settings: SimSettings) -> World {
     let r = RADIUS;
-    let mut world = World::new(glass_beads(), settings);
+    let mut world = World::new(grain, settings);
     let per_side = balls_per_side(n);
     let pitch = PITCH_RADII * r;
     let width = per_side as f32 * pitch;

@@ -21,10 +21,19 @@
 //! resisting torque with the accumulated relative rotation `theta`, `|M| <= min(k_r |theta|,
 //! mu_r R_eff F_n)`; `theta` is capped at the plastic limit. Unlike a true spring it never pushes
 //! a grain back (no stored energy is returned), so it dissipates a little more than EPSD.
-//! Twisting (spin about the normal, `AngX`) is resisted by a third motor with the same clamp.
-//! rapier's Coulomb friction acts at a point and cannot stop a spin about the normal: without
-//! it 60 of 1000 grains on a resting heap spun in place for seconds and kept the heap awake.
-//! (LIGGGHTS' `cdt` has no twisting term; its grains would spin too, but nothing there sleeps.)
+//! `theta` grows only while the clamp binds (the pair rolls): a contact its motors hold does
+//! not roll, and summing its solver noise random-walked the clamps of a resting bed, which then
+//! crept and never slept (1000 grains: awake after 4.5 s; now asleep at 2.0 s).
+//!
+//! Twisting (spin about the normal, `AngX`) is resisted by a third motor with [`TWISTING`] of
+//! the clamp. rapier's Coulomb friction acts at a point and cannot stop a spin about the
+//! normal: with no twisting term (as in LIGGGHTS' `cdt` and `epsd2`) grains of a resting bed
+//! spun in place and 1000 of them did not sleep in 4.5 s. With the full clamp the bulk was
+//! stronger than LIGGGHTS' (in.heap at mu_r 0.1: 36.8 deg, 34.1 without twisting, LIGGGHTS
+//! 29.9). A fifth of it piles as without (33.8 deg) and lets a bed sleep; a tenth piled the
+//! same (34.1) but let one elastic frictionless 12 m/s impact in `tests/stability.rs` gain
+//! energy past the guard's limit (that cell is chaotic at the margin: it passed at 0.2 and 1,
+//! failed at 0, 0.05, 0.1 and 0.5).
 //!
 //! Joints follow contacts: created when a pair carries load, removed when it parts, processed in
 //! the order of the pairs' collider handles (never rapier's narrow-phase order or a hash map's),
@@ -41,6 +50,11 @@ use rapier3d::prelude::{
 };
 use rustc_hash::FxHashMap;
 use std::collections::BTreeMap;
+
+/// Twisting (spin about the normal) is resisted by this fraction of the rolling clamp: enough
+/// for a resting bed to sleep, little enough to leave the bulk's strength to rolling and
+/// sliding, as in DEM codes without a twisting term (module docs).
+pub const TWISTING: Real = 0.2;
 
 /// `user_data` of the joints [`RollingResistance`] creates, so a scene can tell them apart.
 pub const ROLLING_JOINT_TAG: u128 = 0xD3CA_1000_0000_0000_0000_0000_0000_0001;
@@ -148,6 +162,28 @@ pub struct RollingResistance {
     roles: FxHashMap<ColliderHandle, Role>,
     contacts: BTreeMap<(u64, u64), ContactJoint>,
     step: u64,
+    changes: JointChanges,
+}
+
+/// How often the joints were touched since the start: a resting bed should touch none (every
+/// change is motion rapier must solve, and a body whose joint changes cannot sleep).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct JointChanges {
+    /// Joints created (a pair began to carry load).
+    pub created: u64,
+    /// Joints removed (a pair parted or lost its load).
+    pub removed: u64,
+    /// Clamps re-set (the wanted torque moved out of tolerance).
+    pub reforced: u64,
+    /// Frames re-aligned (the normal tilted or the rolling direction turned).
+    pub realigned: u64,
+}
+
+impl JointChanges {
+    /// All changes.
+    pub fn total(&self) -> u64 {
+        self.created + self.removed + self.reforced + self.realigned
+    }
 }
 
 fn key_of(h: ColliderHandle) -> u64 {
@@ -173,6 +209,7 @@ impl RollingResistance {
             roles: FxHashMap::default(),
             contacts: BTreeMap::new(),
             step: 0,
+            changes: JointChanges::default(),
         }
     }
 
@@ -205,6 +242,11 @@ impl RollingResistance {
     /// Number of rolling joints alive (one per loaded contact pair).
     pub fn joint_count(&self) -> usize {
         self.contacts.len()
+    }
+
+    /// The joint changes so far.
+    pub fn changes(&self) -> JointChanges {
+        self.changes
     }
 
     /// Removes every rolling joint from `joints` (e.g. to switch rolling resistance off).
@@ -415,10 +457,27 @@ impl RollingResistance {
                 }
             }
             let existing = self.contacts.get(&l.key).copied();
+            // The torque the motors applied in the last substep, per axis, N m: the clamp
+            // matters only where it binds, so a contact held below its clamp (a resting heap)
+            // needs no new clamp and no new axes.
+            let used = existing.map_or(0.0, |c| {
+                joints.get(c.joint).map_or(0.0, |j| {
+                    let m = &j.data.motors;
+                    m[JointAxis::AngY as usize]
+                        .impulse
+                        .abs()
+                        .max(m[JointAxis::AngZ as usize].impulse.abs())
+                        / dt_sub
+                })
+            });
+            let binding = existing.is_none_or(|c| used >= 0.9 * c.max_force);
+            // A contact its motors hold does not roll: its relative spin is the solver's
+            // noise, and summing it into the EPSD rotation would random-walk the clamp of
+            // a resting heap (the clamp falls, a grain creeps, the heap never sleeps).
             let (force, theta) = self.wanted_force(
                 &l,
                 existing.map_or(Vector::ZERO, |c| c.theta),
-                w_rel,
+                if binding { w_rel } else { Vector::ZERO },
                 params,
             );
             match existing {
@@ -433,12 +492,13 @@ impl RollingResistance {
                         .motor_velocity(JointAxis::AngX, 0.0, 0.0)
                         .motor_velocity(JointAxis::AngY, 0.0, 0.0)
                         .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
-                        .motor_max_force(JointAxis::AngX, force)
+                        .motor_max_force(JointAxis::AngX, TWISTING * force)
                         .motor_max_force(JointAxis::AngY, force)
                         .motor_max_force(JointAxis::AngZ, force)
                         .user_data(ROLLING_JOINT_TAG)
                         .build();
                     let joint = joints.insert(l.body1, l.body2, joint, false);
+                    self.changes.created += 1;
                     self.contacts.insert(
                         l.key,
                         ContactJoint {
@@ -457,18 +517,6 @@ impl RollingResistance {
                     let x_now = basis_now * Vector::X;
                     let y_now = basis_now * Vector::Y;
                     let tilted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
-                    // The torque the motors applied in the last substep, per axis, N m: the
-                    // clamp matters only where it binds, so a contact held below its clamp
-                    // (a resting heap) needs no new clamp and no new axes.
-                    let used = joints.get(c.joint).map_or(0.0, |j| {
-                        let m = &j.data.motors;
-                        m[JointAxis::AngY as usize]
-                            .impulse
-                            .abs()
-                            .max(m[JointAxis::AngZ as usize].impulse.abs())
-                            / dt_sub
-                    });
-                    let binding = used >= 0.9 * c.max_force;
                     // The three rows share one clamp, so a frame off the normal only turns the
                     // clamp's box: it matters only where the clamp binds.
                     let drifted = tilted && binding;
@@ -489,6 +537,7 @@ impl RollingResistance {
                         continue;
                     };
                     if drifted || turned {
+                        self.changes.realigned += 1;
                         let hint = if rolling_dir.length() > 1e-3 {
                             rolling_dir
                         } else {
@@ -511,9 +560,10 @@ impl RollingResistance {
                             torque.dot(basis * Vector::Z);
                     }
                     if reforce {
+                        self.changes.reforced += 1;
                         entry.max_force = force;
                         j.data
-                            .set_motor_max_force(JointAxis::AngX, force)
+                            .set_motor_max_force(JointAxis::AngX, TWISTING * force)
                             .set_motor_max_force(JointAxis::AngY, force)
                             .set_motor_max_force(JointAxis::AngZ, force);
                     }
@@ -530,6 +580,7 @@ impl RollingResistance {
         for k in gone {
             if let Some(c) = self.contacts.remove(&k) {
                 joints.remove(c.joint, false);
+                self.changes.removed += 1;
             }
         }
     }

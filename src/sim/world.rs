@@ -212,6 +212,16 @@ impl World {
         self.live
     }
 
+    /// How often the rolling joints were created, removed, re-clamped or re-aligned so far.
+    pub fn rolling_changes(&self) -> super::rolling::JointChanges {
+        self.rolling.changes()
+    }
+
+    /// Number of rolling joints alive.
+    pub fn rolling_joint_count(&self) -> usize {
+        self.rolling.joint_count()
+    }
+
     /// Number of particles rapier has put to sleep (a resting bulk costs little).
     pub fn sleeping_count(&self) -> usize {
         self.particles
