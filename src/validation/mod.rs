@@ -24,6 +24,7 @@ use crate::fixture::{shapes, FixtureBuilder};
 use crate::material::{MaterialSpec, RollingModel};
 use crate::procedures::{self, common, Fidelity, RunOptions, TestKind};
 use crate::sim::{SimSettings, Vector, World};
+use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 
@@ -339,66 +340,82 @@ pub fn family(scene: &str) -> &str {
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// scene is in `scenes`; `progress` hears each run's name before it starts and its result when
 /// it ends. Scenes demcal does not build yet get a row that says so.
-pub fn run(reference: &Value, scenes: &[String], progress: &dyn Fn(&str)) -> Result<Vec<Row>> {
+pub fn run(
+    reference: &Value,
+    scenes: &[String],
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<Vec<Row>> {
     let runs = reference
         .get("results")
         .and_then(Value::as_array)
         .ok_or_else(|| Error::Setup("results.json has no 'results' list".into()))?;
-    let mut rows = Vec::new();
-    // demcal seed 1 for every heap; LIGGGHTS' further seeds of one heap get 2, 3, ...
+    // demcal seed 1 for every heap; LIGGGHTS' further seeds of one heap get 2, 3, ... (fixed
+    // before the runs start, so the table does not depend on their order).
     let mut heap_seed = 0;
+    let mut wanted = Vec::new();
     for r in runs {
-        let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
         let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
         if !scenes.iter().any(|s| s == family(scene)) {
             continue;
         }
-        let row = Row {
-            run: name.to_string(),
-            scene: scene.to_string(),
-            liggghts: String::new(),
-            liggghts_cpu_s: num(r, "cpu_s"),
-            demcal: String::new(),
-            demcal_cpu_s: None,
-            gap: None,
-            allowed: None,
-        };
-        progress(name);
-        // A scene that fails is a row that says why; the other rows still run.
-        let failed = |e: Error, row: Row| Row {
-            liggghts: headline(r),
-            demcal: format!("failed: {e}"),
-            ..row
-        };
-        let result = match scene {
-            // LIGGGHTS' dt variant: demcal's side is the same impact.
-            "binary" | "binary_dt" => binary_row(r, row.clone()),
-            "heap" | "heap_seeds" => {
-                heap_seed = if scene == "heap" { 1 } else { heap_seed + 1 };
-                heap_row(r, row.clone(), heap_seed)
-            }
-            "drum" => drum_row(r, row.clone()),
-            "packing" => packing_row(r, row.clone()),
-            "tilt" | "tilt_epsd2" => tilt_row(r, row.clone()),
-            "heap_long" => Ok(Row {
-                liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
-                demcal: "as the 7 s run: demcal settles until at rest".into(),
-                ..row.clone()
-            }),
-            _ => Ok(Row {
-                liggghts: headline(r),
-                demcal: "no demcal scene yet".into(),
-                ..row.clone()
-            }),
-        };
-        let done = result.unwrap_or_else(|e| failed(e, row));
-        let cpu = done
-            .demcal_cpu_s
-            .map_or(String::new(), |c| format!(" ({c:.1} s CPU)"));
-        progress(&format!("{name}: {}{cpu}", done.demcal));
-        rows.push(done);
+        match scene {
+            "heap" => heap_seed = 1,
+            "heap_seeds" => heap_seed += 1,
+            _ => {}
+        }
+        wanted.push((r, heap_seed));
     }
-    Ok(rows)
+    // One scene a core; each row's CPU time is its own thread's.
+    Ok(wanted
+        .par_iter()
+        .map(|&(r, heap_seed)| one_row(r, heap_seed, progress))
+        .collect())
+}
+
+/// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
+fn one_row(r: &Value, heap_seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
+    let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
+    let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
+    let row = Row {
+        run: name.to_string(),
+        scene: scene.to_string(),
+        liggghts: String::new(),
+        liggghts_cpu_s: num(r, "cpu_s"),
+        demcal: String::new(),
+        demcal_cpu_s: None,
+        gap: None,
+        allowed: None,
+    };
+    progress(name);
+    let failed = |e: Error, row: Row| Row {
+        liggghts: headline(r),
+        demcal: format!("failed: {e}"),
+        ..row
+    };
+    let result = match scene {
+        // LIGGGHTS' dt variant: demcal's side is the same impact.
+        "binary" | "binary_dt" => binary_row(r, row.clone()),
+        "heap" | "heap_seeds" => heap_row(r, row.clone(), heap_seed),
+        "drum" => drum_row(r, row.clone()),
+        "packing" => packing_row(r, row.clone()),
+        "tilt" | "tilt_epsd2" => tilt_row(r, row.clone()),
+        "heap_long" => Ok(Row {
+            liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
+            demcal: "as the 7 s run: demcal settles until at rest".into(),
+            ..row.clone()
+        }),
+        _ => Ok(Row {
+            liggghts: headline(r),
+            demcal: "no demcal scene yet".into(),
+            ..row.clone()
+        }),
+    };
+    let done = result.unwrap_or_else(|e| failed(e, row));
+    let cpu = done
+        .demcal_cpu_s
+        .map_or(String::new(), |c| format!(" ({c:.1} s CPU)"));
+    progress(&format!("{name}: {}{cpu}", done.demcal));
+    done
 }
 
 /// The rows as a markdown table.
