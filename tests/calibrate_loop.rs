@@ -687,3 +687,32 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled() {
+    // Each run's bulk density is off by up to 2 % (twice the tolerance), as the quick volume
+    // box's packing scatters; one run judged alone could land anywhere in that band.
+    let stand_in = AnalyticEvaluator {
+        noise_rel: 0.02,
+        ..Default::default()
+    };
+    let mut spec = fixture("dry_sand");
+    spec.targets.slide_angle.clear();
+    spec.targets.angle_of_repose = None;
+    let target = 1550.0;
+    spec.targets.bulk_density = Some(target);
+    let dir = temp_dir("pooled-volume");
+    let cal = calibrate_with(&spec, &options(&dir), &stand_in).expect("calibrates");
+    let stage = &cal.stages[0];
+    assert!(stage.converged, "{}", stage.note);
+    // The first point took seeds until the packing fraction's error was known and small.
+    assert!(
+        stage.steps[0].seeds.len() >= 10,
+        "{:?}",
+        stage.steps[0].seeds
+    );
+    // The calibrated density packs to the target with the true (noise-free) packing fraction.
+    let truth = stand_in.packing * cal.spec.particle.density;
+    assert!((truth / target - 1.0).abs() <= 0.005, "{truth}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -52,6 +52,8 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
                 "particle.restitution=0.3",
             ])
             .args(["--set", "targets={ bulk_density = 1400.0 }"])
+            // The contract, not the statistics: three seeds give the packing fraction an error.
+            .args(["--max-seeds", "3"])
             .output()
             .expect("runs");
         assert!(

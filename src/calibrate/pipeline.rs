@@ -14,7 +14,7 @@ use argmin::core::{Executor, State, TerminationReason};
 
 use super::evaluator::Evaluator;
 use super::observer::{ConvergenceObserver, Progress};
-use super::problem::{Parameter, StageProblem};
+use super::problem::{merge, more_seeds, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
 use super::store::EvaluationStore;
@@ -502,7 +502,16 @@ fn one_measurement(
     }
 }
 
-/// Volume stage: scale the grain density by target / measured until a run confirms it.
+/// Volume stage: scale the grain density by target / measured packing fraction until a run
+/// confirms it.
+///
+/// The packing fraction `phi` (bulk / grain density) does not depend on the grain density:
+/// rapier's contacts are designed by frequency, so every impulse scales with the mass. Every
+/// run of the stage, at any density, samples the same `phi`, and between runs it scatters more
+/// than the tolerance (quick dry sand: 0.527-0.549 over four runs, 1.8 % SD, against 1 %). So
+/// the first point takes seeds until the error of `phi` is a third of the tolerance (or
+/// `max_seeds`), the density is scaled by the mean `phi` of every run so far, and a point is
+/// judged by that pooled `phi` at its density, not by its own run alone.
 fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f64) -> Result<()> {
     let stage = "volume";
     let parameter = Parameter::Density;
@@ -531,20 +540,62 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
     };
     let mut density = run.spec.particle.density;
     let mut outcome = Ok(());
+    // The packing fraction of every run of the stage, and its pooled mean and standard error.
+    let mut phis: Vec<f64> = Vec::new();
+    let pooled = |phis: &[f64]| {
+        let (phi, sd) = super::mean_sd(phis);
+        let n = phis.len();
+        (
+            phi,
+            (n >= MIN_SEEDS_FOR_ERROR).then(|| sd / (n as f64).sqrt()),
+        )
+    };
+    let goal = o.density_tolerance / 3.0;
+    let cap = o.max_seeds.max(o.seeds_per_step);
     for scaling in 0..=MAX_DENSITY_SCALINGS {
         let mut spec = run.spec.clone();
         parameter.apply(&mut spec, density);
-        let step = match session.measure(TestKind::Volume, stage, &spec, None, "density", density) {
-            Ok(mut s) => {
-                s.iteration = steps.len();
-                s
+        let measured = (|| {
+            let mut step =
+                session.measure(TestKind::Volume, stage, &spec, None, "density", density)?;
+            // The first point: seeds until phi's relative error is known and small.
+            if scaling == 0 {
+                loop {
+                    let phi_step: Vec<f64> = step.values.iter().map(|v| v / density).collect();
+                    let (phi, se) = pooled(&phi_step);
+                    let wanted = more_seeds(step.seeds.len(), se.map(|se| se / phi), goal, cap);
+                    if wanted == 0 {
+                        break;
+                    }
+                    let last = step.seeds.last().copied().unwrap_or(0);
+                    let batch: Vec<u64> =
+                        (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
+                    let more = session.measure_seeds(
+                        TestKind::Volume,
+                        stage,
+                        &spec,
+                        None,
+                        "density",
+                        density,
+                        &batch,
+                    )?;
+                    step = merge(step, more);
+                }
             }
+            Ok(step)
+        })();
+        let mut step = match measured {
+            Ok(s) => s,
             Err(e) => {
                 outcome = Err(e);
                 break;
             }
         };
-        let value = step.value;
+        step.iteration = steps.len();
+        phis.extend(step.values.iter().map(|v| v / density));
+        let (phi, _) = pooled(&phis);
+        // This point's bulk density, judged with every run's packing fraction.
+        let value = density * phi;
         steps.push(step);
         if within(value) {
             report.converged = true;
@@ -557,8 +608,9 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         }
         if scaling > 0 {
             run.warnings.push(format!(
-                "volume: confirmation run {scaling} measured {value:.1} kg/m^3, {:+.2} % off the \
-                 target {target:.1} (tolerance {:.1} %){}",
+                "volume: confirmation run {scaling} measured {value:.1} kg/m^3 (with the packing \
+                 fraction of all {} runs), {:+.2} % off the target {target:.1} (tolerance {:.1} %){}",
+                phis.len(),
                 100.0 * (value - target) / target,
                 100.0 * o.density_tolerance,
                 if scaling < MAX_DENSITY_SCALINGS {
@@ -580,18 +632,19 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         }
         density *= target / value;
     }
-    if let Some(best) = best_step(&steps, target) {
-        // The last step is the most recent scaling; prefer it unless an earlier one is closer.
-        let chosen = steps
-            .last()
-            .filter(|s| within(s.value))
-            .unwrap_or(best)
-            .clone();
-        report.result = chosen.parameter;
-        report.achieved = chosen.value;
-        report.scatter = chosen.scatter;
-        parameter.apply(&mut run.spec, chosen.parameter);
-        run.achieved.bulk_density = Some(chosen.value);
+    // Every point judged with the packing fraction of all the runs: the closest density wins
+    // (the last one, unless the scalings ran out).
+    let (phi, se) = pooled(&phis);
+    if let Some(chosen) = steps.iter().map(|s| s.parameter).min_by(|a, b| {
+        (a * phi - target)
+            .abs()
+            .total_cmp(&(b * phi - target).abs())
+    }) {
+        report.result = chosen;
+        report.achieved = chosen * phi;
+        report.scatter = se.map_or(f64::NAN, |se| chosen * se);
+        parameter.apply(&mut run.spec, chosen);
+        run.achieved.bulk_density = Some(report.achieved);
     }
     report.steps = steps;
     run.stages.push(report);

@@ -177,18 +177,10 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     fn seeds_wanted(&self, step: &Step) -> usize {
         let n = step.seeds.len();
         let near = (step.value - self.target).abs() <= 3.0 * self.tolerance;
-        if !near || n >= self.max_seeds {
+        if !near {
             return 0;
         }
-        let goal = self.tolerance / 3.0;
-        let want = match seed_error(step) {
-            Some(se) if se <= goal => return 0,
-            // The standard error falls as 1 / sqrt(seeds).
-            Some(se) => (n as f64 * (se / goal).powi(2)).ceil() as usize,
-            // An unknown (or NaN) error asks for enough seeds to estimate it.
-            None => MIN_SEEDS_FOR_ERROR,
-        };
-        want.clamp(n + 1, self.max_seeds) - n
+        more_seeds(n, seed_error(step), self.tolerance / 3.0, self.max_seeds)
     }
 
     /// Whether `step` says the slide target is out of the surface's reach: most of its beds
@@ -243,6 +235,22 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 }
 
+/// How many more runs bring `n` runs with standard error `se` (`None`: not known yet) to
+/// `goal`, at most `cap` runs in all: enough to estimate the error ([`MIN_SEEDS_FOR_ERROR`]),
+/// then as many as `se` falling as `1 / sqrt(n)` asks for.
+pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> usize {
+    if n >= cap {
+        return 0;
+    }
+    let want = match se {
+        Some(se) if se <= goal => return 0,
+        Some(se) => (n as f64 * (se / goal).powi(2)).ceil() as usize,
+        // An unknown (or NaN) error asks for enough seeds to estimate it.
+        None => MIN_SEEDS_FOR_ERROR,
+    };
+    want.clamp(n + 1, cap) - n
+}
+
 /// A step's seed error, once it has enough seeds to trust one: two that happen to agree say
 /// little, so it takes [`MIN_SEEDS_FOR_ERROR`].
 fn seed_error(step: &Step) -> Option<f64> {
@@ -252,7 +260,7 @@ fn seed_error(step: &Step) -> Option<f64> {
 
 /// One step from the seeds of two at the same parameter: the mean, and the scatter over all
 /// seeds.
-fn merge(a: Step, b: Step) -> Step {
+pub(super) fn merge(a: Step, b: Step) -> Step {
     let values: Vec<f64> = a.values.iter().chain(&b.values).copied().collect();
     let (mean, sd) = super::mean_sd(&values);
     Step {
