@@ -173,6 +173,12 @@ pub struct IllinoisSecant {
 /// Points nearest the target a [`LocalFit`] uses.
 pub const FIT_POINTS: usize = 4;
 
+/// Points further than this many tolerances from the target stay out of the local fit: the
+/// line is a local model, and the repose response bends (it saturates with friction). Dry sand
+/// read 19.2 / 37.3 / 40.6 deg at friction 0.02 / 0.28 / 0.50 against 33; the line through all
+/// three put its root at 0.28 again, a wasted heap, where the bracket's regula falsi gives 0.22.
+pub const FIT_REACH: f64 = 4.0;
+
 impl IllinoisSecant {
     /// A solver searching `[lo, hi]` with `model` for the first step.
     pub fn new(lo: f64, hi: f64, model: StepModel) -> Self {
@@ -194,7 +200,8 @@ impl IllinoisSecant {
         self
     }
 
-    /// The weighted line through the [`FIT_POINTS`] points nearest the target.
+    /// The weighted line through the [`FIT_POINTS`] points nearest the target (within
+    /// [`FIT_REACH`] tolerances of it).
     pub fn local_fit(&self) -> Option<LocalFit> {
         if !self.tolerance.is_finite() {
             return None;
@@ -204,6 +211,7 @@ impl IllinoisSecant {
             .iter()
             .zip(&self.errors)
             .map(|(&(x, f), &e)| (x, f, e))
+            .filter(|p| p.1.abs() <= FIT_REACH * self.tolerance)
             .collect();
         near.sort_by(|p, q| p.1.abs().total_cmp(&q.1.abs()));
         near.truncate(FIT_POINTS);
@@ -425,6 +433,20 @@ mod tests {
         fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
             Ok(15.0 + 30.0 * x - 30.0)
         }
+    }
+
+    #[test]
+    fn far_points_of_a_bending_response_stay_out_of_the_local_fit() {
+        // Dry sand's repose against 33 deg: 40.6 at 0.50, 37.3 at 0.284, 19.2 at 0.02. A line
+        // through all three roots at 0.28 (the point just measured); the bracket's regula
+        // falsi, between 0.02 and 0.284, lands inside it.
+        let mut s =
+            IllinoisSecant::new(0.02, 1.5, StepModel::Linear { slope: 35.0 }).tolerance(1.0);
+        for (x, f) in [(0.5, 7.6), (0.284, 4.3), (0.02, -13.8)] {
+            s.push(x, f, f64::NAN);
+        }
+        let x = s.propose().expect("a next point");
+        assert!(x > 0.1 && x < 0.25, "{x}");
     }
 
     #[test]
