@@ -509,9 +509,11 @@ fn one_measurement(
 /// rapier's contacts are designed by frequency, so every impulse scales with the mass. Every
 /// run of the stage, at any density, samples the same `phi`, and between runs it scatters more
 /// than the tolerance (quick dry sand: 0.527-0.549 over four runs, 1.8 % SD, against 1 %). So
-/// the first point takes seeds until the error of `phi` is a third of the tolerance (or
-/// `max_seeds`), the density is scaled by the mean `phi` of every run so far, and a point is
-/// judged by that pooled `phi` at its density, not by its own run alone.
+/// a point takes seeds until the error of `phi` pooled over every run so far is a third of the
+/// tolerance (or the stage has `max_seeds` runs), the density is scaled by the pooled `phi`,
+/// and a point is judged by the pooled `phi` at its density, not by its own runs alone. (Three
+/// runs that happen to agree can stop the first point early; the confirmation's runs join the
+/// pool and ask for more seeds if the error grew.)
 fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f64) -> Result<()> {
     let stage = "volume";
     let parameter = Parameter::Density;
@@ -558,29 +560,27 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         let measured = (|| {
             let mut step =
                 session.measure(TestKind::Volume, stage, &spec, None, "density", density)?;
-            // The first point: seeds until phi's relative error is known and small.
-            if scaling == 0 {
-                loop {
-                    let phi_step: Vec<f64> = step.values.iter().map(|v| v / density).collect();
-                    let (phi, se) = pooled(&phi_step);
-                    let wanted = more_seeds(step.seeds.len(), se.map(|se| se / phi), goal, cap);
-                    if wanted == 0 {
-                        break;
-                    }
-                    let last = step.seeds.last().copied().unwrap_or(0);
-                    let batch: Vec<u64> =
-                        (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
-                    let more = session.measure_seeds(
-                        TestKind::Volume,
-                        stage,
-                        &spec,
-                        None,
-                        "density",
-                        density,
-                        &batch,
-                    )?;
-                    step = merge(step, more);
+            // Seeds until the pooled phi's relative error is known and small.
+            loop {
+                let mut all = phis.clone();
+                all.extend(step.values.iter().map(|v| v / density));
+                let (phi, se) = pooled(&all);
+                let wanted = more_seeds(all.len(), se.map(|se| se / phi), goal, cap);
+                if wanted == 0 {
+                    break;
                 }
+                let last = step.seeds.last().copied().unwrap_or(0);
+                let batch: Vec<u64> = (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
+                let more = session.measure_seeds(
+                    TestKind::Volume,
+                    stage,
+                    &spec,
+                    None,
+                    "density",
+                    density,
+                    &batch,
+                )?;
+                step = merge(step, more);
             }
             Ok(step)
         })();
