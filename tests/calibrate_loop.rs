@@ -716,3 +716,41 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     assert!((truth / target - 1.0).abs() <= 0.005, "{truth}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
+    // Seed 2 of the volume stage's fills pinches a grain whatever the retry: its point still
+    // measures with the other seeds, and the calibration says which seed it dropped.
+    let seed_two_halts = Tweaked::new(|kind, _: &MaterialSpec, opts: &RunOptions, m| {
+        // (the last retry runs seed 2 + 1_000_003)
+        if kind == TestKind::Volume && (opts.seed == 2 || opts.seed == 1_000_005) {
+            return Err(Error::Unstable {
+                time: 2.45,
+                step: 2365,
+                what: "overlap of 0.501 mm (50 % of the smallest radius)".into(),
+                advice: "reduce the time step or raise the contact frequency".into(),
+            });
+        }
+        Ok(m)
+    });
+    let mut spec = fixture("dry_sand");
+    spec.targets.slide_angle.clear();
+    spec.targets.angle_of_repose = None;
+    let dir = temp_dir("dropped-seed");
+    let cal = calibrate_with(&spec, &options(&dir), &seed_two_halts).expect("calibrates");
+    assert!(cal.converged()["volume"], "{:?}", cal.converged());
+    let first = &cal.stages[0].steps[0];
+    assert!(
+        !first.seeds.contains(&2) && first.seeds.len() >= 3,
+        "{:?}",
+        first.seeds
+    );
+    assert!(
+        cal.warnings
+            .iter()
+            .any(|w| w.contains("seed 2") && w.contains("dropped")),
+        "{:?}",
+        cal.warnings
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

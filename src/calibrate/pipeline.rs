@@ -560,6 +560,8 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         let measured = (|| {
             let mut step =
                 session.measure(TestKind::Volume, stage, &spec, None, "density", density)?;
+            // Seeds continue after every seed tried here (a dropped one is not tried again).
+            let mut last = session.seeds().iter().copied().max().unwrap_or(0);
             // Seeds until the pooled phi's relative error is known and small.
             loop {
                 let mut all = phis.clone();
@@ -569,8 +571,8 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
                 if wanted == 0 {
                     break;
                 }
-                let last = step.seeds.last().copied().unwrap_or(0);
                 let batch: Vec<u64> = (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
+                last = last.wrapping_add(wanted as u64);
                 let more = session.measure_seeds(
                     TestKind::Volume,
                     stage,

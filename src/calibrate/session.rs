@@ -113,10 +113,34 @@ impl<'a> Session<'a> {
         seeds: &[u64],
     ) -> Result<Step> {
         let parameters = calibrated_parameters(spec);
-        let records: Vec<(EvaluationRecord, bool)> = seeds
+        let results: Vec<(u64, Result<(EvaluationRecord, bool)>)> = seeds
             .par_iter()
-            .map(|&seed| self.one(kind, stage, spec, surface, &parameters, seed, label, x))
-            .collect::<Result<_>>()?;
+            .map(|&seed| {
+                let r = self.one(kind, stage, spec, surface, &parameters, seed, label, x);
+                (seed, r)
+            })
+            .collect();
+        // A seed whose every retry the guard halted is dropped when others measured: one
+        // pinched grain in sixteen fills does not end a calibration.
+        let mut records: Vec<(EvaluationRecord, bool)> = Vec::new();
+        let mut halted = None;
+        for (seed, r) in results {
+            match r {
+                Ok(rec) => records.push(rec),
+                Err(e @ Error::Unstable { .. }) => {
+                    let msg = format!("{stage} (seed {seed}): dropped, every retry halted: {e}");
+                    self.progress.line(&msg);
+                    if let Ok(mut w) = self.warnings.lock() {
+                        w.push(msg);
+                    }
+                    halted.get_or_insert(e);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        if records.is_empty() {
+            return Err(halted.unwrap_or_else(|| Error::Setup(format!("{stage}: no seeds to run"))));
+        }
         let values: Vec<f64> = records.iter().map(|(r, _)| r.measurement).collect();
         let (mean, sd) = super::mean_sd(&values);
         // One seed: the simulation's own spread (sector scatter, sampling step).
