@@ -1,6 +1,6 @@
 //! examples/user_scene.rs as a test: a plain rapier pipeline with demcal's `RollingResistance`
 //! (no demcal `World`) reads the same heap angle as demcal's own fixed-base repose test on the
-//! same rig, within the scatter of one heap.
+//! same rig, within the seed scatter of two single heaps.
 #[path = "../examples/user_scene.rs"]
 #[allow(dead_code)]
 mod user_scene;
@@ -9,6 +9,9 @@ mod common;
 
 use demcal::procedures::{self, repose::SECTORS, Fidelity, RunOptions, TestKind};
 use user_scene::{pour_heap, Heap};
+
+/// Seed-to-seed standard deviation of this rig's heap angle (four seeds of demcal's world).
+const SEED_SD_DEG: f64 = 1.5;
 
 #[test]
 fn a_user_scene_piles_calibrated_beads_like_demcals_world() {
@@ -36,10 +39,15 @@ fn a_user_scene_piles_calibrated_beads_like_demcals_world() {
     });
     let (fit, on_disc) = user;
     assert!(on_disc > 1500, "only {on_disc} grains stayed on the disc");
-    // The mean of SECTORS sector angles scatters by about sd / sqrt(SECTORS) from heap to heap.
-    let sigma = (fit.scatter_deg.powi(2) + world.scatter.powi(2)).sqrt() / (SECTORS as f64).sqrt();
+    // One heap against one heap: each scatters from seed to seed by more than its sectors say
+    // (sd / sqrt(SECTORS), about 0.8 deg here). demcal's world on this rig, seeds 1-4: 30.5,
+    // 32.2, 32.5, 34.1 deg, SD 1.5; a twisting fraction of 0.15 instead of 0.1 or 0.2 moved the
+    // pair 6 deg apart. So the band is three SDs of a difference of two heaps.
+    let sectors =
+        (fit.scatter_deg.powi(2) + world.scatter.powi(2)).sqrt() / (SECTORS as f64).sqrt();
+    let sigma = sectors.max(std::f64::consts::SQRT_2 * SEED_SD_DEG);
     assert!(
-        (fit.angle_deg - world.value).abs() <= 3.0 * sigma.max(0.5),
+        (fit.angle_deg - world.value).abs() <= 3.0 * sigma,
         "user scene {:.1} +- {:.1} deg, demcal's world {:.1} +- {:.1} deg",
         fit.angle_deg,
         fit.scatter_deg,
