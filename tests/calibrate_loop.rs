@@ -754,3 +754,38 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
+    // The bed fails inside at 19 deg against a 20 +- 0.5 deg slide target: near, so one bed's
+    // failure mode does not decide; three do.
+    let weak_bed = Tweaked::new(
+        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
+            if kind == TestKind::Slide && m.value > 19.0 {
+                m.value = 19.0;
+                m.extra
+                    .insert("failure_mode".into(), serde_json::json!("internal"));
+            }
+            Ok(m)
+        },
+    );
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    let dir = temp_dir("inside-near");
+    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
+    let stage = &cal.stages[0];
+    assert!(
+        stage.note.contains("fails inside the bulk"),
+        "{}",
+        stage.note
+    );
+    let last = stage.steps.last().expect("a point");
+    assert!(
+        last.seeds.len() >= 3 && last.fails_inside(),
+        "{:?}",
+        stage.steps
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

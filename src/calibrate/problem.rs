@@ -187,10 +187,14 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     /// failed inside the bulk, below the target. The surface already holds the base layer
     /// there, so more surface friction (or more seeds) cannot lift the angle; only a stronger
     /// bulk can (the repose stage, then the stage loop).
+    /// Near the target one bed's failure mode is not a verdict (the onset scatters by about a
+    /// degree between seeds): it takes [`MIN_SEEDS_FOR_ERROR`] seeds there.
     fn bulk_fails_first(&self, step: &Step) -> bool {
+        let far = step.value < self.target - 3.0 * self.tolerance;
         self.kind == TestKind::Slide
             && step.fails_inside()
             && step.value < self.target - self.tolerance
+            && (far || step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
     }
 
     /// Measures the material with the parameter at `x` and records the step.
