@@ -9,7 +9,7 @@
 //! |---|---|---|---|
 //! | coefficient of restitution `e` | collider `restitution` | identity | `tests/restitution.rs`: the rebound ratio of one impact is `e` (0.1 / 0.5 / 0.9, 0.5-2 m/s, ball on plate and ball on ball, contacts designed for 1 and 30 layers) |
 //! | sliding friction `mu` | collider `friction`, Coulomb cone per contact point | identity | `tests/rolling.rs`, `tests/procedures.rs`: a bed that cannot roll slides at `atan(mu)` |
-//! | rolling friction `mu_r` | [`RollingResistance`](super::rolling::RollingResistance) lever arm `mu_r R_eff` (type A, or C with `epsd`) | identity | `tests/rolling.rs`: a ball rests below `tan(theta) = mu_r` and decelerates at `5/7 mu_r g` |
+//! | rolling friction `mu_r` | [`RollingResistance`](super::rolling::RollingResistance) lever arm `mu_r R_eff` (type A, or C with `epsd`); spin about the normal resisted by [`TWISTING`](super::rolling::TWISTING) of it (DEM codes have no twisting term; a little lets resting beds sleep) | identity | `tests/rolling.rs`: a ball rests below `tan(theta) = mu_r` and decelerates at `5/7 mu_r g` |
 //! | Young's modulus `E`, Poisson ratio `nu` | not in the contacts | none | rapier's contacts are springs of a chosen frequency ([`super::SimSettings::contact_hz`]), designed for a small overlap under the scene's depth; `E` only sets the DEM time steps `demcal timestep` reports |
 //! | (no DEM counterpart) | contact damping ratio 10 | fixed | rapier's default; with the frequency it keeps a resting pile still, and restitution is applied as a bounce target on top |
 //!
