@@ -628,22 +628,31 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
-    // The bed fails inside the bulk at 5 + 30 x particle friction deg (and says so, as the
-    // slide test does): no surface friction lifts the slide angle above that, until the
-    // repose stage strengthens the bulk.
-    let weak_bed = Tweaked::new(
-        |kind, spec: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
-            let inside = 5.0 + 30.0 * spec.particle.friction;
-            if kind == TestKind::Slide && m.value > inside {
-                m.value = inside;
+/// A stand-in whose chute bed fails inside the bulk at `inside(spec)` deg, and says so as the
+/// slide test does: no surface friction lifts the slide angle above that.
+fn weak_bed(
+    inside: impl Fn(&MaterialSpec) -> f64 + Sync,
+) -> Tweaked<impl Fn(TestKind, &MaterialSpec, &RunOptions, Measurement) -> Result<Measurement> + Sync>
+{
+    Tweaked::new(
+        move |kind, spec: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
+            let angle = inside(spec);
+            if kind == TestKind::Slide && m.value > angle {
+                m.value = angle;
                 m.extra
                     .insert("failure_mode".into(), serde_json::json!("internal"));
             }
             Ok(m)
         },
-    );
+    )
+}
+
+#[test]
+fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
+    // The bed fails inside the bulk at 5 + 30 x particle friction deg (and says so, as the
+    // slide test does): no surface friction lifts the slide angle above that, until the
+    // repose stage strengthens the bulk.
+    let weak_bed = weak_bed(|spec| 5.0 + 30.0 * spec.particle.friction);
     let mut spec = fixture("dry_sand");
     spec.particle.friction = 0.3; // fails at 14 deg
     spec.targets.slide_angle.insert("steel".into(), 20.0);
@@ -759,16 +768,7 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
 fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
     // The bed fails inside at 19 deg against a 20 +- 0.5 deg slide target: near, so one bed's
     // failure mode does not decide; three do.
-    let weak_bed = Tweaked::new(
-        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
-            if kind == TestKind::Slide && m.value > 19.0 {
-                m.value = 19.0;
-                m.extra
-                    .insert("failure_mode".into(), serde_json::json!("internal"));
-            }
-            Ok(m)
-        },
-    );
+    let weak_bed = weak_bed(|_| 19.0);
     let mut spec = fixture("dry_sand");
     spec.targets.bulk_density = None;
     spec.targets.angle_of_repose = None;

@@ -571,17 +571,17 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
                 if wanted == 0 {
                     break;
                 }
-                let batch: Vec<u64> = (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
-                last = last.wrapping_add(wanted as u64);
-                let more = session.measure_seeds(
+                let more = session.measure_more(
                     TestKind::Volume,
                     stage,
                     &spec,
                     None,
                     "density",
                     density,
-                    &batch,
+                    last,
+                    wanted,
                 )?;
+                last = last.wrapping_add(wanted as u64);
                 step = merge(step, more);
             }
             Ok(step)

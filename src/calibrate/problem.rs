@@ -201,7 +201,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     pub fn measure(&self, x: f64) -> crate::Result<Step> {
         let mut spec = self.base.clone();
         self.parameter.apply(&mut spec, x);
-        let mut seeds = self.session.seeds().to_vec();
+        let seeds = self.session.seeds();
         let mut step = self.session.measure_seeds(
             self.kind,
             &self.stage,
@@ -209,26 +209,26 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             self.surface.as_deref(),
             self.parameter.short(),
             x,
-            &seeds,
+            seeds,
         )?;
         // Extra seeds at this point: they count as one measurement point.
+        let mut last = seeds.last().copied().unwrap_or(0);
         while !self.bulk_fails_first(&step) {
             let wanted = self.seeds_wanted(&step);
             if wanted == 0 {
                 break;
             }
-            let last = seeds.last().copied().unwrap_or(0);
-            let batch: Vec<u64> = (1..=wanted as u64).map(|i| last.wrapping_add(i)).collect();
-            seeds.extend(&batch);
-            let more = self.session.measure_seeds(
+            let more = self.session.measure_more(
                 self.kind,
                 &self.stage,
                 &spec,
                 self.surface.as_deref(),
                 self.parameter.short(),
                 x,
-                &batch,
+                last,
+                wanted,
             )?;
+            last = last.wrapping_add(wanted as u64);
             step = merge(step, more);
         }
         if let Ok(mut steps) = self.steps.lock() {

@@ -100,6 +100,24 @@ impl<'a> Session<'a> {
         &self.seeds
     }
 
+    /// `n` more seeds at the same point, the ones after `after` (`after + 1 ..= after + n`), as
+    /// one parallel batch: the extra seeds a noise-aware step asks for.
+    #[allow(clippy::too_many_arguments)]
+    pub fn measure_more(
+        &self,
+        kind: TestKind,
+        stage: &str,
+        spec: &MaterialSpec,
+        surface: Option<&str>,
+        label: &str,
+        x: f64,
+        after: u64,
+        n: usize,
+    ) -> Result<Step> {
+        let batch: Vec<u64> = (1..=n as u64).map(|i| after.wrapping_add(i)).collect();
+        self.measure_seeds(kind, stage, spec, surface, label, x, &batch)
+    }
+
     /// [`Session::measure`] with the given seeds (seeds already in the log are not re-run).
     #[allow(clippy::too_many_arguments)]
     pub fn measure_seeds(

@@ -181,13 +181,6 @@ pub struct JointChanges {
     pub realigned: u64,
 }
 
-impl JointChanges {
-    /// All changes.
-    pub fn total(&self) -> u64 {
-        self.created + self.removed + self.reforced + self.realigned
-    }
-}
-
 fn key_of(h: ColliderHandle) -> u64 {
     let (i, g) = h.into_raw_parts();
     ((i as u64) << 32) | g as u64
