@@ -29,7 +29,11 @@ pub const PGS_ITERATIONS: usize = 2;
 pub struct SimSettings {
     /// Time step, s. Travel per step at `v_max` stays below one smallest radius, and the
     /// prediction distance covers it, so a contact exists before two balls meet (ball-ball CCD
-    /// is off); capped at 1/240 s, above which piles of 5 mm balls were seen to jitter.
+    /// is off); capped at 1/240 s, above which piles of 5 mm balls were seen to jitter. A longer
+    /// step does not make a run cheaper: the prediction distance grows with it, and the cost of
+    /// a step follows the speculative contacts it brings (quick dry-sand heap, step x2: 16.7 ->
+    /// 34.3 us a particle-step, 146 -> 175 s CPU, the angle within the seed scatter). At a given
+    /// `v_max` the cost per simulated second is set by `v_max`, not by the step.
     pub dt: f64,
     /// Solver substeps per step (rapier divides `dt` by it): enough that
     /// `omega * dt_substep <= 2` for the contact frequency below.
@@ -66,9 +70,14 @@ pub struct SimSettings {
     /// at `(1 + e) v_max`: 56 % overlaps in the quick volume test at restitution 0.3. 0.4
     /// radii (the floor) cost 25 % less than 0.8 with a heap's angle unchanged (20.17 against
     /// 20.22 deg); 0.2 radii lowered it by 1.7 deg. The step keeps the travel below a radius,
-    /// so this is at most 1.1 radii. (rapier's per-body soft CCD, which would widen the
-    /// prediction for fast pairs only, let a box pour sink into itself: 57 % overlaps within
-    /// 0.05 s.)
+    /// so this is at most 1.1 radii. (rapier's per-body soft CCD, which widens the prediction
+    /// for fast pairs only, let the bench's lattice pour sink into itself, 57 % overlaps at
+    /// 0.05 s, even with this prediction kept: its pair filter (`narrow_phase::pair_update`)
+    /// drops every pair whose tight boxes are apart unless the two approach each other, so
+    /// grains falling together carry no contact and meet at full speed when the lower one
+    /// stops. On the quick dry-sand heap it cut the cost 1.3x, 2.7x with twice the step, but
+    /// the deepest overlap rose from under 10 % to 39 %, and to a halt at 67 % with three times
+    /// the step.)
     pub prediction_distance: f32,
     /// Speed cap, m/s (rapier scales its cap with `length_unit`; we set it well above `v_max`
     /// so falling grains are not clamped).
