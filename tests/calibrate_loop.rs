@@ -714,12 +714,10 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     let cal = calibrate_with(&spec, &options(&dir), &stand_in).expect("calibrates");
     let stage = &cal.stages[0];
     assert!(stage.converged, "{}", stage.note);
-    // The first point took seeds until the packing fraction's error was known and small.
-    assert!(
-        stage.steps[0].seeds.len() >= 10,
-        "{:?}",
-        stage.steps[0].seeds
-    );
+    // The first point took seeds beyond the three that estimate the error, until the pooled
+    // error was a third of the tolerance (1 % of the target).
+    assert!(stage.steps[0].seeds.len() > 3, "{:?}", stage.steps[0].seeds);
+    assert!(stage.scatter <= target * 0.01 / 3.0, "{}", stage.scatter);
     // The calibrated density packs to the target with the true (noise-free) packing fraction.
     let truth = stand_in.packing * cal.spec.particle.density;
     assert!((truth / target - 1.0).abs() <= 0.005, "{truth}");

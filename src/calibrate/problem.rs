@@ -241,14 +241,17 @@ impl<'s, 'a> StageProblem<'s, 'a> {
 
 /// How many more runs bring `n` runs with standard error `se` (`None`: not known yet) to
 /// `goal`, at most `cap` runs in all: enough to estimate the error ([`MIN_SEEDS_FOR_ERROR`]),
-/// then as many as `se` falling as `1 / sqrt(n)` asks for.
+/// then as many as `se` falling as `1 / sqrt(n)` asks for, but at most doubling the runs in
+/// one batch. Three runs estimate their scatter to within a factor of two: glass beads' first
+/// three box fills (SD 16.5 kg/m^3 against 9 over fourteen) asked for eleven more at once, where
+/// two or three would have met the goal.
 pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> usize {
     if n >= cap {
         return 0;
     }
     let want = match se {
         Some(se) if se <= goal => return 0,
-        Some(se) => (n as f64 * (se / goal).powi(2)).ceil() as usize,
+        Some(se) => ((n as f64 * (se / goal).powi(2)).ceil() as usize).min(2 * n),
         // An unknown (or NaN) error asks for enough seeds to estimate it.
         None => MIN_SEEDS_FOR_ERROR,
     };
@@ -314,5 +317,26 @@ impl CostFunction for StageProblem<'_, '_> {
             .into());
         }
         Ok(step.value - self.target)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extra_seeds_follow_the_error_but_at_most_double_a_batch() {
+        // Unknown error: enough seeds to estimate one.
+        assert_eq!(more_seeds(1, None, 1.0, 16), MIN_SEEDS_FOR_ERROR - 1);
+        // Met: none.
+        assert_eq!(more_seeds(3, Some(0.9), 1.0, 16), 0);
+        // 1.2x the goal asks for 3 * 1.44 = 4.3, so 5 runs: 2 more.
+        assert_eq!(more_seeds(3, Some(1.2), 1.0, 16), 2);
+        // Twice the goal would ask for 12 runs; the batch only doubles them.
+        assert_eq!(more_seeds(3, Some(2.0), 1.0, 16), 3);
+        assert_eq!(more_seeds(6, Some(2.0), 1.0, 16), 6);
+        // The cap still holds.
+        assert_eq!(more_seeds(12, Some(2.0), 1.0, 16), 4);
+        assert_eq!(more_seeds(16, Some(2.0), 1.0, 16), 0);
     }
 }
