@@ -49,7 +49,8 @@ pub enum Error {
     #[error("impossible setup: {0}")]
     Setup(String),
     /// A slide target above the angle at which the bed fails inside the bulk: the surface
-    /// already holds the base layer, so no surface friction reaches it.
+    /// already holds the base layer, so no surface friction reads higher (the target may
+    /// still be met, by a failure angle within its tolerance).
     #[error(
         "{stage}: the bed fails inside the bulk at {angle:.2} deg ({parameter} = {at:.4}), below \
          the target {target:.2} deg: the surface holds, the bulk's internal friction limits the \

@@ -787,3 +787,40 @@ fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_internal_failure_inside_the_tolerance_ends_the_stage_without_more_seeds() {
+    // The bed fails inside at 19.7 deg (+-1 between seeds) against 20 +- 0.5: within the
+    // tolerance, below the target. No surface friction reads higher, so three seeds decide and
+    // the point is kept, met by its mean, instead of 16 seeds a point along a flat response.
+    let weak_bed = Tweaked::new(
+        |kind, _: &MaterialSpec, opts: &RunOptions, mut m: Measurement| {
+            let angle = 19.7 + ((opts.seed % 5) as f64 - 2.0) * 0.5;
+            if kind == TestKind::Slide && m.value > angle {
+                m.value = angle;
+                m.extra
+                    .insert("failure_mode".into(), serde_json::json!("internal"));
+            }
+            Ok(m)
+        },
+    );
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    let dir = temp_dir("inside-within");
+    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
+    let stage = &cal.stages[0];
+    assert!(
+        stage.note.contains("fails inside the bulk"),
+        "{}",
+        stage.note
+    );
+    assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
+    assert!(
+        stage.steps.iter().all(|s| s.seeds.len() <= 3),
+        "{:?}",
+        stage.steps
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

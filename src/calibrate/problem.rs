@@ -188,12 +188,16 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     /// there, so more surface friction (or more seeds) cannot lift the angle; only a stronger
     /// bulk can (the repose stage, then the stage loop).
     /// Near the target one bed's failure mode is not a verdict (the onset scatters by about a
-    /// degree between seeds): it takes [`MIN_SEEDS_FOR_ERROR`] seeds there.
+    /// degree between seeds): it takes [`MIN_SEEDS_FOR_ERROR`] seeds there. Inside the
+    /// tolerance but below the target it is one too: the point is then kept (met by its mean
+    /// or not), since no other surface friction reads higher. (Dry sand on steel, first round:
+    /// 0.643 read 29.65 deg over 16 seeds, 14 failing inside, and the search went on to
+    /// another point of the same flat response.)
     fn bulk_fails_first(&self, step: &Step) -> bool {
         let far = step.value < self.target - 3.0 * self.tolerance;
         self.kind == TestKind::Slide
             && step.fails_inside()
-            && step.value < self.target - self.tolerance
+            && step.value < self.target
             && (far || step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
     }
 
