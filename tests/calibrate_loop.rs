@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use demcal::calibrate::{
-    calibrate_with, AnalyticEvaluator, CalibrateOptions, Evaluator, RollingCoupling,
+    calibrate_with, AnalyticEvaluator, CalibrateOptions, Evaluator, RollingCoupling, StageReport,
 };
 use demcal::procedures::{Measurement, RunOptions, TestKind};
 use demcal::{Error, MaterialSpec, Result};
@@ -631,12 +631,12 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
 /// A stand-in whose chute bed fails inside the bulk at `inside(spec)` deg, and says so as the
 /// slide test does: no surface friction lifts the slide angle above that.
 fn weak_bed(
-    inside: impl Fn(&MaterialSpec) -> f64 + Sync,
+    inside: impl Fn(&MaterialSpec, u64) -> f64 + Sync,
 ) -> Tweaked<impl Fn(TestKind, &MaterialSpec, &RunOptions, Measurement) -> Result<Measurement> + Sync>
 {
     Tweaked::new(
-        move |kind, spec: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
-            let angle = inside(spec);
+        move |kind, spec: &MaterialSpec, opts: &RunOptions, mut m: Measurement| {
+            let angle = inside(spec, opts.seed);
             if kind == TestKind::Slide && m.value > angle {
                 m.value = angle;
                 m.extra
@@ -647,12 +647,32 @@ fn weak_bed(
     )
 }
 
+/// The slide stage of dry sand with only a slide target, 20 +- 0.5 deg on steel, on a bed that
+/// fails inside at `inside(seed)` deg; it must end with the internal-failure verdict.
+fn slide_stage_on_weak_bed(tag: &str, inside: impl Fn(u64) -> f64 + Sync) -> StageReport {
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    let dir = temp_dir(tag);
+    let bed = weak_bed(|_, seed| inside(seed));
+    let cal = calibrate_with(&spec, &options(&dir), &bed).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stage = cal.stages[0].clone();
+    assert!(
+        stage.note.contains("fails inside the bulk"),
+        "{}",
+        stage.note
+    );
+    stage
+}
+
 #[test]
 fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
     // The bed fails inside the bulk at 5 + 30 x particle friction deg (and says so, as the
     // slide test does): no surface friction lifts the slide angle above that, until the
     // repose stage strengthens the bulk.
-    let weak_bed = weak_bed(|spec| 5.0 + 30.0 * spec.particle.friction);
+    let weak_bed = weak_bed(|spec, _| 5.0 + 30.0 * spec.particle.friction);
     let mut spec = fixture("dry_sand");
     spec.particle.friction = 0.3; // fails at 14 deg
     spec.targets.slide_angle.insert("steel".into(), 20.0);
@@ -766,26 +786,13 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
 fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
     // The bed fails inside at 19 deg against a 20 +- 0.5 deg slide target: near, so one bed's
     // failure mode does not decide; three do.
-    let weak_bed = weak_bed(|_| 19.0);
-    let mut spec = fixture("dry_sand");
-    spec.targets.bulk_density = None;
-    spec.targets.angle_of_repose = None;
-    spec.targets.slide_angle.insert("steel".into(), 20.0);
-    let dir = temp_dir("inside-near");
-    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
-    let stage = &cal.stages[0];
-    assert!(
-        stage.note.contains("fails inside the bulk"),
-        "{}",
-        stage.note
-    );
+    let stage = slide_stage_on_weak_bed("inside-near", |_| 19.0);
     let last = stage.steps.last().expect("a point");
     assert!(
         last.seeds.len() >= 3 && last.fails_inside(),
         "{:?}",
         stage.steps
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -793,34 +800,13 @@ fn an_internal_failure_inside_the_tolerance_ends_the_stage_without_more_seeds() 
     // The bed fails inside at 19.7 deg (+-1 between seeds) against 20 +- 0.5: within the
     // tolerance, below the target. No surface friction reads higher, so three seeds decide and
     // the point is kept, met by its mean, instead of 16 seeds a point along a flat response.
-    let weak_bed = Tweaked::new(
-        |kind, _: &MaterialSpec, opts: &RunOptions, mut m: Measurement| {
-            let angle = 19.7 + ((opts.seed % 5) as f64 - 2.0) * 0.5;
-            if kind == TestKind::Slide && m.value > angle {
-                m.value = angle;
-                m.extra
-                    .insert("failure_mode".into(), serde_json::json!("internal"));
-            }
-            Ok(m)
-        },
-    );
-    let mut spec = fixture("dry_sand");
-    spec.targets.bulk_density = None;
-    spec.targets.angle_of_repose = None;
-    spec.targets.slide_angle.insert("steel".into(), 20.0);
-    let dir = temp_dir("inside-within");
-    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
-    let stage = &cal.stages[0];
-    assert!(
-        stage.note.contains("fails inside the bulk"),
-        "{}",
-        stage.note
-    );
+    let stage = slide_stage_on_weak_bed("inside-within", |seed| {
+        19.7 + ((seed % 5) as f64 - 2.0) * 0.5
+    });
     assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
     assert!(
         stage.steps.iter().all(|s| s.seeds.len() <= 3),
         "{:?}",
         stage.steps
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
