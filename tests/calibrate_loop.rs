@@ -810,3 +810,36 @@ fn an_internal_failure_inside_the_tolerance_ends_the_stage_without_more_seeds() 
         stage.steps
     );
 }
+
+#[test]
+fn noise_alone_does_not_start_a_round_of_the_stage_loop() {
+    // Uniform noise of twice each tolerance on every run (1 deg on angles, 2 % on the bulk
+    // density), on a stand-in whose targets do not move each other: every re-check is truly
+    // met, so a round that re-runs a stage is noise taken for drift. A re-check near its target
+    // takes seeds as a stage's point does, and the loop ends after its first re-check.
+    let stand_in = AnalyticEvaluator {
+        noise_deg: 1.0,
+        noise_rel: 0.02,
+        ..Default::default()
+    };
+    let spec = fixture("dry_sand");
+    let dir = temp_dir("noisy-recheck");
+    let cal = calibrate_with(&spec, &options(&dir), &stand_in).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        cal.converged().values().all(|&met| met),
+        "{:?}",
+        cal.converged()
+    );
+    assert!(
+        !cal.warnings.iter().any(|w| w.contains("stage loop, round")),
+        "{:?}",
+        cal.warnings
+    );
+    let rechecks: Vec<_> = cal.stages.iter().filter(|s| s.recheck).collect();
+    assert_eq!(rechecks.len(), 3, "{rechecks:?}");
+    assert!(
+        rechecks.iter().all(|s| s.steps[0].seeds.len() >= 3),
+        "{rechecks:?}"
+    );
+}

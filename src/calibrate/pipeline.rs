@@ -14,7 +14,7 @@ use argmin::core::{Executor, State, TerminationReason};
 
 use super::evaluator::Evaluator;
 use super::observer::{ConvergenceObserver, Progress};
-use super::problem::{merge, more_seeds, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
+use super::problem::{more_seeds, seed_error, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
 use super::store::EvaluationStore;
@@ -367,13 +367,24 @@ fn recheck(
         .progress()
         .set_message(format!("round {}: re-check {name}", run.round));
     let x = parameter.get(&run.spec);
-    let step = session.measure(
+    // One run is not a verdict at the quick preset's scatter (a slide onset about 1 deg, a box
+    // fill 1-2 %, against tolerances of 0.5 deg and 1 %): near the target the re-check takes
+    // seeds as a stage's point does, so noise alone neither starts a round nor ends the loop.
+    let cap = o.max_seeds.max(o.seeds_per_step);
+    let step = session.measure_until(
         kind,
         &name,
         &run.spec,
         surface.as_deref(),
         parameter.short(),
         x,
+        |step| {
+            if (step.value - target).abs() > 3.0 * tolerance {
+                0
+            } else {
+                more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
+            }
+        },
     )?;
     let met = (step.value - target).abs() <= tolerance;
     let value = step.value;
@@ -557,35 +568,21 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
     for scaling in 0..=MAX_DENSITY_SCALINGS {
         let mut spec = run.spec.clone();
         parameter.apply(&mut spec, density);
-        let measured = (|| {
-            let mut step =
-                session.measure(TestKind::Volume, stage, &spec, None, "density", density)?;
-            // Seeds continue after every seed tried here (a dropped one is not tried again).
-            let mut last = session.seeds().iter().copied().max().unwrap_or(0);
-            // Seeds until the pooled phi's relative error is known and small.
-            loop {
+        // Seeds until the pooled phi's relative error is known and small.
+        let measured = session.measure_until(
+            TestKind::Volume,
+            stage,
+            &spec,
+            None,
+            "density",
+            density,
+            |step| {
                 let mut all = phis.clone();
                 all.extend(step.values.iter().map(|v| v / density));
                 let (phi, se) = pooled(&all);
-                let wanted = more_seeds(all.len(), se.map(|se| se / phi), goal, cap);
-                if wanted == 0 {
-                    break;
-                }
-                let more = session.measure_more(
-                    TestKind::Volume,
-                    stage,
-                    &spec,
-                    None,
-                    "density",
-                    density,
-                    last,
-                    wanted,
-                )?;
-                last = last.wrapping_add(wanted as u64);
-                step = merge(step, more);
-            }
-            Ok(step)
-        })();
+                more_seeds(all.len(), se.map(|se| se / phi), goal, cap)
+            },
+        );
         let mut step = match measured {
             Ok(s) => s,
             Err(e) => {

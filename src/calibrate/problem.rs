@@ -205,36 +205,22 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     pub fn measure(&self, x: f64) -> crate::Result<Step> {
         let mut spec = self.base.clone();
         self.parameter.apply(&mut spec, x);
-        let seeds = self.session.seeds();
-        let mut step = self.session.measure_seeds(
+        // Extra seeds at this point count as one measurement point.
+        let mut step = self.session.measure_until(
             self.kind,
             &self.stage,
             &spec,
             self.surface.as_deref(),
             self.parameter.short(),
             x,
-            seeds,
+            |step| {
+                if self.bulk_fails_first(step) {
+                    0
+                } else {
+                    self.seeds_wanted(step)
+                }
+            },
         )?;
-        // Extra seeds at this point: they count as one measurement point.
-        let mut last = seeds.last().copied().unwrap_or(0);
-        while !self.bulk_fails_first(&step) {
-            let wanted = self.seeds_wanted(&step);
-            if wanted == 0 {
-                break;
-            }
-            let more = self.session.measure_more(
-                self.kind,
-                &self.stage,
-                &spec,
-                self.surface.as_deref(),
-                self.parameter.short(),
-                x,
-                last,
-                wanted,
-            )?;
-            last = last.wrapping_add(wanted as u64);
-            step = merge(step, more);
-        }
         if let Ok(mut steps) = self.steps.lock() {
             step.iteration = steps.len();
             steps.push(step.clone());
@@ -264,7 +250,7 @@ pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> us
 
 /// A step's seed error, once it has enough seeds to trust one: two that happen to agree say
 /// little, so it takes [`MIN_SEEDS_FOR_ERROR`].
-fn seed_error(step: &Step) -> Option<f64> {
+pub(super) fn seed_error(step: &Step) -> Option<f64> {
     step.standard_error()
         .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
 }

@@ -100,10 +100,12 @@ impl<'a> Session<'a> {
         &self.seeds
     }
 
-    /// `n` more seeds at the same point, the ones after `after` (`after + 1 ..= after + n`), as
-    /// one parallel batch: the extra seeds a noise-aware step asks for.
+    /// [`Session::measure`], then more seeds at the same point while `more` asks for them:
+    /// `more(step)` is how many to add to `step` (0 ends it). Each batch takes the seeds after
+    /// every seed tried so far (a dropped one is not tried again) and runs in parallel: the
+    /// extra seeds a noise-aware point asks for.
     #[allow(clippy::too_many_arguments)]
-    pub fn measure_more(
+    pub fn measure_until(
         &self,
         kind: TestKind,
         stage: &str,
@@ -111,11 +113,22 @@ impl<'a> Session<'a> {
         surface: Option<&str>,
         label: &str,
         x: f64,
-        after: u64,
-        n: usize,
+        mut more: impl FnMut(&Step) -> usize,
     ) -> Result<Step> {
-        let batch: Vec<u64> = (1..=n as u64).map(|i| after.wrapping_add(i)).collect();
-        self.measure_seeds(kind, stage, spec, surface, label, x, &batch)
+        let mut step = self.measure(kind, stage, spec, surface, label, x)?;
+        let mut last = self.seeds.iter().copied().max().unwrap_or(0);
+        loop {
+            let n = more(&step);
+            if n == 0 {
+                return Ok(step);
+            }
+            let batch: Vec<u64> = (1..=n as u64).map(|i| last.wrapping_add(i)).collect();
+            last = last.wrapping_add(n as u64);
+            step = super::problem::merge(
+                step,
+                self.measure_seeds(kind, stage, spec, surface, label, x, &batch)?,
+            );
+        }
     }
 
     /// [`Session::measure`] with the given seeds (seeds already in the log are not re-run).
