@@ -45,6 +45,9 @@ pub enum Error {
         /// What to change.
         advice: String,
     },
+    /// A stop was requested (Ctrl-C or SIGTERM): the simulations in progress ended early.
+    #[error("interrupted (Ctrl-C or SIGTERM): the simulations in progress were stopped")]
+    Interrupted,
     /// A setup that cannot be simulated (e.g. a fixture too small for the particles).
     #[error("impossible setup: {0}")]
     Setup(String),

@@ -22,6 +22,7 @@ pub mod calibrate;
 pub mod cpu;
 pub mod error;
 pub mod fixture;
+pub mod interrupt;
 pub mod material;
 pub mod measure;
 pub mod procedures;

@@ -1,6 +1,7 @@
 //! The `demcal` command line: check material specs, report time steps, run and calibrate tests.
 //!
-//! Exit codes: 0 success, 1 runtime failure, 2 invalid input (bad arguments, spec or file).
+//! Exit codes: 0 success, 1 runtime failure, 2 invalid input (bad arguments, spec or file), 3 a
+//! calibration that missed a target, 130 interrupted (Ctrl-C, SIGTERM).
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -101,6 +102,17 @@ impl std::error::Error for MissedTargets {}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The first Ctrl-C (or SIGTERM) stops the simulations at their next step, and a
+    // calibration writes what it has; a second one exits at once.
+    let _ = ctrlc::set_handler(|| {
+        if demcal::interrupt::requested() {
+            std::process::exit(INTERRUPTED.into());
+        }
+        eprintln!(
+            "\nstopping: the simulations end at their next step (Ctrl-C again exits at once)"
+        );
+        demcal::interrupt::request();
+    });
     let result = match cli.command {
         Command::Check(args) => check(&args),
         Command::Timestep(args) => timestep_cmd(&args),
@@ -119,11 +131,23 @@ fn main() -> ExitCode {
     }
 }
 
+/// Exit code of an interrupted command (128 + SIGINT, as shells report it).
+const INTERRUPTED: u8 = 130;
+
 /// 2 for invalid input (a marked error, or a spec that does not parse or validate), 3 for a
-/// calibration that missed a target, else 1.
+/// calibration that missed a target, 130 when interrupted, else 1.
 fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|e| e.is::<MissedTargets>()) {
         return 3;
+    }
+    let interrupted = |e: &(dyn std::error::Error + 'static)| {
+        matches!(
+            e.downcast_ref::<demcal::Error>(),
+            Some(demcal::Error::Interrupted)
+        )
+    };
+    if err.chain().any(interrupted) {
+        return INTERRUPTED;
     }
     let input = err.chain().any(|e| {
         e.is::<InvalidInput>()

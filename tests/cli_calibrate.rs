@@ -157,3 +157,40 @@ fn a_missed_target_exits_3_after_writing_every_output_with_the_verdict() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn ctrl_c_stops_a_calibration_which_still_writes_its_partial_outputs() {
+    let dir = std::env::temp_dir().join(format!("demcal-cli-cal-int-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut child = demcal()
+        .args([
+            "calibrate",
+            "fixtures/materials/glass_beads.toml",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starts");
+    // Into the first box fills (a quick one takes about 15 s of CPU).
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let signal = Command::new("sh")
+        .arg("-c")
+        .arg(format!("kill -INT {}", child.id()))
+        .status()
+        .expect("sends the signal");
+    assert!(signal.success());
+    let started = std::time::Instant::now();
+    let out = child.wait_with_output().expect("exits");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // It stops at the simulations' next step, not after them.
+    assert!(started.elapsed().as_secs() < 10, "{:?}", started.elapsed());
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    let report = std::fs::read_to_string(dir.join("report.md")).expect("a partial report");
+    assert!(report.contains("PARTIAL REPORT"), "{report}");
+    assert!(report.contains("interrupted"), "{report}");
+    assert!(dir.join("calibrated.toml").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -315,6 +315,7 @@ impl<'a> Session<'a> {
         attempts.push((format!("with seed {}", other.seed), other));
         let mut last = None;
         for (how, attempt) in attempts {
+            crate::interrupt::check()?;
             match self.evaluator.evaluate(kind, spec, &attempt) {
                 Ok(mut m) => {
                     if !halts.is_empty() {

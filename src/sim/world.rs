@@ -560,6 +560,7 @@ impl World {
 
     /// Advances one step: fixtures, injection, rapier, rolling resistance, guard.
     pub fn step(&mut self) -> Result<()> {
+        crate::interrupt::check()?;
         let t0 = Instant::now();
         let t_next = self.time + self.settings.dt;
         self.drive_fixtures(t_next);
