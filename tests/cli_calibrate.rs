@@ -162,7 +162,7 @@ fn a_missed_target_exits_3_after_writing_every_output_with_the_verdict() {
 fn ctrl_c_stops_a_calibration_which_still_writes_its_partial_outputs() {
     let dir = std::env::temp_dir().join(format!("demcal-cli-cal-int-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut child = demcal()
+    let child = demcal()
         .args([
             "calibrate",
             "fixtures/materials/glass_beads.toml",
