@@ -14,7 +14,7 @@ use argmin::core::{Executor, State, TerminationReason};
 
 use super::evaluator::Evaluator;
 use super::observer::{ConvergenceObserver, Progress};
-use super::problem::{more_seeds, seed_error, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
+use super::problem::{more_seeds, seeds_near_target, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
 use super::store::EvaluationStore;
@@ -378,13 +378,7 @@ fn recheck(
         surface.as_deref(),
         parameter.short(),
         x,
-        |step| {
-            if (step.value - target).abs() > 3.0 * tolerance {
-                0
-            } else {
-                more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
-            }
-        },
+        |step| seeds_near_target(step, target, tolerance, cap),
     )?;
     let met = (step.value - target).abs() <= tolerance;
     let value = step.value;

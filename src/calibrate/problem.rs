@@ -175,12 +175,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     /// the standard error down to a third of the tolerance, capped at `max_seeds`. They run
     /// as one batch, in parallel; the count depends on the values only, not on the machine.
     fn seeds_wanted(&self, step: &Step) -> usize {
-        let n = step.seeds.len();
-        let near = (step.value - self.target).abs() <= 3.0 * self.tolerance;
-        if !near {
-            return 0;
-        }
-        more_seeds(n, seed_error(step), self.tolerance / 3.0, self.max_seeds)
+        seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
     }
 
     /// Whether `step` says the slide target is out of the surface's reach: most of its beds
@@ -229,6 +224,15 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 }
 
+/// Extra seeds for a point within 3 tolerances of its target: until its seed error is a third
+/// of the tolerance, at most `cap` seeds in all (none further away).
+pub(super) fn seeds_near_target(step: &Step, target: f64, tolerance: f64, cap: usize) -> usize {
+    if (step.value - target).abs() > 3.0 * tolerance {
+        return 0;
+    }
+    more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
+}
+
 /// How many more runs bring `n` runs with standard error `se` (`None`: not known yet) to
 /// `goal`, at most `cap` runs in all: enough to estimate the error ([`MIN_SEEDS_FOR_ERROR`]),
 /// then as many as `se` falling as `1 / sqrt(n)` asks for, but at most doubling the runs in
@@ -250,7 +254,7 @@ pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> us
 
 /// A step's seed error, once it has enough seeds to trust one: two that happen to agree say
 /// little, so it takes [`MIN_SEEDS_FOR_ERROR`].
-pub(super) fn seed_error(step: &Step) -> Option<f64> {
+fn seed_error(step: &Step) -> Option<f64> {
     step.standard_error()
         .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
 }
