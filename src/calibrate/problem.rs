@@ -170,14 +170,6 @@ impl<'s, 'a> StageProblem<'s, 'a> {
         self
     }
 
-    /// How many more seeds `step` needs (0: none): near the target, enough to estimate the
-    /// seed error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring
-    /// the standard error down to a third of the tolerance, capped at `max_seeds`. They run
-    /// as one batch, in parallel; the count depends on the values only, not on the machine.
-    fn seeds_wanted(&self, step: &Step) -> usize {
-        seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
-    }
-
     /// Whether `step` says the slide target is out of the surface's reach: most of its beds
     /// failed inside the bulk, below the target. The surface already holds the base layer
     /// there, so more surface friction (or more seeds) cannot lift the angle; only a stronger
@@ -212,7 +204,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
                 if self.bulk_fails_first(step) {
                     0
                 } else {
-                    self.seeds_wanted(step)
+                    seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
                 }
             },
         )?;
@@ -224,8 +216,10 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 }
 
-/// Extra seeds for a point within 3 tolerances of its target: until its seed error is a third
-/// of the tolerance, at most `cap` seeds in all (none further away).
+/// How many more seeds `step` needs (0: none): within 3 tolerances of the target, enough to
+/// estimate the seed error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says
+/// bring the standard error down to a third of the tolerance, at most `cap` seeds in all. The
+/// count depends on the values only, not on the machine.
 pub(super) fn seeds_near_target(step: &Step, target: f64, tolerance: f64, cap: usize) -> usize {
     if (step.value - target).abs() > 3.0 * tolerance {
         return 0;
