@@ -124,10 +124,13 @@ impl<'a> Session<'a> {
             }
             let batch: Vec<u64> = (1..=n as u64).map(|i| last.wrapping_add(i)).collect();
             last = last.wrapping_add(n as u64);
-            step = super::problem::merge(
-                step,
-                self.measure_seeds(kind, stage, spec, surface, label, x, &batch)?,
-            );
+            let more = match self.measure_seeds(kind, stage, spec, surface, label, x, &batch) {
+                // Stopped by hand: the point keeps the seeds it has, and the next
+                // simulation ends the calibration.
+                Err(Error::Interrupted) => return Ok(step),
+                r => r?,
+            };
+            step = super::problem::merge(step, more);
         }
     }
 
@@ -151,13 +154,15 @@ impl<'a> Session<'a> {
                 (seed, r)
             })
             .collect();
-        // A seed whose every retry the guard halted is dropped when others measured: one
-        // pinched grain in sixteen fills does not end a calibration.
+        // A seed whose every retry the guard halted is dropped when others measured (one
+        // pinched grain in sixteen fills does not end a calibration); a stop request keeps the
+        // seeds that finished.
         let mut records: Vec<(EvaluationRecord, bool)> = Vec::new();
         let mut halted = None;
         for (seed, r) in results {
             match r {
                 Ok(rec) => records.push(rec),
+                Err(Error::Interrupted) => halted = Some(Error::Interrupted),
                 Err(e @ Error::Unstable { .. }) => {
                     let msg = format!("{stage} (seed {seed}): dropped, every retry halted: {e}");
                     self.progress.line(&msg);
@@ -171,6 +176,12 @@ impl<'a> Session<'a> {
         }
         if records.is_empty() {
             return Err(halted.unwrap_or_else(|| Error::Setup(format!("{stage}: no seeds to run"))));
+        }
+        if matches!(halted, Some(Error::Interrupted)) {
+            self.progress.line(&format!(
+                "{stage}: stopped; {} seed(s) of the batch finished",
+                records.len()
+            ));
         }
         let values: Vec<f64> = records.iter().map(|(r, _)| r.measurement).collect();
         let (mean, sd) = super::mean_sd(&values);

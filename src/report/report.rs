@@ -73,10 +73,13 @@ pub fn verdict_rows(cal: &Calibration) -> Vec<[String; 3]> {
                 .find(|s| &s.stage == stage && !s.recheck);
             let why = match last {
                 Some(s) => {
-                    let mut why = format!(
-                        "{:.2} {} against {:.2} +- {}",
-                        s.achieved, s.unit, s.target, s.tolerance
-                    );
+                    let achieved = if s.achieved.is_finite() {
+                        format!("{:.2} {}", s.achieved, s.unit)
+                    } else {
+                        "no value yet".into()
+                    };
+                    let mut why =
+                        format!("{achieved} against {:.2} +- {:.2}", s.target, s.tolerance);
                     if let (false, Some(note)) = (ok, search.map(|s| s.note.as_str())) {
                         if let Some(line) = note.lines().next().filter(|l| !l.is_empty()) {
                             why = format!("{why}; {line}");
@@ -241,14 +244,20 @@ fn summary_rows(cal: &Calibration) -> Vec<[String; 5]> {
     // The last report of a stage holds the final verdict (a stage-loop re-check, say).
     let stage = |name: &str| cal.stages.iter().rev().find(|s| s.stage == name);
     let scatter = |name: &str| {
-        let chosen = stage(name).and_then(|s| {
-            let step = s
-                .steps
-                .iter()
-                .find(|p| p.parameter == s.result)
-                .or(s.steps.last())?;
-            Some(uncertainty(s.test, step))
-        });
+        let chosen = stage(name)
+            .filter(|s| s.achieved.is_finite())
+            .and_then(|s| {
+                // The volume stage judges its points by the packing fraction of all its fills.
+                if s.test == TestKind::Volume && !s.recheck && s.scatter.is_finite() {
+                    return Some((s.scatter, "pooled SE"));
+                }
+                let step = s
+                    .steps
+                    .iter()
+                    .find(|p| p.parameter == s.result)
+                    .or(s.steps.last())?;
+                Some(uncertainty(s.test, step))
+            });
         match chosen {
             Some((u, kind)) if u.is_finite() => format!("{u:.2} ({kind})"),
             _ => "-".into(),
