@@ -194,3 +194,44 @@ fn ctrl_c_stops_a_calibration_which_still_writes_its_partial_outputs() {
     assert!(dir.join("calibrated.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_rolling_coupling_flag_reaches_the_repose_stage() {
+    let dir = std::env::temp_dir().join(format!("demcal-cli-cal-coupling-{}", std::process::id()));
+    let particle = |coupling: &str| {
+        let out = demcal()
+            .args([
+                "calibrate",
+                "fixtures/materials/dry_sand.toml",
+                "--dry-run",
+                "--json",
+            ])
+            .args(["--rolling-coupling", coupling, "--out"])
+            .arg(&dir)
+            .output()
+            .expect("runs");
+        assert_eq!(out.status.code(), Some(0), "{coupling}");
+        let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        let p = &json["parameters"]["particle"];
+        (
+            p["friction"].as_f64().expect("friction"),
+            p["rolling_friction"].as_f64().expect("rolling friction"),
+        )
+    };
+    // The shipped dry sand starts at friction 0.5, rolling friction 0.2.
+    let (mu, mu_r) = particle("fixed-rolling");
+    assert!(mu != 0.5 && mu_r == 0.2, "{mu} {mu_r}");
+    let (mu, mu_r) = particle("0.5");
+    assert!((mu_r - 0.5 * mu).abs() < 1e-12, "{mu} {mu_r}");
+    let (mu, mu_r) = particle("equal");
+    assert_eq!(mu, mu_r);
+    let out = demcal()
+        .args(["calibrate", "fixtures/materials/dry_sand.toml", "--dry-run"])
+        .args(["--rolling-coupling", "-1", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rolling-coupling"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

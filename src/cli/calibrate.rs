@@ -1,7 +1,7 @@
 //! `demcal calibrate`: the paper's three tests in order, then a report and a calibrated spec.
 use std::path::PathBuf;
 
-use demcal::calibrate::{self, CalibrateOptions, Evaluator, SimEvaluator};
+use demcal::calibrate::{self, CalibrateOptions, Evaluator, RollingCoupling, SimEvaluator};
 use demcal::material::MaterialSpec;
 use demcal::procedures::{Measurement, RunOptions, TestKind};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -79,6 +79,27 @@ pub struct CalibrateArgs {
     /// simulation): checks a spec's targets, the options and the outputs, not the physics.
     #[arg(long)]
     pub dry_run: bool,
+    /// How the repose stage moves the particles' rolling friction with their sliding friction:
+    /// `equal` (the paper: rolling = sliding), `fixed-rolling` (sliding varies, rolling kept
+    /// at the spec's value), `fixed-sliding` (rolling varies, sliding kept), or a ratio R
+    /// (rolling = R x sliding).
+    #[arg(long, value_name = "COUPLING", default_value = "equal", value_parser = parse_coupling, allow_negative_numbers = true)]
+    pub rolling_coupling: RollingCoupling,
+}
+
+/// `--rolling-coupling`: a name or a ratio >= 0.
+fn parse_coupling(s: &str) -> Result<RollingCoupling, String> {
+    match s {
+        "equal" => Ok(RollingCoupling::Equal),
+        "fixed-rolling" => Ok(RollingCoupling::FixedRolling),
+        "fixed-sliding" => Ok(RollingCoupling::FixedSliding),
+        _ => match s.parse::<f64>() {
+            Ok(r) if r.is_finite() && r >= 0.0 => Ok(RollingCoupling::Ratio(r)),
+            _ => Err(format!(
+                "'{s}' is not equal, fixed-rolling, fixed-sliding or a ratio >= 0 (e.g. 0.5)"
+            )),
+        },
+    }
 }
 
 /// Runs the calibration and prints the outcome.
@@ -108,6 +129,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         slide_tolerance_deg: args.slide_tolerance,
         repose_tolerance_deg: args.repose_tolerance,
         quiet: args.quiet || args.json,
+        rolling_coupling: args.rolling_coupling,
         ..CalibrateOptions::default()
     };
     let plotting = PlottingEvaluator {
