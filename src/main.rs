@@ -122,6 +122,9 @@ fn main() -> ExitCode {
         Command::Tradeoff(args) => cli::tradeoff::tradeoff_cmd(&args),
         Command::Validate(args) => cli::validate::validate_cmd(&args),
     };
+    // A study that records failed runs and goes on (tradeoff, validate) ends normally after a
+    // stop request, with the runs it finished: still an interrupted command.
+    let result = result.and_then(|()| demcal::interrupt::check().map_err(anyhow::Error::new));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
