@@ -259,6 +259,7 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
     let plan = plan(&run.spec);
     for stage in &plan {
         run_stage(session, run, o, stage)?;
+        stop_if_requested(run)?;
     }
     extensions(session, run, o)?;
     if plan.len() < 2 {
@@ -270,6 +271,7 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
         for (i, stage) in plan.iter().enumerate() {
             let before = last_verdict(run, &stage.name());
             let (met, value, tolerance) = recheck(session, run, o, stage)?;
+            stop_if_requested(run)?;
             // A miss that reads as before (nothing it depends on changed) is not re-run.
             let drifted = !met
                 && before
@@ -295,6 +297,7 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
         ));
         for stage in &plan[first..] {
             run_stage(session, run, o, stage)?;
+            stop_if_requested(run)?;
         }
     }
     Ok(())
@@ -431,12 +434,27 @@ fn extensions(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Res
                 None,
             )?
         };
+        stop_if_requested(run)?;
         match kind {
             TestKind::Drum => run.achieved.dynamic_angle = Some(value),
             _ => run.achieved.internal_friction_angle = Some(value),
         }
     }
     Ok(())
+}
+
+/// A stage that a stop request cut short may have judged its last point on the seeds that
+/// finished, fewer than its rules ask for: that is no verdict. Marks the stage just recorded
+/// as not met and ends the calibration.
+fn stop_if_requested(run: &mut Run) -> Result<()> {
+    if !crate::interrupt::requested() {
+        return Ok(());
+    }
+    if let Some(last) = run.stages.last_mut() {
+        last.converged = false;
+        last.note = format!("{}; stopped by hand before its search ended", last.note);
+    }
+    Err(Error::Interrupted)
 }
 
 /// A check stage: one measurement of the calibrated material against a target; a miss is a
