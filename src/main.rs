@@ -143,13 +143,8 @@ fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|e| e.is::<MissedTargets>()) {
         return 3;
     }
-    let interrupted = |e: &(dyn std::error::Error + 'static)| {
-        matches!(
-            e.downcast_ref::<demcal::Error>(),
-            Some(demcal::Error::Interrupted)
-        )
-    };
-    if err.chain().any(interrupted) {
+    // After a stop request every failure is the stop's: the simulations end with it.
+    if demcal::interrupt::requested() {
         return INTERRUPTED;
     }
     let input = err.chain().any(|e| {

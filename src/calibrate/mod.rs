@@ -90,6 +90,13 @@ impl Default for CalibrateOptions {
     }
 }
 
+impl CalibrateOptions {
+    /// Most seeds a point grows to: `max_seeds`, never fewer than a step's own seeds.
+    pub fn seed_cap(&self) -> usize {
+        self.max_seeds.max(self.seeds_per_step)
+    }
+}
+
 /// The bulk properties the calibrated material reached (mean over seeds of the chosen step).
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct Achieved {

@@ -373,7 +373,7 @@ fn recheck(
     // One run is not a verdict at the quick preset's scatter (a slide onset about 1 deg, a box
     // fill 1-2 %, against tolerances of 0.5 deg and 1 %): near the target the re-check takes
     // seeds as a stage's point does, so noise alone neither starts a round nor ends the loop.
-    let cap = o.max_seeds.max(o.seeds_per_step);
+    let cap = o.seed_cap();
     let step = session.measure_until(
         kind,
         &name,
@@ -576,7 +576,7 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         )
     };
     let goal = o.density_tolerance / 3.0;
-    let cap = o.max_seeds.max(o.seeds_per_step);
+    let cap = o.seed_cap();
     for scaling in 0..=MAX_DENSITY_SCALINGS {
         let mut spec = run.spec.clone();
         parameter.apply(&mut spec, density);
@@ -695,7 +695,7 @@ fn iterate(
         surface,
         &steps,
     )
-    .with_tolerance(tolerance, o.max_seeds.max(o.seeds_per_step));
+    .with_tolerance(tolerance, o.seed_cap());
     let max_iters = o.max_evaluations_per_stage.saturating_sub(1) as u64;
     let solver = IllinoisSecant::new(lo, hi, model).tolerance(tolerance);
     let result = Executor::new(problem, solver)
