@@ -51,13 +51,14 @@ pub enum Error {
     /// A setup that cannot be simulated (e.g. a fixture too small for the particles).
     #[error("impossible setup: {0}")]
     Setup(String),
-    /// A slide target above the angle at which the bed fails inside the bulk: the surface
-    /// already holds the base layer, so no surface friction reads higher (the target may
+    /// A slide target above the angle at which the bed fails inside the bulk: two points
+    /// failing inside show that more surface friction does not lift the angle (the target may
     /// still be met, by a failure angle within its tolerance).
     #[error(
-        "{stage}: the bed fails inside the bulk at {angle:.2} deg ({parameter} = {at:.4}), below \
-         the target {target:.2} deg: the surface holds, the bulk's internal friction limits the \
-         angle (a stronger bulk, from the repose stage, can lift it)"
+        "{stage}: the bed fails inside the bulk at {angle:.2} deg ({parameter} = {at:.4}; \
+         {below_angle:.2} deg at {below_at:.4}), below the target {target:.2} deg: more surface \
+         friction does not lift it, the bulk's internal friction limits the angle (a stronger \
+         bulk, from the repose stage, can lift it)"
     )]
     FailsInside {
         /// The calibration stage, e.g. `slide:steel`.
@@ -68,6 +69,10 @@ pub enum Error {
         at: f64,
         /// The measured angle, deg.
         angle: f64,
+        /// The lower surface parameter where the bed also failed inside.
+        below_at: f64,
+        /// The angle measured there, deg.
+        below_angle: f64,
         /// The target, deg.
         target: f64,
     },

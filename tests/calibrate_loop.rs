@@ -685,16 +685,19 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
         .find(|s| s.stage == "slide:steel")
         .expect("first slide stage");
     assert!(!first.converged && first.round == 1, "{}", first.note);
-    // The failure mode decides at the first point that fails inside below the target: no
-    // extra seeds, no search along a flat response.
+    // Two points failing inside below the target, the second no higher at more surface
+    // friction, decide: no extra seeds (both far below), no search along the flat response.
     assert!(
         first.note.contains("fails inside the bulk"),
         "{}",
         first.note
     );
-    assert_eq!(first.steps.len(), 1, "{:?}", first.steps);
-    assert_eq!(first.steps[0].seeds.len(), options(&dir).seeds_per_step);
-    assert!(first.steps[0].fails_inside());
+    assert_eq!(first.steps.len(), 2, "{:?}", first.steps);
+    assert!(first.steps[1].parameter > first.steps[0].parameter);
+    for step in &first.steps {
+        assert_eq!(step.seeds.len(), options(&dir).seeds_per_step);
+        assert!(step.fails_inside());
+    }
     assert!(
         cal.all_converged(),
         "{:?}\n{:?}",
@@ -785,7 +788,7 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
 #[test]
 fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
     // The bed fails inside at 19 deg against a 20 +- 0.5 deg slide target: near, so one bed's
-    // failure mode does not decide; three do.
+    // failure mode does not decide; three seeds at each of two frictions do.
     let stage = slide_stage_on_weak_bed("inside-near", |_| 19.0);
     let last = stage.steps.last().expect("a point");
     assert!(
@@ -796,19 +799,49 @@ fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
 }
 
 #[test]
-fn an_internal_failure_inside_the_tolerance_ends_the_stage_without_more_seeds() {
-    // The bed fails inside at 19.7 deg (+-1 between seeds) against 20 +- 0.5: within the
-    // tolerance, below the target. No surface friction reads higher, so three seeds decide and
-    // the point is kept, met by its mean, instead of 16 seeds a point along a flat response.
+fn a_flat_internal_failure_inside_the_tolerance_is_met_by_its_mean() {
+    // The bed fails inside at 19.7 deg (+-1 between seeds) against 20 +- 0.5 whatever the
+    // surface friction: within the tolerance, below the target. The first point cannot tell a
+    // flat response from a slow one and takes seeds as any point near the target; the second,
+    // at more friction, reads no higher after three seeds and ends the stage, met by its mean.
     let stage = slide_stage_on_weak_bed("inside-within", |seed| {
         19.7 + ((seed % 5) as f64 - 2.0) * 0.5
     });
     assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
-    assert!(
-        stage.steps.iter().all(|s| s.seeds.len() <= 3),
-        "{:?}",
-        stage.steps
+    assert_eq!(stage.steps.len(), 2, "{:?}", stage.steps);
+    assert_eq!(stage.steps[1].seeds.len(), 3, "{:?}", stage.steps);
+}
+
+#[test]
+fn a_bed_failing_inside_whose_onset_follows_the_surface_is_no_verdict() {
+    // The bed's base creeps while its upper layers shear: every run is classed as failing
+    // inside, yet the onset follows the surface, 3 deg under a sliding block (atan mu), as
+    // shipped dry sand's did on steel. The stage raises the friction and meets the target.
+    let creeping = Tweaked::new(
+        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
+            if kind == TestKind::Slide {
+                m.value -= 3.0;
+                m.extra
+                    .insert("failure_mode".into(), serde_json::json!("internal"));
+            }
+            Ok(m)
+        },
     );
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    if let Some(steel) = spec.surfaces.get_mut("steel") {
+        steel.friction = 0.3; // 13.7 deg: far below the target, failing inside
+    }
+    let dir = temp_dir("inside-follows");
+    let cal = calibrate_with(&spec, &options(&dir), &creeping).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stage = &cal.stages[0];
+    assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
+    assert!(!stage.note.contains("fails inside"), "{}", stage.note);
+    let mu = cal.spec.surfaces["steel"].friction;
+    assert!((mu.atan().to_degrees() - 23.0).abs() <= 0.6, "mu {mu}");
 }
 
 #[test]

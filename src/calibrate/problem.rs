@@ -131,6 +131,11 @@ pub struct StageProblem<'s, 'a> {
 /// over the points near the target below that.
 pub const MAX_SEEDS: usize = 16;
 
+/// A bed failing inside whose onset rose by less than this fraction of a sliding block's
+/// (atan mu) between two surface frictions does not follow the surface
+/// ([`StageProblem::bulk_fails_first`]).
+pub const FLAT_FRACTION: f64 = 0.5;
+
 /// Fewest seeds whose scatter is taken as the step's error.
 pub const MIN_SEEDS_FOR_ERROR: usize = 3;
 
@@ -170,22 +175,36 @@ impl<'s, 'a> StageProblem<'s, 'a> {
         self
     }
 
-    /// Whether `step` says the slide target is out of the surface's reach: most of its beds
-    /// failed inside the bulk, below the target. The surface already holds the base layer
-    /// there, so more surface friction (or more seeds) cannot lift the angle; only a stronger
+    /// The point that, with `step`, says the slide target is out of the surface's reach: an
+    /// earlier point of this stage at a lower surface friction where the bed also failed
+    /// inside the bulk, and from which `step` rose by less than [`FLAT_FRACTION`] of what the
+    /// friction's rise lifts a block sliding on the plane (atan mu). Then the surface holds the
+    /// base layer, more friction (or more seeds) cannot lift the angle, and only a stronger
     /// bulk can (the repose stage, then the stage loop).
-    /// Near the target one bed's failure mode is not a verdict (the onset scatters by about a
-    /// degree between seeds): it takes [`MIN_SEEDS_FOR_ERROR`] seeds there. Inside the
-    /// tolerance but below the target it is one too: the point is then kept (met by its mean
-    /// or not), since no other surface friction reads higher. (Dry sand on steel, first round:
-    /// 0.643 read 29.65 deg over 16 seeds, 14 failing inside, and the search went on to
-    /// another point of the same flat response.)
-    fn bulk_fails_first(&self, step: &Step) -> bool {
+    ///
+    /// One point's failure mode is no verdict: a bed whose base creeps while its upper layers
+    /// shear is classed as failing inside, yet its onset still follows the surface. Shipped
+    /// dry sand on steel 0.64 (round 3, particle friction 0.21) failed inside at 27.2 deg, and
+    /// at 32.3 / 36.6 deg (seeds 2 / 1) on steel 1.0; in round 1 steel 0.643 read 29.65 deg
+    /// over 16 seeds and 0.658 read 30.26 over 11, most failing inside: the atan slope (0.60
+    /// deg), not a flat response. Near the target a point takes [`MIN_SEEDS_FOR_ERROR`] seeds
+    /// before it can decide (the onset scatters by about a degree between seeds).
+    fn bulk_fails_first(&self, step: &Step) -> Option<Step> {
         let far = step.value < self.target - 3.0 * self.tolerance;
-        self.kind == TestKind::Slide
+        let candidate = self.kind == TestKind::Slide
             && step.fails_inside()
             && step.value < self.target
-            && (far || step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
+            && (far || step.seeds.len() >= MIN_SEEDS_FOR_ERROR);
+        if !candidate {
+            return None;
+        }
+        let steps = self.steps.lock().ok()?;
+        let below = steps
+            .iter()
+            .filter(|s| s.parameter < step.parameter && s.fails_inside())
+            .max_by(|a, b| a.parameter.total_cmp(&b.parameter))?;
+        let block = (step.parameter.atan() - below.parameter.atan()).to_degrees();
+        (step.value - below.value < FLAT_FRACTION * block).then(|| below.clone())
     }
 
     /// Measures the material with the parameter at `x` and records the step.
@@ -201,7 +220,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             self.parameter.short(),
             x,
             |step| {
-                if self.bulk_fails_first(step) {
+                if self.bulk_fails_first(step).is_some() {
                     0
                 } else {
                     seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
@@ -294,12 +313,14 @@ impl CostFunction for StageProblem<'_, '_> {
 
     fn cost(&self, x: &f64) -> Result<f64, ArgminError> {
         let step = self.measure(*x)?;
-        if self.bulk_fails_first(&step) {
+        if let Some(below) = self.bulk_fails_first(&step) {
             return Err(crate::Error::FailsInside {
                 stage: self.stage.clone(),
                 parameter: self.parameter.short().into(),
                 at: *x,
                 angle: step.value,
+                below_at: below.parameter,
+                below_angle: below.value,
                 target: self.target,
             }
             .into());
