@@ -274,8 +274,9 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     if mode.kind == FailureKind::Internal {
         warnings.push(format!(
             "the bed failed inside the bulk, not on the surface: its base layer moved {:.2} \
-             diameters while the bulk moved {:.2}; this angle measures the bulk's internal \
-             friction, and the surface friction can only raise it to that",
+             diameters while the bulk moved {:.2}; if more surface friction does not raise \
+             this angle, it measures the bulk's internal friction (a creeping base still \
+             follows the surface)",
             mode.base_d, mode.bulk_d
         ));
     }
