@@ -686,7 +686,8 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
         .expect("first slide stage");
     assert!(!first.converged && first.round == 1, "{}", first.note);
     // Two points failing inside below the target, the second no higher at more surface
-    // friction, decide: no extra seeds (both far below), no search along the flat response.
+    // friction (on three seeds: one bed scatters as much as the step's expected gain), decide:
+    // no search along the flat response.
     assert!(
         first.note.contains("fails inside the bulk"),
         "{}",
@@ -694,10 +695,9 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
     );
     assert_eq!(first.steps.len(), 2, "{:?}", first.steps);
     assert!(first.steps[1].parameter > first.steps[0].parameter);
-    for step in &first.steps {
-        assert_eq!(step.seeds.len(), options(&dir).seeds_per_step);
-        assert!(step.fails_inside());
-    }
+    assert_eq!(first.steps[0].seeds.len(), options(&dir).seeds_per_step);
+    assert_eq!(first.steps[1].seeds.len(), 3);
+    assert!(first.steps.iter().all(|s| s.fails_inside()));
     assert!(
         cal.all_converged(),
         "{:?}\n{:?}",

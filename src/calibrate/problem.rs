@@ -187,15 +187,19 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     /// dry sand on steel 0.64 (round 3, particle friction 0.21) failed inside at 27.2 deg, and
     /// at 32.3 / 36.6 deg (seeds 2 / 1) on steel 1.0; in round 1 steel 0.643 read 29.65 deg
     /// over 16 seeds and 0.658 read 30.26 over 11, most failing inside: the atan slope (0.60
-    /// deg), not a flat response. Near the target a point takes [`MIN_SEEDS_FOR_ERROR`] seeds
-    /// before it can decide (the onset scatters by about a degree between seeds).
+    /// deg), not a flat response. The deciding point takes [`MIN_SEEDS_FOR_ERROR`] seeds.
     fn bulk_fails_first(&self, step: &Step) -> Option<Step> {
-        let far = step.value < self.target - 3.0 * self.tolerance;
-        let candidate = self.kind == TestKind::Slide
-            && step.fails_inside()
-            && step.value < self.target
-            && (far || step.seeds.len() >= MIN_SEEDS_FOR_ERROR);
-        if !candidate {
+        self.flat_below(step)
+            .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
+    }
+
+    /// The nearest earlier point at a lower surface friction where the bed also failed inside,
+    /// when `step` fails inside below the target and rose from it by less than
+    /// [`FLAT_FRACTION`] of a sliding block's gain; [`Self::bulk_fails_first`] then decides
+    /// once `step` has the seeds to (one quick bed scatters by a degree or two, as much as a
+    /// step's expected gain).
+    fn flat_below(&self, step: &Step) -> Option<Step> {
+        if self.kind != TestKind::Slide || !step.fails_inside() || step.value >= self.target {
             return None;
         }
         let steps = self.steps.lock().ok()?;
@@ -222,6 +226,9 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             |step| {
                 if self.bulk_fails_first(step).is_some() {
                     0
+                } else if self.flat_below(step).is_some() {
+                    // A flat response far from the target, seen on too few seeds to decide.
+                    MIN_SEEDS_FOR_ERROR - step.seeds.len()
                 } else {
                     seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
                 }
