@@ -747,13 +747,22 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
-    // Seed 2 of the volume stage's fills pinches a grain whatever the retry: its point still
-    // measures with the other seeds, and the calibration says which seed it dropped.
-    let seed_two_halts = Tweaked::new(|kind, _: &MaterialSpec, opts: &RunOptions, m| {
-        // (the last retry runs seed 2 + 1_000_003)
-        if kind == TestKind::Volume && (opts.seed == 2 || opts.seed == 1_000_005) {
+/// Shipped dry sand with only its bulk-density target.
+fn volume_only() -> MaterialSpec {
+    let mut spec = fixture("dry_sand");
+    spec.targets.slide_angle.clear();
+    spec.targets.angle_of_repose = None;
+    spec
+}
+
+/// A stand-in whose box fills with `seed` pinch a grain whatever the retry (the last retry runs
+/// the seed + 1_000_003), as the quick volume box's scraper did with dry sand.
+fn box_fill_halts(
+    seed: u64,
+) -> Tweaked<impl Fn(TestKind, &MaterialSpec, &RunOptions, Measurement) -> Result<Measurement> + Sync>
+{
+    Tweaked::new(move |kind, _: &MaterialSpec, opts: &RunOptions, m| {
+        if kind == TestKind::Volume && (opts.seed == seed || opts.seed == seed + 1_000_003) {
             return Err(Error::Unstable {
                 time: 2.45,
                 step: 2365,
@@ -762,12 +771,16 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
             });
         }
         Ok(m)
-    });
-    let mut spec = fixture("dry_sand");
-    spec.targets.slide_angle.clear();
-    spec.targets.angle_of_repose = None;
+    })
+}
+
+#[test]
+fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
+    // Seed 2 of the volume stage's fills pinches a grain whatever the retry: its point still
+    // measures with the other seeds, and the calibration says which seed it dropped.
     let dir = temp_dir("dropped-seed");
-    let cal = calibrate_with(&spec, &options(&dir), &seed_two_halts).expect("calibrates");
+    let cal =
+        calibrate_with(&volume_only(), &options(&dir), &box_fill_halts(2)).expect("calibrates");
     assert!(cal.converged()["volume"], "{:?}", cal.converged());
     let first = &cal.stages[0].steps[0];
     assert!(
@@ -786,6 +799,31 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
 }
 
 #[test]
+fn a_point_whose_only_seed_halts_on_every_retry_takes_the_next_seed() {
+    // Seed 1 of every box fill pinches a grain whatever the retry, and the calibration runs
+    // one seed a step: the point takes seed 2 instead of ending the calibration.
+    let dir = temp_dir("only-seed-halts");
+    let opts = options(&dir);
+    assert_eq!(opts.seeds_per_step, 1);
+    let cal = calibrate_with(&volume_only(), &opts, &box_fill_halts(1)).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(cal.converged()["volume"], "{:?}", cal.converged());
+    let first = &cal.stages[0].steps[0];
+    assert!(
+        !first.seeds.contains(&1) && first.seeds.contains(&2),
+        "{:?}",
+        first.seeds
+    );
+    assert!(
+        cal.warnings
+            .iter()
+            .any(|w| w.contains("seed 1") && w.contains("dropped")),
+        "{:?}",
+        cal.warnings
+    );
+}
+
+#[test]
 fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
     // The bed fails inside at 19 deg against a 20 +- 0.5 deg slide target: near, so one bed's
     // failure mode does not decide; three seeds at each of two frictions do.
@@ -801,15 +839,19 @@ fn near_the_target_an_internal_failure_is_a_verdict_only_after_three_seeds() {
 #[test]
 fn a_flat_internal_failure_inside_the_tolerance_is_met_by_its_mean() {
     // The bed fails inside at 19.7 deg (+-1 between seeds) against 20 +- 0.5 whatever the
-    // surface friction: within the tolerance, below the target. The first point cannot tell a
-    // flat response from a slow one and takes seeds as any point near the target; the second,
-    // at more friction, reads no higher after three seeds and ends the stage, met by its mean.
+    // surface friction: within the tolerance, below the target. A point cannot tell a flat
+    // response from a slow one, so each takes seeds as any point near the target, and the
+    // search widens its step until two points a sliding block's 1.5 deg (3 tolerances) apart
+    // read the same; that point decides on three seeds and the stage is met by its mean.
     let stage = slide_stage_on_weak_bed("inside-within", |seed| {
         19.7 + ((seed % 5) as f64 - 2.0) * 0.5
     });
     assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
-    assert_eq!(stage.steps.len(), 2, "{:?}", stage.steps);
-    assert_eq!(stage.steps[1].seeds.len(), 3, "{:?}", stage.steps);
+    let (first, last) = (&stage.steps[0], stage.steps.last().expect("points"));
+    let span = (last.parameter.atan() - first.parameter.atan()).to_degrees();
+    assert!(span >= 1.5, "{span} deg: {:?}", stage.steps);
+    assert_eq!(last.seeds.len(), 3, "{:?}", stage.steps);
+    assert!(stage.steps.len() <= 6, "{:?}", stage.steps);
 }
 
 #[test]

@@ -136,6 +136,10 @@ pub const MAX_SEEDS: usize = 16;
 /// ([`StageProblem::bulk_fails_first`]).
 pub const FLAT_FRACTION: f64 = 0.5;
 
+/// Two points closer than this many tolerances of a sliding block's gain cannot show a flat
+/// response through the seed scatter ([`StageProblem::bulk_fails_first`]).
+pub const FLAT_SPAN_TOLERANCES: f64 = 3.0;
+
 /// Fewest seeds whose scatter is taken as the step's error.
 pub const MIN_SEEDS_FOR_ERROR: usize = 3;
 
@@ -193,11 +197,13 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
     }
 
-    /// The nearest earlier point at a lower surface friction where the bed also failed inside,
-    /// when `step` fails inside below the target and rose from it by less than
-    /// [`FLAT_FRACTION`] of a sliding block's gain; [`Self::bulk_fails_first`] then decides
-    /// once `step` has the seeds to (one quick bed scatters by a degree or two, as much as a
-    /// step's expected gain).
+    /// The earlier point at the lowest surface friction where the bed also failed inside, when
+    /// `step` fails inside below the target and rose from it by less than [`FLAT_FRACTION`] of
+    /// a sliding block's gain, a gain of at least [`FLAT_SPAN_TOLERANCES`] tolerances (closer
+    /// points say nothing: dry sand's 0.646 and 0.654 on steel, a block's 0.33 deg apart, read
+    /// 26.77 and 26.89 deg where single beds at 0.658 read 27.8 and 31.7).
+    /// [`Self::bulk_fails_first`] decides once `step` has the seeds to (one quick bed scatters
+    /// by a degree or two).
     fn flat_below(&self, step: &Step) -> Option<Step> {
         if self.kind != TestKind::Slide || !step.fails_inside() || step.value >= self.target {
             return None;
@@ -206,9 +212,11 @@ impl<'s, 'a> StageProblem<'s, 'a> {
         let below = steps
             .iter()
             .filter(|s| s.parameter < step.parameter && s.fails_inside())
-            .max_by(|a, b| a.parameter.total_cmp(&b.parameter))?;
+            .min_by(|a, b| a.parameter.total_cmp(&b.parameter))?;
         let block = (step.parameter.atan() - below.parameter.atan()).to_degrees();
-        (step.value - below.value < FLAT_FRACTION * block).then(|| below.clone())
+        (block >= FLAT_SPAN_TOLERANCES * self.tolerance
+            && step.value - below.value < FLAT_FRACTION * block)
+            .then(|| below.clone())
     }
 
     /// Measures the material with the parameter at `x` and records the step.

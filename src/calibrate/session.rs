@@ -18,6 +18,12 @@ use crate::material::MaterialSpec;
 use crate::procedures::slide::FailureKind;
 use crate::procedures::{Fidelity, RunOptions, TestKind};
 
+/// Batches of a point whose every seed the guard halted (each after its retries) that the
+/// next seeds replace before the point gives up. The quick volume box's scraper pinches a
+/// dry-sand grain in about one fill in four (t = 2.42-2.51 s); once a re-check's only seed
+/// halted on all its retries and ended a three-hour calibration.
+pub const MAX_DROPPED_BATCHES: usize = 2;
+
 /// The seed of the last retry is the original one plus this.
 const RETRY_SEED_OFFSET: u64 = 1_000_003;
 
@@ -103,7 +109,8 @@ impl<'a> Session<'a> {
     /// [`Session::measure`], then more seeds at the same point while `more` asks for them:
     /// `more(step)` is how many to add to `step` (0 ends it). Each batch takes the seeds after
     /// every seed tried so far (a dropped one is not tried again) and runs in parallel: the
-    /// extra seeds a noise-aware point asks for.
+    /// extra seeds a noise-aware point asks for. A batch whose every seed the guard halted is
+    /// replaced by the next seeds, at most [`MAX_DROPPED_BATCHES`] times a point.
     #[allow(clippy::too_many_arguments)]
     pub fn measure_until(
         &self,
@@ -115,22 +122,37 @@ impl<'a> Session<'a> {
         x: f64,
         mut more: impl FnMut(&Step) -> usize,
     ) -> Result<Step> {
-        let mut step = self.measure(kind, stage, spec, surface, label, x)?;
         let mut last = self.seeds.iter().copied().max().unwrap_or(0);
+        let mut next_seeds = |n: usize| -> Vec<u64> {
+            let batch = (1..=n as u64).map(|i| last.wrapping_add(i)).collect();
+            last = last.wrapping_add(n as u64);
+            batch
+        };
+        let run = |seeds: &[u64]| self.measure_seeds(kind, stage, spec, surface, label, x, seeds);
+        let mut dropped = 0;
+        let mut step = loop {
+            let batch = if dropped == 0 {
+                self.seeds.clone()
+            } else {
+                next_seeds(self.seeds.len())
+            };
+            match run(&batch) {
+                Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
+                r => break r?,
+            }
+        };
         loop {
             let n = more(&step);
             if n == 0 {
                 return Ok(step);
             }
-            let batch: Vec<u64> = (1..=n as u64).map(|i| last.wrapping_add(i)).collect();
-            last = last.wrapping_add(n as u64);
-            let more = match self.measure_seeds(kind, stage, spec, surface, label, x, &batch) {
+            match run(&next_seeds(n)) {
                 // Stopped by hand: the point keeps the seeds it has, and the next
                 // simulation ends the calibration.
                 Err(Error::Interrupted) => return Ok(step),
-                r => r?,
-            };
-            step = super::problem::merge(step, more);
+                Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
+                r => step = super::problem::merge(step, r?),
+            }
         }
     }
 

@@ -156,7 +156,7 @@ pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
         .hband(
             first.target - first.tolerance,
             first.target + first.tolerance,
-            &format!("target +- {}", first.tolerance),
+            &format!("target +- {:.2}", first.tolerance),
         )
         .hline(first.target, &format!("target {:.2}", first.target));
         let mut parameter = Chart::new(
