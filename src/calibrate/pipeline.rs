@@ -381,7 +381,7 @@ fn recheck(
         surface.as_deref(),
         parameter.short(),
         x,
-        |step| seeds_near_target(step, target, tolerance, cap),
+        |step| seeds_near_target(step, target, tolerance, session.seed_scatter(&name), cap),
     )?;
     let met = (step.value - target).abs() <= tolerance;
     let value = step.value;

@@ -238,7 +238,13 @@ impl<'s, 'a> StageProblem<'s, 'a> {
                     // A flat response far from the target, seen on too few seeds to decide.
                     MIN_SEEDS_FOR_ERROR - step.seeds.len()
                 } else {
-                    seeds_near_target(step, self.target, self.tolerance, self.max_seeds)
+                    seeds_near_target(
+                        step,
+                        self.target,
+                        self.tolerance,
+                        self.session.seed_scatter(&self.stage),
+                        self.max_seeds,
+                    )
                 }
             },
         )?;
@@ -250,12 +256,23 @@ impl<'s, 'a> StageProblem<'s, 'a> {
     }
 }
 
-/// How many more seeds `step` needs (0: none): within 3 tolerances of the target, enough to
-/// estimate the seed error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says
-/// bring the standard error down to a third of the tolerance, at most `cap` seeds in all. The
+/// How many more seeds `step` needs (0: none): near the target, enough to estimate the seed
+/// error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring the standard
+/// error down to a third of the tolerance, at most `cap` seeds in all. Near is within 3
+/// tolerances, or within twice the stage's seed scatter `sd` where that is wider: a single run
+/// that far off may lie on the wrong side of the target (dry sand's chute, seed SD 1.3 deg
+/// against a 0.5 deg tolerance: one bed at steel 0.658 read 31.7 deg, above the 30 deg target,
+/// three at 0.654 read 26.9, and the search spent its points inside that false bracket). The
 /// count depends on the values only, not on the machine.
-pub(super) fn seeds_near_target(step: &Step, target: f64, tolerance: f64, cap: usize) -> usize {
-    if (step.value - target).abs() > 3.0 * tolerance {
+pub(super) fn seeds_near_target(
+    step: &Step,
+    target: f64,
+    tolerance: f64,
+    sd: Option<f64>,
+    cap: usize,
+) -> usize {
+    let near = (3.0 * tolerance).max(2.0 * sd.unwrap_or(0.0));
+    if (step.value - target).abs() > near {
         return 0;
     }
     more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
@@ -347,6 +364,44 @@ impl CostFunction for StageProblem<'_, '_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn one_seed(value: f64) -> Step {
+        Step {
+            iteration: 0,
+            parameter: 0.658,
+            value,
+            scatter: 0.12,
+            wall_s: 0.0,
+            seeds: vec![1],
+            values: vec![value],
+            resumed: 0,
+            particles: 0,
+            failed_inside: 0,
+            plots: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_single_run_within_twice_the_stage_scatter_takes_seeds() {
+        // Dry sand's chute: one bed read 31.7 deg against 30 +- 0.5, beyond 3 tolerances but
+        // within twice the stage's seed SD of 1.3 deg: it may lie on the wrong side.
+        let step = one_seed(31.7);
+        assert_eq!(seeds_near_target(&step, 30.0, 0.5, None, 16), 0);
+        assert_eq!(
+            seeds_near_target(&step, 30.0, 0.5, Some(1.3), 16),
+            MIN_SEEDS_FOR_ERROR - 1
+        );
+        // Far beyond the scatter too: one run shows the direction.
+        assert_eq!(
+            seeds_near_target(&one_seed(35.0), 30.0, 0.5, Some(1.3), 16),
+            0
+        );
+        // A quiet stage keeps the 3-tolerance window.
+        assert_eq!(
+            seeds_near_target(&one_seed(31.7), 30.0, 0.5, Some(0.3), 16),
+            0
+        );
+    }
 
     #[test]
     fn extra_seeds_follow_the_error_but_at_most_double_a_batch() {

@@ -38,6 +38,9 @@ pub struct Session<'a> {
     new_runs: AtomicUsize,
     resumed: AtomicUsize,
     warnings: Mutex<Vec<String>>,
+    /// Per stage, the seed variances and counts of its points with an error
+    /// ([`Session::seed_scatter`]).
+    scatter: Mutex<std::collections::BTreeMap<String, Vec<(f64, usize)>>>,
 }
 
 impl<'a> Session<'a> {
@@ -60,6 +63,29 @@ impl<'a> Session<'a> {
             new_runs: AtomicUsize::new(0),
             resumed: AtomicUsize::new(0),
             warnings: Mutex::new(Vec::new()),
+            scatter: Mutex::new(Default::default()),
+        }
+    }
+
+    /// The seed scatter (standard deviation, pooled over its points with
+    /// [`super::problem::MIN_SEEDS_FOR_ERROR`] seeds or more, every round so far) of `stage`'s
+    /// measurements; `None` before it has one.
+    pub fn seed_scatter(&self, stage: &str) -> Option<f64> {
+        let all = self.scatter.lock().ok()?;
+        let points = all.get(stage)?;
+        let dof: usize = points.iter().map(|&(_, n)| n - 1).sum();
+        let ss: f64 = points.iter().map(|&(var, n)| var * (n - 1) as f64).sum();
+        (dof > 0).then(|| (ss / dof as f64).sqrt())
+    }
+
+    fn record_scatter(&self, stage: &str, step: &Step) {
+        let n = step.seeds.len();
+        if n >= super::problem::MIN_SEEDS_FOR_ERROR && step.scatter.is_finite() {
+            if let Ok(mut all) = self.scatter.lock() {
+                all.entry(stage.to_string())
+                    .or_default()
+                    .push((step.scatter * step.scatter, n));
+            }
         }
     }
 
@@ -144,6 +170,7 @@ impl<'a> Session<'a> {
         loop {
             let n = more(&step);
             if n == 0 {
+                self.record_scatter(stage, &step);
                 return Ok(step);
             }
             match run(&next_seeds(n)) {
