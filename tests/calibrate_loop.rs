@@ -887,6 +887,39 @@ fn a_bed_failing_inside_whose_onset_follows_the_surface_is_no_verdict() {
 }
 
 #[test]
+fn a_bed_whose_onset_rises_at_half_a_blocks_rate_is_no_verdict() {
+    // Dry sand's bed on steel rose about half as fast as a sliding block with the friction,
+    // every bed classed as failing inside: slower than the surface, but not flat. The stage
+    // follows it to the target.
+    let half = Tweaked::new(
+        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
+            if kind == TestKind::Slide {
+                m.value = 5.0 + 0.45 * m.value;
+                m.extra
+                    .insert("failure_mode".into(), serde_json::json!("internal"));
+            }
+            Ok(m)
+        },
+    );
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.angle_of_repose = None;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    if let Some(steel) = spec.surfaces.get_mut("steel") {
+        steel.friction = 0.3; // 12.5 deg
+    }
+    let dir = temp_dir("inside-half");
+    let cal = calibrate_with(&spec, &options(&dir), &half).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stage = &cal.stages[0];
+    assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
+    assert!(!stage.note.contains("fails inside"), "{}", stage.note);
+    // 5 + 0.45 atan(mu) = 20 at atan(mu) = 33.3 deg.
+    let mu = cal.spec.surfaces["steel"].friction;
+    assert!((mu.atan().to_degrees() - 33.3).abs() <= 1.2, "mu {mu}");
+}
+
+#[test]
 fn noise_alone_does_not_start_a_round_of_the_stage_loop() {
     // Uniform noise of twice each tolerance on every run (1 deg on angles, 2 % on the bulk
     // density), on a stand-in whose targets do not move each other: every re-check is truly

@@ -132,9 +132,11 @@ pub struct StageProblem<'s, 'a> {
 pub const MAX_SEEDS: usize = 16;
 
 /// A bed failing inside whose onset rose by less than this fraction of a sliding block's
-/// (atan mu) between two surface frictions does not follow the surface
+/// (atan mu) between two surface frictions does not follow the surface (a target this
+/// response could still reach lies four block-widths of friction away; dry sand's mixed-mode
+/// bed rose at about half a block's rate)
 /// ([`StageProblem::bulk_fails_first`]).
-pub const FLAT_FRACTION: f64 = 0.5;
+pub const FLAT_FRACTION: f64 = 0.25;
 
 /// Two points closer than this many tolerances of a sliding block's gain cannot show a flat
 /// response through the seed scatter ([`StageProblem::bulk_fails_first`]).
@@ -199,7 +201,10 @@ impl<'s, 'a> StageProblem<'s, 'a> {
 
     /// The earlier point at the lowest surface friction where the bed also failed inside, when
     /// `step` fails inside below the target and rose from it by less than [`FLAT_FRACTION`] of
-    /// a sliding block's gain, a gain of at least [`FLAT_SPAN_TOLERANCES`] tolerances (closer
+    /// a sliding block's gain by more than the rise's standard error (dry sand, particle
+    /// friction 0.19: steel 0.651 read 27.47 deg over 12 seeds, 0.716 read 28.60 over 3, a rise
+    /// of 1.13 +- 0.8 against a block's 2.53: a slower response, not shown flat), a gain of at
+    /// least [`FLAT_SPAN_TOLERANCES`] tolerances (closer
     /// points say nothing: dry sand's 0.646 and 0.654 on steel, a block's 0.33 deg apart, read
     /// 26.77 and 26.89 deg where single beds at 0.658 read 27.8 and 31.7).
     /// [`Self::bulk_fails_first`] decides once `step` has the seeds to (one quick bed scatters
@@ -214,8 +219,13 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             .filter(|s| s.parameter < step.parameter && s.fails_inside())
             .min_by(|a, b| a.parameter.total_cmp(&b.parameter))?;
         let block = (step.parameter.atan() - below.parameter.atan()).to_degrees();
+        // The rise's own error, from each point's seeds (the stage's seed scatter where a
+        // point has one seed): the rise must fall short of the mark by more than that.
+        let sd = self.session.seed_scatter(&self.stage).unwrap_or(0.0);
+        let se = |s: &Step| seed_error(s).unwrap_or(sd / (s.seeds.len() as f64).sqrt());
+        let rise_se = se(step).hypot(se(below));
         (block >= FLAT_SPAN_TOLERANCES * self.tolerance
-            && step.value - below.value < FLAT_FRACTION * block)
+            && step.value - below.value + rise_se < FLAT_FRACTION * block)
             .then(|| below.clone())
     }
 
@@ -259,8 +269,9 @@ impl<'s, 'a> StageProblem<'s, 'a> {
 /// How many more seeds `step` needs (0: none): near the target, enough to estimate the seed
 /// error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring the standard
 /// error down to a third of the tolerance, at most `cap` seeds in all. Near is within 3
-/// tolerances, or within twice the stage's seed scatter `sd` where that is wider: a single run
-/// that far off may lie on the wrong side of the target (dry sand's chute, seed SD 1.3 deg
+/// tolerances; beyond that but within twice the stage's seed scatter `sd`, a point takes
+/// [`MIN_SEEDS_FOR_ERROR`] seeds to tell its side (a single run that far off may lie on the
+/// wrong side of the target (dry sand's chute, seed SD 1.3 deg
 /// against a 0.5 deg tolerance: one bed at steel 0.658 read 31.7 deg, above the 30 deg target,
 /// three at 0.654 read 26.9, and the search spent its points inside that false bracket). The
 /// count depends on the values only, not on the machine.
@@ -271,9 +282,12 @@ pub(super) fn seeds_near_target(
     sd: Option<f64>,
     cap: usize,
 ) -> usize {
-    let near = (3.0 * tolerance).max(2.0 * sd.unwrap_or(0.0));
-    if (step.value - target).abs() > near {
-        return 0;
+    let off = (step.value - target).abs();
+    if off > 3.0 * tolerance {
+        // Within the scatter but beyond 3 tolerances: enough seeds to tell the side.
+        let n = step.seeds.len();
+        let unsure = off <= 2.0 * sd.unwrap_or(0.0) && n < MIN_SEEDS_FOR_ERROR;
+        return if unsure { MIN_SEEDS_FOR_ERROR - n } else { 0 };
     }
     more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
 }
@@ -391,6 +405,12 @@ mod tests {
             seeds_near_target(&step, 30.0, 0.5, Some(1.3), 16),
             MIN_SEEDS_FOR_ERROR - 1
         );
+        // Three tell the side; the tolerance's error goal is for points near the target.
+        let mut three = step.clone();
+        three.seeds = vec![1, 2, 3];
+        three.values = vec![31.7, 30.2, 32.9];
+        three.scatter = 1.35;
+        assert_eq!(seeds_near_target(&three, 30.0, 0.5, Some(1.3), 16), 0);
         // Far beyond the scatter too: one run shows the direction.
         assert_eq!(
             seeds_near_target(&one_seed(35.0), 30.0, 0.5, Some(1.3), 16),
