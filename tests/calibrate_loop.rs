@@ -854,15 +854,15 @@ fn a_flat_internal_failure_inside_the_tolerance_is_met_by_its_mean() {
     assert!(stage.steps.len() <= 6, "{:?}", stage.steps);
 }
 
-#[test]
-fn a_bed_failing_inside_whose_onset_follows_the_surface_is_no_verdict() {
-    // The bed's base creeps while its upper layers shear: every run is classed as failing
-    // inside, yet the onset follows the surface, 3 deg under a sliding block (atan mu), as
-    // shipped dry sand's did on steel. The stage raises the friction and meets the target.
+/// The slide stage (20 +- 0.5 deg on steel, starting at friction 0.3) on a bed whose every run
+/// is classed as failing inside while its onset is `onset(block)`, `block` the angle of a
+/// block sliding on the surface (atan mu, deg). Asserts the stage met its target without the
+/// internal-failure verdict; returns the block angle of the calibrated friction.
+fn stage_on_creeping_bed(tag: &str, onset: fn(f64) -> f64) -> f64 {
     let creeping = Tweaked::new(
-        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
+        move |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
             if kind == TestKind::Slide {
-                m.value -= 3.0;
+                m.value = onset(m.value);
                 m.extra
                     .insert("failure_mode".into(), serde_json::json!("internal"));
             }
@@ -874,49 +874,33 @@ fn a_bed_failing_inside_whose_onset_follows_the_surface_is_no_verdict() {
     spec.targets.angle_of_repose = None;
     spec.targets.slide_angle.insert("steel".into(), 20.0);
     if let Some(steel) = spec.surfaces.get_mut("steel") {
-        steel.friction = 0.3; // 13.7 deg: far below the target, failing inside
+        steel.friction = 0.3; // far below the target, failing inside
     }
-    let dir = temp_dir("inside-follows");
+    let dir = temp_dir(tag);
     let cal = calibrate_with(&spec, &options(&dir), &creeping).expect("calibrates");
     let _ = std::fs::remove_dir_all(&dir);
     let stage = &cal.stages[0];
     assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
     assert!(!stage.note.contains("fails inside"), "{}", stage.note);
-    let mu = cal.spec.surfaces["steel"].friction;
-    assert!((mu.atan().to_degrees() - 23.0).abs() <= 0.6, "mu {mu}");
+    cal.spec.surfaces["steel"].friction.atan().to_degrees()
+}
+
+#[test]
+fn a_bed_failing_inside_whose_onset_follows_the_surface_is_no_verdict() {
+    // The bed's base creeps while its upper layers shear: every run is classed as failing
+    // inside, yet the onset follows the surface, 3 deg under a sliding block, as shipped dry
+    // sand's did on steel. The stage raises the friction and meets the target.
+    let block = stage_on_creeping_bed("inside-follows", |block| block - 3.0);
+    assert!((block - 23.0).abs() <= 0.6, "{block} deg");
 }
 
 #[test]
 fn a_bed_whose_onset_rises_at_half_a_blocks_rate_is_no_verdict() {
-    // Dry sand's bed on steel rose about half as fast as a sliding block with the friction,
-    // every bed classed as failing inside: slower than the surface, but not flat. The stage
-    // follows it to the target.
-    let half = Tweaked::new(
-        |kind, _: &MaterialSpec, _: &RunOptions, mut m: Measurement| {
-            if kind == TestKind::Slide {
-                m.value = 5.0 + 0.45 * m.value;
-                m.extra
-                    .insert("failure_mode".into(), serde_json::json!("internal"));
-            }
-            Ok(m)
-        },
-    );
-    let mut spec = fixture("dry_sand");
-    spec.targets.bulk_density = None;
-    spec.targets.angle_of_repose = None;
-    spec.targets.slide_angle.insert("steel".into(), 20.0);
-    if let Some(steel) = spec.surfaces.get_mut("steel") {
-        steel.friction = 0.3; // 12.5 deg
-    }
-    let dir = temp_dir("inside-half");
-    let cal = calibrate_with(&spec, &options(&dir), &half).expect("calibrates");
-    let _ = std::fs::remove_dir_all(&dir);
-    let stage = &cal.stages[0];
-    assert!(stage.converged, "{}: {:?}", stage.note, stage.steps);
-    assert!(!stage.note.contains("fails inside"), "{}", stage.note);
+    // Dry sand's bed on steel rose about half as fast as a sliding block with the friction:
+    // slower than the surface, but not flat. The stage follows it to the target.
+    let block = stage_on_creeping_bed("inside-half", |block| 5.0 + 0.45 * block);
     // 5 + 0.45 atan(mu) = 20 at atan(mu) = 33.3 deg.
-    let mu = cal.spec.surfaces["steel"].friction;
-    assert!((mu.atan().to_degrees() - 33.3).abs() <= 1.2, "mu {mu}");
+    assert!((block - 33.3).abs() <= 1.2, "{block} deg");
 }
 
 #[test]
