@@ -135,11 +135,11 @@ pub const MAX_SEEDS: usize = 16;
 /// (atan mu) between two surface frictions does not follow the surface (a target this
 /// response could still reach lies four block-widths of friction away; dry sand's mixed-mode
 /// bed rose at about half a block's rate)
-/// ([`StageProblem::bulk_fails_first`]).
+/// (`StageProblem::bulk_fails_first`).
 pub const FLAT_FRACTION: f64 = 0.25;
 
 /// Two points closer than this many tolerances of a sliding block's gain cannot show a flat
-/// response through the seed scatter ([`StageProblem::bulk_fails_first`]).
+/// response through the seed scatter (`StageProblem::bulk_fails_first`).
 pub const FLAT_SPAN_TOLERANCES: f64 = 3.0;
 
 /// Fewest seeds whose scatter is taken as the step's error.
@@ -181,34 +181,32 @@ impl<'s, 'a> StageProblem<'s, 'a> {
         self
     }
 
-    /// The point that, with `step`, says the slide target is out of the surface's reach: an
-    /// earlier point of this stage at a lower surface friction where the bed also failed
-    /// inside the bulk, and from which `step` rose by less than [`FLAT_FRACTION`] of what the
-    /// friction's rise lifts a block sliding on the plane (atan mu). Then the surface holds the
-    /// base layer, more friction (or more seeds) cannot lift the angle, and only a stronger
-    /// bulk can (the repose stage, then the stage loop).
+    /// The point that, with `step`, says the slide target is out of the surface's reach (see
+    /// [`Self::flat_below`]), once `step` has [`MIN_SEEDS_FOR_ERROR`] seeds. Then the surface
+    /// holds the base layer, more friction (or more seeds) cannot lift the angle, and only a
+    /// stronger bulk can (the repose stage, then the stage loop).
     ///
     /// One point's failure mode is no verdict: a bed whose base creeps while its upper layers
     /// shear is classed as failing inside, yet its onset still follows the surface. Shipped
     /// dry sand on steel 0.64 (round 3, particle friction 0.21) failed inside at 27.2 deg, and
     /// at 32.3 / 36.6 deg (seeds 2 / 1) on steel 1.0; in round 1 steel 0.643 read 29.65 deg
     /// over 16 seeds and 0.658 read 30.26 over 11, most failing inside: the atan slope (0.60
-    /// deg), not a flat response. The deciding point takes [`MIN_SEEDS_FOR_ERROR`] seeds.
+    /// deg), not a flat response.
     fn bulk_fails_first(&self, step: &Step) -> Option<Step> {
         self.flat_below(step)
             .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
     }
 
-    /// The earlier point at the lowest surface friction where the bed also failed inside, when
-    /// `step` fails inside below the target and rose from it by less than [`FLAT_FRACTION`] of
-    /// a sliding block's gain by more than the rise's standard error (dry sand, particle
-    /// friction 0.19: steel 0.651 read 27.47 deg over 12 seeds, 0.716 read 28.60 over 3, a rise
-    /// of 1.13 +- 0.8 against a block's 2.53: a slower response, not shown flat), a gain of at
-    /// least [`FLAT_SPAN_TOLERANCES`] tolerances (closer
-    /// points say nothing: dry sand's 0.646 and 0.654 on steel, a block's 0.33 deg apart, read
-    /// 26.77 and 26.89 deg where single beds at 0.658 read 27.8 and 31.7).
-    /// [`Self::bulk_fails_first`] decides once `step` has the seeds to (one quick bed scatters
-    /// by a degree or two).
+    /// The earlier point at the lowest surface friction where the bed also failed inside, if
+    /// `step` fails inside below the target and, from that point,
+    /// - a block sliding on the surface (atan mu) gains at least [`FLAT_SPAN_TOLERANCES`]
+    ///   tolerances (closer points say nothing through the scatter: dry sand's 0.646 and 0.654,
+    ///   a block's 0.33 deg apart, read 26.77 and 26.89 deg where single beds at 0.658 read 27.8
+    ///   and 31.7), and
+    /// - `step` rose by less than [`FLAT_FRACTION`] of that gain, by more than the rise's
+    ///   standard error (dry sand, particle friction 0.19: steel 0.651 read 27.47 deg over 12
+    ///   seeds, 0.716 read 28.60 over 3, a rise of 1.13 +- 0.8 against a block's 2.53: slower
+    ///   than the surface, not flat; 0.816 then met the target).
     fn flat_below(&self, step: &Step) -> Option<Step> {
         if self.kind != TestKind::Slide || !step.fails_inside() || step.value >= self.target {
             return None;
