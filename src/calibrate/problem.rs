@@ -134,8 +134,7 @@ pub const MAX_SEEDS: usize = 16;
 /// A bed failing inside whose onset rose by less than this fraction of a sliding block's
 /// (atan mu) between two surface frictions does not follow the surface (a target this
 /// response could still reach lies four block-widths of friction away; dry sand's mixed-mode
-/// bed rose at about half a block's rate)
-/// (`StageProblem::bulk_fails_first`).
+/// bed rose at about half a block's rate; `StageProblem::bulk_fails_first`).
 pub const FLAT_FRACTION: f64 = 0.25;
 
 /// Two points closer than this many tolerances of a sliding block's gain cannot show a flat
@@ -239,21 +238,16 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             self.surface.as_deref(),
             self.parameter.short(),
             x,
-            |step| {
-                if self.bulk_fails_first(step).is_some() {
-                    0
-                } else if self.flat_below(step).is_some() {
-                    // A flat response far from the target, seen on too few seeds to decide.
-                    MIN_SEEDS_FOR_ERROR - step.seeds.len()
-                } else {
-                    seeds_near_target(
-                        step,
-                        self.target,
-                        self.tolerance,
-                        self.session.seed_scatter(&self.stage),
-                        self.max_seeds,
-                    )
-                }
+            |step| match self.flat_below(step) {
+                // A flat response: decided on enough seeds, else confirmed with them.
+                Some(_) => MIN_SEEDS_FOR_ERROR.saturating_sub(step.seeds.len()),
+                None => seeds_near_target(
+                    step,
+                    self.target,
+                    self.tolerance,
+                    self.session.seed_scatter(&self.stage),
+                    self.max_seeds,
+                ),
             },
         )?;
         if let Ok(mut steps) = self.steps.lock() {
@@ -268,11 +262,11 @@ impl<'s, 'a> StageProblem<'s, 'a> {
 /// error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring the standard
 /// error down to a third of the tolerance, at most `cap` seeds in all. Near is within 3
 /// tolerances; beyond that but within twice the stage's seed scatter `sd`, a point takes
-/// [`MIN_SEEDS_FOR_ERROR`] seeds to tell its side (a single run that far off may lie on the
-/// wrong side of the target (dry sand's chute, seed SD 1.3 deg
-/// against a 0.5 deg tolerance: one bed at steel 0.658 read 31.7 deg, above the 30 deg target,
-/// three at 0.654 read 26.9, and the search spent its points inside that false bracket). The
-/// count depends on the values only, not on the machine.
+/// [`MIN_SEEDS_FOR_ERROR`] seeds to tell its side: a single run that far off may lie on the
+/// wrong side of the target (dry sand's chute, seed SD 1.3 deg against a 0.5 deg tolerance: one
+/// bed at steel 0.658 read 31.7 deg, above the 30 deg target, three at 0.654 read 26.9, and the
+/// search spent its points inside that false bracket). The count depends on the values only,
+/// not on the machine.
 pub(super) fn seeds_near_target(
     step: &Step,
     target: f64,
