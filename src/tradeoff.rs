@@ -17,13 +17,14 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The knobs of the study, by the names `--knobs` takes.
-pub const KNOBS: [&str; 7] = [
+pub const KNOBS: [&str; 8] = [
     "size",
     "dt",
     "substeps",
     "iterations",
     "stiffness",
     "damping",
+    "speed",
     "settle",
 ];
 
@@ -145,6 +146,13 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
             damping: 0.02,
             ..base
         });
+    }
+    if on("speed") {
+        // The step at an expected speed without the 0.3 m/s margin (a 4 d fall: 0.7 of it)
+        // and with half as much again; the prediction stays the same number of radii.
+        variants.push(Tuning { speed: 0.7, ..base });
+        variants.push(Tuning { speed: 1.5, ..base });
+        finest.speed = 1.5;
     }
     if on("settle") {
         variants.push(Tuning {
@@ -539,8 +547,8 @@ mod tests {
         let r = g.last().expect("reference");
         assert!(r.reference);
         assert_eq!(
-            (r.tuning.size, r.tuning.dt, r.tuning.settle),
-            (1.25, 0.5, 0.3)
+            (r.tuning.size, r.tuning.dt, r.tuning.settle, r.tuning.speed),
+            (1.25, 0.5, 0.3, 1.5)
         );
         assert_eq!(g.iter().filter(|s| s.reference).count(), 1);
         // Only dt: quick, dt x2 and the reference (dt x0.5, not listed twice).
@@ -554,7 +562,7 @@ mod tests {
         let ratio = damping[1].tuning.sim(base, 0.0025, 1.0).contact_damping;
         assert!((ratio - 1.0).abs() < 1e-6, "{ratio}");
         assert!(matches!(
-            grid(&["speed".into()], false),
+            grid(&["velocity".into()], false),
             Err(Error::Invalid { .. })
         ));
     }

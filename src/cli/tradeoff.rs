@@ -20,7 +20,7 @@ pub struct TradeoffArgs {
     /// Directory for tradeoff.png/.svg, tradeoff.json and tradeoff.md.
     #[arg(long, default_value = "out/tradeoff")]
     pub out: PathBuf,
-    /// Only these knobs, comma-separated (size, dt, substeps, iterations, stiffness, damping, settle).
+    /// Only these knobs, comma-separated (size, dt, substeps, iterations, stiffness, damping, speed, settle).
     #[arg(long, value_delimiter = ',')]
     pub knobs: Vec<String>,
     /// Also run the standard preset for these tests, comma-separated (minutes a run; hours

@@ -1,6 +1,6 @@
 //! The fidelity knobs one run can turn away from its preset, for the speed/accuracy study
 //! (`demcal tradeoff`): fixture size in particle diameters, time step, substeps, solver
-//! iterations, contact stiffness, contact damping and the settle criterion.
+//! iterations, contact stiffness, contact damping, the expected speed and the settle criterion.
 use crate::sim::settings::PGS_ITERATIONS;
 use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
@@ -23,6 +23,12 @@ pub struct Tuning {
     pub damping: f64,
     /// Settle speed: below 1 a stage waits for a quieter bulk before it ends early.
     pub settle: f64,
+    /// Expected largest grain speed (`v_max`, a fall plus 0.3 m/s of margin in every test):
+    /// the step follows it and the prediction distance stays the same number of radii, so
+    /// below 1 a run takes fewer, longer steps; a grain faster than expected meets its
+    /// neighbour with less warning (deeper overlaps).
+    #[serde(default = "one")]
+    pub speed: f64,
 }
 
 impl Default for Tuning {
@@ -35,6 +41,7 @@ impl Default for Tuning {
             stiffness: 1.0,
             damping: 1.0,
             settle: 1.0,
+            speed: 1.0,
         }
     }
 }
@@ -50,14 +57,16 @@ impl Tuning {
         if *self == Self::default() {
             return base;
         }
-        let substeps = (base.substeps as f64 * self.substeps).round().max(1.0) as usize;
-        let mut s = SimSettings::with_dt(
-            r_min,
-            v_max,
-            base.dt * self.dt,
-            substeps,
-            base.contact_hz as f64 * self.stiffness,
-        );
+        let contact_hz = base.contact_hz as f64 * self.stiffness;
+        let dt = base.dt * self.dt / self.speed;
+        let mut substeps = (base.substeps as f64 * self.substeps).round().max(1.0) as usize;
+        if self.speed != 1.0 {
+            // The expected speed changes the step, not the contact design: keep the substep
+            // stable (omega dt_substep <= 2) as the preset's rule does.
+            let stable = (std::f64::consts::TAU * contact_hz * dt / 2.0).ceil() as usize;
+            substeps = substeps.max(stable);
+        }
+        let mut s = SimSettings::with_dt(r_min, v_max * self.speed, dt, substeps, contact_hz);
         s.pgs_iterations = self.iterations.max(1);
         s.contact_damping = base.contact_damping * self.damping as f32;
         s
@@ -78,6 +87,7 @@ impl Tuning {
         factor("stiffness", self.stiffness, d.stiffness);
         factor("damping", self.damping, d.damping);
         factor("settle", self.settle, d.settle);
+        factor("speed", self.speed, d.speed);
         if self.iterations != d.iterations {
             parts.push(format!("iterations {}", self.iterations));
         }
@@ -114,5 +124,20 @@ mod tests {
             t.label(),
             "dt x0.5, substeps x2, stiffness x0.5, iterations 3"
         );
+    }
+
+    #[test]
+    fn a_lower_expected_speed_lengthens_the_step_and_keeps_prediction_and_stability() {
+        let base = SimSettings::for_scene(0.0025, 0.0025, 1.0, 10.0);
+        let t = Tuning {
+            speed: 0.5,
+            ..Tuning::default()
+        };
+        let s = t.sim(base.clone(), 0.0025, 1.0);
+        assert!((s.dt - 2.0 * base.dt).abs() < 1e-12);
+        assert!((s.prediction_distance - base.prediction_distance).abs() < 1e-9);
+        let omega = std::f64::consts::TAU * s.contact_hz as f64;
+        assert!(omega * s.dt / s.substeps as f64 <= 2.0 + 1e-9);
+        assert_eq!(t.label(), "speed x0.5");
     }
 }
