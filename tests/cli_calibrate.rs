@@ -94,6 +94,28 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
         .expect("per-run plots")
         .count();
     assert!(runs >= 1);
+    // Each simulation records the CPU time of the thread that ran it: some, and no more than
+    // its wall time (seeds run on threads of their own, so a process-wide clock would exceed
+    // it); the command reports their sum.
+    let log = std::fs::read_to_string(dir.join("evaluations.jsonl")).expect("log");
+    let mut cpu_sum = 0.0;
+    for line in log.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).expect("json");
+        let (cpu, wall) = (
+            r["cpu_s"].as_f64().expect("cpu_s"),
+            r["wall_s"].as_f64().expect("wall_s"),
+        );
+        assert!(
+            cpu > 0.0 && cpu <= 1.01 * wall + 0.01,
+            "cpu {cpu} s, wall {wall} s"
+        );
+        cpu_sum += cpu;
+    }
+    let cpu = v["cpu_s"].as_f64().expect("cpu_s");
+    assert!(
+        (cpu - cpu_sum).abs() <= 1e-6 * cpu_sum,
+        "{cpu} against {cpu_sum}"
+    );
     // The report shows the final simulation of the stage (its filled box), embedded in the HTML.
     let md = std::fs::read_to_string(dir.join("report.md")).expect("report");
     assert!(md.contains("## Final simulation of each stage"), "{md}");
@@ -110,6 +132,7 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
     // Rerunning resumes: no new simulations.
     let again = calibrate();
     assert_eq!(again["evaluations"].as_u64(), Some(0), "{again}");
+    assert_eq!(again["cpu_s"].as_f64(), Some(0.0), "{again}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

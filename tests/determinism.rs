@@ -53,6 +53,7 @@ fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
         .expect("cost");
     cost.remove("rapier_s");
     cost.remove("demcal_s");
+    cost.remove("cpu_s");
     v
 }
 

@@ -127,6 +127,10 @@ pub struct Step {
     pub scatter: f64,
     /// Summed wall time of the step's simulations, s (as recorded, also when resumed).
     pub wall_s: f64,
+    /// Summed CPU time of the step's simulations, s (as recorded; 0 for records written
+    /// before it was kept).
+    #[serde(default)]
+    pub cpu_s: f64,
     /// Seeds run.
     pub seeds: Vec<u64>,
     /// Value per seed.
@@ -223,6 +227,9 @@ pub struct Calibration {
     pub achieved: Achieved,
     /// Simulations actually run (not taken from the log).
     pub evaluations: usize,
+    /// CPU seconds of the simulations this run ran (their threads' time; the cost measure on a
+    /// shared machine, where `wall_s` also counts waiting for a core).
+    pub cpu_s: f64,
     /// Simulations taken from the evaluation log.
     pub resumed: usize,
     /// Steps taken per stage.

@@ -53,7 +53,7 @@ pub fn run(
     let seeds: Vec<u64> = (0..options.seeds_per_step as u64)
         .map(|k| options.seed.wrapping_add(k))
         .collect();
-    let mut counts = (0, 0);
+    let mut counts = (0, 0, 0.0);
     let outcome = open_store(spec, options, &mut run).and_then(|store| {
         let session = Session::new(
             evaluator,
@@ -66,7 +66,7 @@ pub fn run(
         let outcome = stages(&session, &mut run, options);
         session.progress().finish();
         run.warnings.extend(session.take_warnings());
-        counts = (session.new_runs(), session.resumed());
+        counts = (session.new_runs(), session.resumed(), session.new_cpu_s());
         outcome
     });
     let calibration = Calibration {
@@ -74,6 +74,7 @@ pub fn run(
         initial: spec.clone(),
         achieved: run.achieved,
         evaluations: counts.0,
+        cpu_s: counts.2,
         resumed: counts.1,
         iterations: run
             .stages

@@ -36,6 +36,7 @@ pub struct Session<'a> {
     seeds: Vec<u64>,
     material: String,
     new_runs: AtomicUsize,
+    new_cpu_s: Mutex<f64>,
     resumed: AtomicUsize,
     warnings: Mutex<Vec<String>>,
     /// Per stage, the seed variances and counts of its points with an error
@@ -61,6 +62,7 @@ impl<'a> Session<'a> {
             seeds,
             material: material_fingerprint(spec),
             new_runs: AtomicUsize::new(0),
+            new_cpu_s: Mutex::new(0.0),
             resumed: AtomicUsize::new(0),
             warnings: Mutex::new(Vec::new()),
             scatter: Mutex::new(Default::default()),
@@ -97,6 +99,11 @@ impl<'a> Session<'a> {
     /// Simulations run by this session (not taken from the log).
     pub fn new_runs(&self) -> usize {
         self.new_runs.load(Ordering::SeqCst)
+    }
+
+    /// CPU seconds of the simulations this session ran (their threads' time).
+    pub fn new_cpu_s(&self) -> f64 {
+        self.new_cpu_s.lock().map_or(0.0, |c| *c)
     }
 
     /// Simulations taken from the log instead of being run.
@@ -246,6 +253,7 @@ impl<'a> Session<'a> {
             value: mean,
             scatter,
             wall_s: records.iter().map(|(r, _)| r.wall_s).sum(),
+            cpu_s: records.iter().map(|(r, _)| r.cpu_s).sum(),
             seeds: records.iter().map(|(r, _)| r.seed).collect(),
             values,
             resumed: records.iter().filter(|(_, resumed)| *resumed).count(),
@@ -304,6 +312,9 @@ impl<'a> Session<'a> {
         };
         let m = self.evaluate_with_retries(kind, stage, spec, opts)?;
         self.new_runs.fetch_add(1, Ordering::SeqCst);
+        if let Ok(mut cpu) = self.new_cpu_s.lock() {
+            *cpu += m.cost.cpu_s;
+        }
         if let Ok(mut w) = self.warnings.lock() {
             w.extend(
                 m.warnings
@@ -322,6 +333,7 @@ impl<'a> Session<'a> {
             unit: m.unit.clone(),
             scatter: m.scatter,
             wall_s: m.wall_s,
+            cpu_s: m.cost.cpu_s,
             sim_s: m.sim_s,
             particles: m.particles,
             warnings: m.warnings.clone(),

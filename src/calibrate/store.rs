@@ -45,6 +45,9 @@ pub struct EvaluationRecord {
     pub scatter: f64,
     /// Wall-clock time of the run, s.
     pub wall_s: f64,
+    /// CPU time of the thread that ran it, s (0 in records written before it was kept).
+    #[serde(default)]
+    pub cpu_s: f64,
     /// Simulated time, s.
     pub sim_s: f64,
     /// Number of particles.

@@ -160,14 +160,15 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             "converged": converged,
             "evaluations": cal.evaluations,
             "wall_s": cal.wall_s,
+            "cpu_s": cal.cpu_s,
             "out_dir": args.out,
             "error": failure,
         });
         println!("{}", serde_json::to_string(&out)?);
     } else if !args.quiet {
         println!(
-            "calibrated '{}' in {:.0} s ({} simulations)",
-            cal.spec.name, cal.wall_s, cal.evaluations
+            "calibrated '{}' in {:.0} s ({} simulations, {:.0} s of CPU)",
+            cal.spec.name, cal.wall_s, cal.evaluations, cal.cpu_s
         );
         for [target, verdict, why] in demcal::report::report::verdict_rows(&cal) {
             println!("  {target}: {verdict} ({why})");

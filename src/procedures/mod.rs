@@ -145,6 +145,10 @@ pub struct Cost {
     /// Wall time in demcal's own per-step work (fixtures, injection, rolling resistance,
     /// guard), s.
     pub demcal_s: f64,
+    /// CPU time of the thread that ran the test, s (set by [`run`]; wall time where the
+    /// thread's CPU time cannot be read): the cost measure on a shared machine.
+    #[serde(default)]
+    pub cpu_s: f64,
 }
 
 impl Cost {
@@ -156,6 +160,7 @@ impl Cost {
             particle_steps: t.particle_steps,
             rapier_s: t.rapier.as_secs_f64(),
             demcal_s: t.demcal.as_secs_f64(),
+            cpu_s: 0.0,
         }
     }
 }
@@ -170,6 +175,7 @@ impl std::ops::Add for Cost {
             particle_steps: self.particle_steps + o.particle_steps,
             rapier_s: self.rapier_s + o.rapier_s,
             demcal_s: self.demcal_s + o.demcal_s,
+            cpu_s: self.cpu_s + o.cpu_s,
         }
     }
 }
@@ -204,13 +210,17 @@ pub struct Trace {
 
 /// Runs one test.
 pub fn run(kind: TestKind, spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
-    match kind {
+    let (m, cpu_s) = crate::cpu::timed(|| match kind {
         TestKind::Volume => volume::run(spec, opts),
         TestKind::Slide => slide::run(spec, opts),
         TestKind::Repose => repose::run(spec, opts),
         TestKind::Drum => drum::run(spec, opts),
         TestKind::Shear => shear::run(spec, opts),
-    }
+    });
+    m.map(|mut m| {
+        m.cost.cpu_s = cpu_s;
+        m
+    })
 }
 
 /// The surface a test uses: the named one, or the spec's first.

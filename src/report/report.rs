@@ -349,7 +349,7 @@ fn parameter_rows(cal: &Calibration) -> Vec<[String; 3]> {
 }
 
 /// Rows of one stage's iteration table.
-fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
+fn step_rows(st: &StageReport) -> Vec<[String; 8]> {
     st.steps
         .iter()
         .map(|s| {
@@ -364,6 +364,12 @@ fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
                 },
                 format!("{:+.3}", s.value - st.target),
                 format!("{:.1}", s.wall_s),
+                // Records written before the CPU time was kept carry none.
+                if s.cpu_s > 0.0 {
+                    format!("{:.1}", s.cpu_s)
+                } else {
+                    "-".into()
+                },
                 format!(
                     "{}{}{}",
                     seeds.join(" "),
@@ -383,13 +389,14 @@ fn step_rows(st: &StageReport) -> Vec<[String; 7]> {
         .collect()
 }
 
-const STEP_HEADER: [&str; 7] = [
+const STEP_HEADER: [&str; 8] = [
     "#",
     "parameter",
     "measured",
     "uncertainty",
     "measured - target",
     "wall s",
+    "CPU s",
     "seeds",
 ];
 
@@ -445,12 +452,13 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
     let _ = writeln!(
         o,
         "Fidelity `{}`, seeds {:?} per step; {} simulation(s) run, {} resumed from \
-         `evaluations.jsonl`; total wall time {:.1} s.\n",
+         `evaluations.jsonl`; total wall time {:.1} s, {:.1} s of CPU in the simulations run.\n",
         cal.fidelity.name(),
         cal.seeds,
         cal.evaluations,
         cal.resumed,
-        cal.wall_s
+        cal.wall_s,
+        cal.cpu_s
     );
     let _ = writeln!(o, "## Targets and achieved values\n");
     md_table(
@@ -546,12 +554,13 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
     let _ = writeln!(
         o,
         "<p>Fidelity <code>{}</code>, seeds {:?} per step; {} simulation(s) run, {} resumed from \
-         <code>evaluations.jsonl</code>; total wall time {:.1} s.</p>",
+         <code>evaluations.jsonl</code>; total wall time {:.1} s, {:.1} s of CPU in the simulations run.</p>",
         cal.fidelity.name(),
         cal.seeds,
         cal.evaluations,
         cal.resumed,
-        cal.wall_s
+        cal.wall_s,
+        cal.cpu_s
     );
     o.push_str("<h2>Targets and achieved values</h2>\n");
     html_table(
