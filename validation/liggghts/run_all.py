@@ -2,7 +2,9 @@
 """Driver: run LIGGGHTS scenes serially (one process at a time, 1 MPI rank), post-process, write results.json.
 
 usage: run_all.py [SCENE_OR_RUN ...]   (no argument = everything; 'collect' = only merge + table)
-Each run writes out/res_<run>.json; results.json merges all present fragments in a fixed order.
+       run_all.py post RUN ...         (re-analyse runs whose log, time and dump files are in out/)
+Each run writes out/res_<run>.json; results.json keeps its earlier entries and takes every present
+fragment in their place, in RUNS order (a fresh checkout has no out/: nothing is lost).
 """
 import json, os, re, subprocess, sys
 
@@ -31,6 +33,12 @@ RUNS.append(("tilt_muw0.4_mur1_epsd2", "tilt_epsd2", "in.tilt",
              {"mu": 0.8, "muw": 0.4, "mur": 1.0, "seed": SEEDS[0], "rmodel": "epsd2"}, "tilt"))
 RUNS.append(("binary_e0.1_dt1e-5", "binary_dt", "in.binary", {"e": 0.1, "dt": 1e-5}, "binary"))
 RUNS.append(("drum_mu0.5_mur0.1", "drum", "in.drum", {"seed": SEEDS[0]}, "drum"))
+# Probes of the heap gap (#11): 10x stiffer grains (dt scaled by 1/sqrt(10)), and the heap with
+# the elastic-plastic rolling spring instead of cdt (whose unclamped torque makes beds creep).
+RUNS.append(("heap_mu0.5_mur0_E5e7", "heap_stiff", "in.heap",
+             {"mu": 0.5, "mur": 0.0, "seed": SEEDS[0], "E": 5e7, "dt": 1.5e-5}, "heap"))
+RUNS.append(("heap_mu0.5_mur0.1_epsd2", "heap_epsd2", "in.heap",
+             {"mu": 0.5, "mur": 0.1, "seed": SEEDS[0], "rmodel": "epsd2"}, "heap"))
 
 
 def run_liggghts(name, deck, vars_):
@@ -40,6 +48,9 @@ def run_liggghts(name, deck, vars_):
         args += ["-var", k, str(v)]
     with open(os.path.join(OUT, "screen." + name), "w") as scr:
         subprocess.run(args, cwd=HERE, stdout=scr, stderr=subprocess.STDOUT, check=True)
+
+
+def timing(name):
     u, s, w = open(os.path.join(OUT, "time." + name)).read().split()[-3:]
     log = open(os.path.join(OUT, "log." + name)).read()
     simt = float(re.findall(r"^SIMTIME (\S+)", log, re.M)[-1])
@@ -47,11 +58,13 @@ def run_liggghts(name, deck, vars_):
     return {"cpu_s": float(u) + float(s), "wall_s": float(w), "loop_time_s": loop, "sim_s": simt}
 
 
-def do_run(run):
+def do_run(run, simulate=True):
     name, scene, deck, vars_, kind = run
-    print("running", name, flush=True)
     res = {"run": name, "scene": scene, "deck": deck, "vars": vars_}
-    res.update(run_liggghts(name, deck, vars_))
+    if simulate:
+        print("running", name, flush=True)
+        run_liggghts(name, deck, vars_)
+    res.update(timing(name))
     dump = os.path.join(OUT, "%s_%s.dump" % (kind, name))
     if kind == "binary":
         out = subprocess.run([sys.executable, "post_binary.py", dump], cwd=HERE, capture_output=True,
@@ -99,8 +112,12 @@ def main_value(r):
 
 
 def collect():
+    path = os.path.join(HERE, "results.json")
+    earlier = {r["run"]: r for r in json.load(open(path))["results"]} if os.path.exists(path) else {}
     results = []
     for run in RUNS:
+        if not os.path.exists(os.path.join(OUT, "res_%s.json" % run[0])) and run[0] in earlier:
+            results.append(earlier[run[0]])
         p = os.path.join(OUT, "res_%s.json" % run[0])
         if os.path.exists(p):
             r = json.load(open(p))
@@ -121,7 +138,11 @@ def collect():
 if __name__ == "__main__":
     os.makedirs(OUT, exist_ok=True)
     sel = sys.argv[1:]
-    if sel != ["collect"]:
+    if sel[:1] == ["post"]:
+        for run in RUNS:
+            if run[0] in sel[1:]:
+                do_run(run, simulate=False)
+    elif sel != ["collect"]:
         for run in RUNS:
             if not sel or run[0] in sel or run[1] in sel:
                 do_run(run)
