@@ -256,6 +256,36 @@ fn rerun_with_same_out_dir_resumes_without_new_simulations() {
 }
 
 #[test]
+fn records_of_another_physics_version_are_not_resumed() {
+    let spec = fixture("plastic_pellets");
+    let dir = temp_dir("physics");
+    let first = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("first run");
+    let log = dir.join("evaluations.jsonl");
+    let text = std::fs::read_to_string(&log).expect("read");
+    let version = format!("\"physics\":{}", demcal::procedures::PHYSICS_VERSION);
+    assert_eq!(text.matches(&version).count(), first.evaluations, "{text}");
+    // The same log as an older build would have written it: every simulation runs again.
+    let older = text.replace(&version, "\"physics\":0");
+    std::fs::write(&log, older).expect("write");
+    let ev = Counting::new();
+    let again = calibrate_with(&spec, &options(&dir), &ev).expect("second run");
+    // (A run resumes from its own records too: a re-check at the final point of a stage.)
+    assert_eq!(again.resumed, first.resumed);
+    assert_eq!(ev.total(), first.evaluations, "{:?}", ev.calls());
+    // A record written before the version was kept is version 1.
+    let unversioned = text.replace(&format!("{version},"), "");
+    std::fs::write(&log, unversioned).expect("write");
+    let third = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("third run");
+    assert_eq!(
+        third.resumed > first.resumed,
+        demcal::procedures::PHYSICS_VERSION == 1,
+        "{} resumed",
+        third.resumed
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn torn_last_line_is_ignored_and_only_the_lost_simulation_reruns() {
     let spec = fixture("glass_beads");
     let dir = temp_dir("torn");

@@ -16,7 +16,7 @@ use super::Step;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::slide::FailureKind;
-use crate::procedures::{Fidelity, RunOptions, TestKind};
+use crate::procedures::{Fidelity, RunOptions, TestKind, PHYSICS_VERSION};
 
 /// Batches of a point whose every seed the guard halted (each after its retries) that the
 /// next seeds replace before the point gives up. The quick volume box's scraper pinches a
@@ -293,6 +293,7 @@ impl<'a> Session<'a> {
             seed,
             fidelity: self.fidelity,
             material: self.material.clone(),
+            physics: PHYSICS_VERSION,
         };
         let known = self.lock_store()?.get(&key).cloned();
         if let Some(rec) = known {
@@ -329,6 +330,7 @@ impl<'a> Session<'a> {
             seed,
             fidelity: self.fidelity,
             material: self.material.clone(),
+            physics: PHYSICS_VERSION,
             measurement: m.value,
             unit: m.unit.clone(),
             scatter: m.scatter,

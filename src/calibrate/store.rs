@@ -2,7 +2,8 @@
 //! to resume an interrupted calibration.
 //!
 //! Every record carries the key that identifies a simulation (test, stage, parameters, seed,
-//! fidelity and a fingerprint of the fixed part of the material) and what it measured. A rerun
+//! fidelity, a fingerprint of the fixed part of the material and the physics version of the
+//! build, [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION)) and what it measured. A rerun
 //! with the same output directory looks each simulation up before running it. Floats are written
 //! twice: as numbers for people and tools, and as IEEE-754 bit patterns (`bits`) so a resumed run
 //! sees exactly the values the first run computed and takes exactly the same solver steps. A torn
@@ -37,6 +38,9 @@ pub struct EvaluationRecord {
     pub fidelity: Fidelity,
     /// Fingerprint of the material's fixed (not calibrated) properties.
     pub material: String,
+    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the build that ran it (1 in records written before it was kept).
+    #[serde(default = "first_physics")]
+    pub physics: u32,
     /// The measured value.
     pub measurement: f64,
     /// Unit of `measurement`.
@@ -116,8 +120,13 @@ impl EvaluationRecord {
             seed: self.seed,
             fidelity: self.fidelity,
             material: self.material.clone(),
+            physics: self.physics,
         }
     }
+}
+
+fn first_physics() -> u32 {
+    1
 }
 
 /// What identifies one simulation: parameters compared bit for bit.
@@ -135,6 +144,8 @@ pub struct EvalKey {
     pub fidelity: Fidelity,
     /// Fingerprint of the fixed material properties.
     pub material: String,
+    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the run.
+    pub physics: u32,
 }
 
 /// The evaluation log of one output directory: records read at open, appended as runs finish.

@@ -17,6 +17,13 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+/// Version of what a test measures for a given spec, seed and preset: the rapier settings, the
+/// contact and rolling rules, the rigs, their stage tables and readings. Bump it with any change
+/// that can move a measurement: a calibration's evaluation log keys its records by it, so a
+/// resumed calibration never mixes runs of two versions (records written before the key had
+/// it are version 1).
+pub const PHYSICS_VERSION: u32 = 1;
+
 /// The tests demcal can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
