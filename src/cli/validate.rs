@@ -10,12 +10,19 @@ pub struct ValidateArgs {
     /// LIGGGHTS results (written by `validation/liggghts/run_all.sh`).
     #[arg(long, default_value = "validation/liggghts/results.json")]
     pub reference: PathBuf,
-    /// Scenes, comma-separated: binary (seconds), packing, tilt, heap, drum (minutes a run).
+    /// Scenes, comma-separated: binary (seconds), packing, tilt, heap, drum (minutes a run),
+    /// a variant of the reference's (heap_seeds, heap_epsd2, tilt_epsd2, ...) or one run of it
+    /// (heap_mu0.5_mur0.3_epsd2).
     #[arg(long, value_delimiter = ',', default_value = "binary")]
     pub scenes: Vec<String>,
     /// Print exactly one JSON object (the rows) on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// A string field of a reference run.
+fn field<'a>(run: &'a serde_json::Value, key: &str) -> Option<&'a str> {
+    run.get(key).and_then(|s| s.as_str())
 }
 
 /// Runs the scenes and prints the table (or JSON).
@@ -26,24 +33,29 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
     let reference: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("{} is not JSON", args.reference.display()))
         .map_err(crate::invalid_input)?;
-    let mut known: Vec<&str> = reference
+    let runs: Vec<&serde_json::Value> = reference
         .get("results")
         .and_then(|r| r.as_array())
-        .map(|runs| {
-            runs.iter()
-                .filter_map(|r| r.get("scene").and_then(|s| s.as_str()))
-                .map(validation::family)
-                .collect()
-        })
+        .map(|runs| runs.iter().collect())
         .unwrap_or_default();
-    known.sort_unstable();
-    known.dedup();
+    let mut scenes: Vec<&str> = runs
+        .iter()
+        .filter_map(|r| field(r, "scene"))
+        .flat_map(|s| [s, validation::family(s)])
+        .collect();
+    scenes.sort_unstable();
+    scenes.dedup();
     for s in &args.scenes {
-        if !validation::SCENES.contains(&s.as_str()) && !known.contains(&s.as_str()) {
+        let s = s.as_str();
+        let known = validation::SCENES.contains(&s)
+            || scenes.contains(&s)
+            || runs.iter().any(|r| field(r, "run") == Some(s));
+        if !known {
             return Err(crate::invalid_input(anyhow::anyhow!(
-                "--scenes: '{s}' is not a scene: demcal builds {}; the reference also has {}",
+                "--scenes: '{s}' is not a scene or a run of the reference: demcal builds {}; \
+                 the reference also has {} (and their runs, e.g. heap_mu0.5_mur0)",
                 validation::SCENES.join(", "),
-                known.join(", ")
+                scenes.join(", ")
             )));
         }
     }

@@ -120,14 +120,25 @@ pub fn rebound(spec: &MaterialSpec, v: f64, layers: f64) -> Result<(f64, f64)> {
     Ok((plate as f64, ((vb - va) / vf) as f64))
 }
 
+/// `in.heap`'s disc radius and rim height, m.
+pub const HEAP_DISC: (f64, f64) = (0.075, 0.005);
+
+/// ISO 4324's reading of a heap `height` m high on `in.heap`'s disc, deg:
+/// `atan((height - rim) / radius)`, the reading demcal's presets use.
+pub fn heap_height_reading(height: f64) -> f64 {
+    ((height - HEAP_DISC.1).max(0.0) / HEAP_DISC.0)
+        .atan()
+        .to_degrees()
+}
+
 /// `in.heap`'s rig: a 0.075 m disc with a 5 mm rim, 5000 grains poured at 1000 grains/s from
 /// a region of radius 0.015 m centred 0.10 m up, inserted at 0.3 m/s; read by the flank fit.
 pub fn heap_spec(mu: f64, mur: f64) -> Result<MaterialSpec> {
     let mut spec = grains(mu, mur, 0.5)?;
     spec.rig.repose = Some(crate::material::ReposeRigSpec {
         method: crate::material::ReposeMethod::FixedBase,
-        base_radius: Some(0.075),
-        rim_height: Some(0.005),
+        base_radius: Some(HEAP_DISC.0),
+        rim_height: Some(HEAP_DISC.1),
         pour_radius: Some(0.015),
         pour_height: Some(0.10),
         pour_rate: Some(1000.0),
@@ -215,17 +226,26 @@ fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let (m, cpu) = cpu::timed(|| procedures::run(TestKind::Repose, &spec, &opts));
     let m = m?;
     let theirs = num(run, "angle_deg").unwrap_or(f64::NAN);
-    let height = m.extra.get("heap_height_m").and_then(Value::as_f64);
+    let height = m
+        .extra
+        .get("heap_height_m")
+        .and_then(Value::as_f64)
+        .unwrap_or(f64::NAN);
+    // Both sides also by the height reading: the flank fit scatters 2-3 deg between sectors.
+    let their_height = num(run, "height_m").unwrap_or(f64::NAN);
     row.liggghts = format!(
-        "{theirs:.1} +- {:.1} deg",
-        num(run, "angle_scatter_deg").unwrap_or(f64::NAN)
+        "{theirs:.1} +- {:.1} deg (height reading {:.1}, H {:.1} d)",
+        num(run, "angle_scatter_deg").unwrap_or(f64::NAN),
+        heap_height_reading(their_height),
+        their_height / (2.0 * RADIUS)
     );
     row.demcal = format!(
-        "{:.1} +- {:.1} deg, {} on the disc, H {:.1} d",
+        "{:.1} +- {:.1} deg (height reading {:.1}, H {:.1} d), {} on the disc",
         m.value,
         m.scatter,
-        m.particles,
-        height.unwrap_or(f64::NAN) / (2.0 * RADIUS)
+        heap_height_reading(height),
+        height / (2.0 * RADIUS),
+        m.particles
     );
     row.demcal_cpu_s = Some(cpu);
     row.gap = Some(m.value - theirs);
@@ -338,8 +358,8 @@ pub fn family(scene: &str) -> &str {
 }
 
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
-/// scene is in `scenes`; `progress` hears each run's name before it starts and its result when
-/// it ends. Scenes demcal does not build yet get a row that says so.
+/// name, scene or scene family is in `scenes`; `progress` hears each run's name before it
+/// starts and its result when it ends. Scenes demcal does not build yet get a row that says so.
 pub fn run(
     reference: &Value,
     scenes: &[String],
@@ -355,11 +375,15 @@ pub fn run(
     let mut wanted = Vec::new();
     for r in runs {
         let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
-        if !scenes.iter().any(|s| s == family(scene)) {
+        let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
+        if !scenes
+            .iter()
+            .any(|s| s == name || s == scene || s == family(scene))
+        {
             continue;
         }
         match scene {
-            "heap" => heap_seed = 1,
+            "heap" | "heap_epsd2" => heap_seed = 1,
             "heap_seeds" => heap_seed += 1,
             _ => {}
         }
@@ -395,10 +419,21 @@ fn one_row(r: &Value, heap_seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let result = match scene {
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
-        "heap" | "heap_seeds" => heap_row(r, row.clone(), heap_seed),
+        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), heap_seed),
         "drum" => drum_row(r, row.clone()),
         "packing" => packing_row(r, row.clone()),
         "tilt" | "tilt_epsd2" => tilt_row(r, row.clone()),
+        // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
+        "heap_stiff" => Ok(Row {
+            liggghts: format!(
+                "{:.1} +- {:.1} deg at E {:.0e} Pa",
+                num(r, "angle_deg").unwrap_or(f64::NAN),
+                num(r, "angle_scatter_deg").unwrap_or(f64::NAN),
+                var(r, "E").unwrap_or(f64::NAN)
+            ),
+            demcal: "as the E 5 MPa heap: E does not enter demcal's contacts".into(),
+            ..row.clone()
+        }),
         "heap_long" => Ok(Row {
             liggghts: format!("{:.1} deg at 10 s", num(r, "angle_deg").unwrap_or(f64::NAN)),
             demcal: "as the 7 s run: demcal settles until at rest".into(),
@@ -461,6 +496,13 @@ mod tests {
     }
 
     #[test]
+    fn the_height_reading_is_iso_4324s_above_the_rim() {
+        // A heap 8 d (0.04 m) high on the 0.075 m disc with its 5 mm rim: atan(0.035 / 0.075).
+        assert!((heap_height_reading(0.04) - 25.02).abs() < 0.01);
+        assert_eq!(heap_height_reading(0.004), 0.0);
+    }
+
+    #[test]
     fn rows_without_a_demcal_scene_say_so_and_unasked_scenes_are_skipped() {
         let reference = serde_json::json!({"results": [
             {"run": "shear_a", "scene": "shear", "cpu_s": 22.7, "angle_deg": 31.0},
@@ -471,5 +513,13 @@ mod tests {
         assert_eq!(rows[0].demcal, "no demcal scene yet");
         assert_eq!(rows[0].liggghts_cpu_s, Some(22.7));
         assert!(table(&rows).contains("| shear_a | 31.000 deg |"));
+        // One run of a scene, by its name.
+        let reference = serde_json::json!({"results": [
+            {"run": "shear_a", "scene": "shear_x", "cpu_s": 1.0, "angle_deg": 31.0},
+            {"run": "shear_b", "scene": "shear_x", "cpu_s": 2.0, "angle_deg": 32.0},
+        ]});
+        let rows = run(&reference, &["shear_b".to_string()], &|_| {}).expect("rows");
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].run, "shear_b");
     }
 }

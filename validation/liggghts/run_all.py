@@ -37,8 +37,9 @@ RUNS.append(("drum_mu0.5_mur0.1", "drum", "in.drum", {"seed": SEEDS[0]}, "drum")
 # the elastic-plastic rolling spring instead of cdt (whose unclamped torque makes beds creep).
 RUNS.append(("heap_mu0.5_mur0_E5e7", "heap_stiff", "in.heap",
              {"mu": 0.5, "mur": 0.0, "seed": SEEDS[0], "E": 5e7, "dt": 1.5e-5}, "heap"))
-RUNS.append(("heap_mu0.5_mur0.1_epsd2", "heap_epsd2", "in.heap",
-             {"mu": 0.5, "mur": 0.1, "seed": SEEDS[0], "rmodel": "epsd2"}, "heap"))
+for mu, mur in ((0.5, 0.1), (0.5, 0.3), (0.3, 0.1), (0.8, 0.1)):
+    RUNS.append(("heap_mu%g_mur%g_epsd2" % (mu, mur), "heap_epsd2", "in.heap",
+                 {"mu": mu, "mur": mur, "seed": SEEDS[0], "rmodel": "epsd2"}, "heap"))
 
 
 def run_liggghts(name, deck, vars_):
