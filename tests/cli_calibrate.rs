@@ -96,7 +96,8 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
     assert!(runs >= 1);
     // Each simulation records the CPU time of the thread that ran it: some, and no more than
     // its wall time (seeds run on threads of their own, so a process-wide clock would exceed
-    // it); the command reports their sum.
+    // it); the command reports at least their sum (it also counts the attempts the guard
+    // halted and each run's pictures).
     let log = std::fs::read_to_string(dir.join("evaluations.jsonl")).expect("log");
     let mut cpu_sum = 0.0;
     for line in log.lines() {
@@ -113,7 +114,7 @@ fn a_volume_only_calibration_prints_the_json_contract_and_writes_its_outputs() {
     }
     let cpu = v["cpu_s"].as_f64().expect("cpu_s");
     assert!(
-        (cpu - cpu_sum).abs() <= 1e-6 * cpu_sum,
+        cpu >= cpu_sum * (1.0 - 1e-9) && cpu <= 1.5 * cpu_sum + 1.0,
         "{cpu} against {cpu_sum}"
     );
     // The report shows the final simulation of the stage (its filled box), embedded in the HTML.

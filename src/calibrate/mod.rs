@@ -227,8 +227,9 @@ pub struct Calibration {
     pub achieved: Achieved,
     /// Simulations actually run (not taken from the log).
     pub evaluations: usize,
-    /// CPU seconds of the simulations this run ran (their threads' time; the cost measure on a
-    /// shared machine, where `wall_s` also counts waiting for a core).
+    /// CPU seconds of the simulations this run ran, the attempts the guard halted included
+    /// (their threads' time; the cost measure on a shared machine, where `wall_s` also counts
+    /// waiting for a core).
     pub cpu_s: f64,
     /// Simulations taken from the evaluation log.
     pub resumed: usize,

@@ -101,7 +101,8 @@ impl<'a> Session<'a> {
         self.new_runs.load(Ordering::SeqCst)
     }
 
-    /// CPU seconds of the simulations this session ran (their threads' time).
+    /// CPU seconds of the simulations this session ran (their threads' time), halted attempts
+    /// included.
     pub fn new_cpu_s(&self) -> f64 {
         self.new_cpu_s.lock().map_or(0.0, |c| *c)
     }
@@ -311,11 +312,14 @@ impl<'a> Session<'a> {
             dump_dir: None,
             tuning: Default::default(),
         };
-        let m = self.evaluate_with_retries(kind, stage, spec, opts)?;
-        self.new_runs.fetch_add(1, Ordering::SeqCst);
+        // The cost includes the attempts the guard halted, also when every retry halts (a
+        // seed that never measured is not in the log, so a resumed run simulates it again).
+        let (m, cpu_s) = crate::cpu::timed(|| self.evaluate_with_retries(kind, stage, spec, opts));
         if let Ok(mut cpu) = self.new_cpu_s.lock() {
-            *cpu += m.cost.cpu_s;
+            *cpu += cpu_s;
         }
+        let m = m?;
+        self.new_runs.fetch_add(1, Ordering::SeqCst);
         if let Ok(mut w) = self.warnings.lock() {
             w.extend(
                 m.warnings
