@@ -8,7 +8,10 @@ fn demcal() -> Command {
 
 #[test]
 fn an_unknown_knob_or_zero_seeds_exits_2_naming_it() {
-    for (flag, value, named) in [("--knobs", "velocity", "velocity"), ("--seeds", "0", "--seeds")] {
+    for (flag, value, named) in [
+        ("--knobs", "velocity", "velocity"),
+        ("--seeds", "0", "--seeds"),
+    ] {
         let out = demcal()
             .args([
                 "tradeoff",
