@@ -20,11 +20,6 @@ pub struct ValidateArgs {
     pub json: bool,
 }
 
-/// A string field of a reference run.
-fn field<'a>(run: &'a serde_json::Value, key: &str) -> Option<&'a str> {
-    run.get(key).and_then(|s| s.as_str())
-}
-
 /// Runs the scenes and prints the table (or JSON).
 pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.reference)
@@ -40,17 +35,14 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
         .unwrap_or_default();
     let mut scenes: Vec<&str> = runs
         .iter()
-        .filter_map(|r| field(r, "scene"))
+        .filter_map(|r| r.get("scene").and_then(|s| s.as_str()))
         .flat_map(|s| [s, validation::family(s)])
         .collect();
     scenes.sort_unstable();
     scenes.dedup();
     for s in &args.scenes {
         let s = s.as_str();
-        let known = validation::SCENES.contains(&s)
-            || scenes.contains(&s)
-            || runs.iter().any(|r| field(r, "run") == Some(s));
-        if !known {
+        if !validation::SCENES.contains(&s) && !runs.iter().any(|r| validation::names(r, s)) {
             return Err(crate::invalid_input(anyhow::anyhow!(
                 "--scenes: '{s}' is not a scene or a run of the reference: demcal builds {}; \
                  the reference also has {} (and their runs, e.g. heap_mu0.5_mur0)",

@@ -223,8 +223,7 @@ fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
         seed,
         ..RunOptions::default()
     };
-    let (m, cpu) = cpu::timed(|| procedures::run(TestKind::Repose, &spec, &opts));
-    let m = m?;
+    let m = procedures::run(TestKind::Repose, &spec, &opts)?;
     let theirs = num(run, "angle_deg").unwrap_or(f64::NAN);
     let height = m
         .extra
@@ -247,7 +246,7 @@ fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
         height / (2.0 * RADIUS),
         m.particles
     );
-    row.demcal_cpu_s = Some(cpu);
+    row.demcal_cpu_s = Some(m.cost.cpu_s);
     row.gap = Some(m.value - theirs);
     row.allowed = Some(3.0);
     Ok(row)
@@ -357,6 +356,14 @@ pub fn family(scene: &str) -> &str {
     scene.split('_').next().unwrap_or(scene)
 }
 
+/// Whether `wanted` (a `--scenes` entry) names the LIGGGHTS run `run`: its name, its scene or
+/// its scene's family.
+pub fn names(run: &Value, wanted: &str) -> bool {
+    let text = |key| run.get(key).and_then(Value::as_str);
+    let scene = text("scene").unwrap_or("?");
+    text("run") == Some(wanted) || scene == wanted || family(scene) == wanted
+}
+
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// name, scene or scene family is in `scenes`; `progress` hears each run's name before it
 /// starts and its result when it ends. Scenes demcal does not build yet get a row that says so.
@@ -374,15 +381,10 @@ pub fn run(
     let mut heap_seed = 0;
     let mut wanted = Vec::new();
     for r in runs {
-        let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
-        let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
-        if !scenes
-            .iter()
-            .any(|s| s == name || s == scene || s == family(scene))
-        {
+        if !scenes.iter().any(|s| names(r, s)) {
             continue;
         }
-        match scene {
+        match r.get("scene").and_then(Value::as_str).unwrap_or("?") {
             "heap" | "heap_epsd2" => heap_seed = 1,
             "heap_seeds" => heap_seed += 1,
             _ => {}
