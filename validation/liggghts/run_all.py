@@ -117,10 +117,11 @@ def collect():
     earlier = {r["run"]: r for r in json.load(open(path))["results"]} if os.path.exists(path) else {}
     results = []
     for run in RUNS:
-        if not os.path.exists(os.path.join(OUT, "res_%s.json" % run[0])) and run[0] in earlier:
-            results.append(earlier[run[0]])
         p = os.path.join(OUT, "res_%s.json" % run[0])
-        if os.path.exists(p):
+        if not os.path.exists(p):
+            if run[0] in earlier:
+                results.append(earlier[run[0]])
+        else:
             r = json.load(open(p))
             if r["scene"].startswith("heap") and "final_ke_J" not in r:
                 dump = os.path.join(OUT, "heap_%s.dump" % r["run"])
@@ -130,7 +131,7 @@ def collect():
             results.append(r)
     json.dump({"liggghts": "LIGGGHTS-PUBLIC 3.8.0 (Debian 3.8.0+repack1-9+b2), 1 MPI rank",
                "timestep_s": 5e-5, "timestep_fraction_of_rayleigh": 0.163, "results": results},
-              open(os.path.join(HERE, "results.json"), "w"), indent=1)
+              open(path, "w"), indent=1)
     print("%-22s %6s %6s %8s  %s" % ("run", "N", "sim_s", "cpu_s", "result"))
     for r in results:
         print("%-22s %6d %6.2f %8.1f  %s" % (r["run"], r.get("n_grains", 0), r["sim_s"], r["cpu_s"], main_value(r)))
