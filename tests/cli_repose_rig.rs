@@ -7,6 +7,11 @@ use std::process::Command;
 /// grains, large steps, a fast run) on a 0.1 m disc (10 diameters) with a 1 cm rim, pouring
 /// `count` grains; returns the JSON and stderr.
 fn fixed_base(count: u64, tag: &str) -> (serde_json::Value, String) {
+    fixed_base_with(count, tag, &[])
+}
+
+/// [`fixed_base`] with more arguments for `demcal run`.
+fn fixed_base_with(count: u64, tag: &str, extra: &[&str]) -> (serde_json::Value, String) {
     let out_dir = std::env::temp_dir().join(format!("demcal-rig-{}-{tag}", std::process::id()));
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_demcal"));
     cmd.args([
@@ -16,7 +21,8 @@ fn fixed_base(count: u64, tag: &str) -> (serde_json::Value, String) {
         "fixtures/materials/glass_beads.toml",
     ])
     .args(["--seed", "3", "--json", "--out"])
-    .arg(&out_dir);
+    .arg(&out_dir)
+    .args(extra);
     for set in [
         "particle.radius=0.005".to_string(),
         "particle.restitution=0.3".to_string(),
@@ -109,4 +115,34 @@ fn a_pour_too_small_to_reach_the_rim_is_flagged_incomplete() {
         .filter_map(|w| w.as_str())
         .any(|w| w.starts_with("heap incomplete"));
     assert!(warned, "{}", m["warnings"]);
+}
+
+#[test]
+fn a_knob_turns_the_run_away_from_its_preset_and_a_bad_one_is_refused() {
+    // Half the step: twice the steps per simulated second (the step rule is the preset's).
+    let steps_per_s = |m: &serde_json::Value| num(&m["cost"], "steps") / num(m, "sim_s");
+    let (preset, _) = fixed_base(150, "knob-preset");
+    let (halved, _) = fixed_base_with(150, "knob-dt", &["--knob", "dt=0.5"]);
+    let ratio = steps_per_s(&halved) / steps_per_s(&preset);
+    assert!((ratio - 2.0).abs() < 0.02, "steps per s ratio {ratio}");
+    // A knob that does not exist, or a factor that is not positive, fails before simulating,
+    // naming the flag, what was given and what is allowed.
+    for (bad, allowed) in [("mass=2", "speed"), ("speed=0", "positive")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_demcal"))
+            .args([
+                "run",
+                "repose",
+                "--material",
+                "fixtures/materials/glass_beads.toml",
+            ])
+            .args(["--knob", bad])
+            .output()
+            .expect("run demcal");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {stderr}");
+        assert!(
+            stderr.contains("--knob") && stderr.contains(bad) && stderr.contains(allowed),
+            "{bad}: {stderr}"
+        );
+    }
 }

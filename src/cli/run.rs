@@ -1,7 +1,7 @@
 //! `demcal run`: one test at given parameters, with its plots.
 use std::path::PathBuf;
 
-use demcal::procedures::{self, Fidelity, RunOptions, TestKind};
+use demcal::procedures::{self, tuning::Tuning, Fidelity, RunOptions, TestKind};
 
 /// Arguments of `demcal run`.
 #[derive(Debug, clap::Args)]
@@ -24,6 +24,10 @@ pub struct RunArgs {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Turn a fidelity knob away from the preset, as `demcal tradeoff` does, e.g. `--knob
+    /// speed=2` (a factor; `iterations=N` a count; repeatable).
+    #[arg(long = "knob", value_name = "NAME=VALUE")]
+    pub knob: Vec<String>,
     /// Directory for the plots.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
@@ -87,22 +91,31 @@ impl From<FidelityArg> for Fidelity {
 pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     let spec = crate::load_spec(&args.material, &args.set)?;
     let kind = TestKind::from(args.test);
+    let tuning = args
+        .knob
+        .iter()
+        .try_fold(Tuning::default(), |t, k| t.turn(k))
+        .map_err(crate::invalid_input)?;
     let opts = RunOptions {
         fidelity: args.fidelity.into(),
         seed: args.seed,
         surface: args.surface.clone(),
         dump_dir: args.dump.clone(),
-        tuning: Default::default(),
+        tuning,
     };
     if let Some(name) = &opts.surface {
         spec.surface(name).map_err(crate::invalid_input)?;
     }
     if !args.json {
         eprintln!(
-            "running the {} test on '{}' ({} preset, seed {})...",
+            "running the {} test on '{}' ({} preset{}, seed {})...",
             kind.name(),
             spec.name,
             opts.fidelity.name(),
+            match tuning.label().as_str() {
+                "preset" => String::new(),
+                knobs => format!(", {knobs}"),
+            },
             opts.seed
         );
     }

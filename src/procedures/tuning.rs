@@ -1,6 +1,7 @@
 //! The fidelity knobs one run can turn away from its preset, for the speed/accuracy study
 //! (`demcal tradeoff`): fixture size in particle diameters, time step, substeps, solver
 //! iterations, contact stiffness, contact damping, the expected speed and the settle criterion.
+use crate::error::{Error, Result};
 use crate::sim::settings::PGS_ITERATIONS;
 use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
@@ -72,6 +73,43 @@ impl Tuning {
         s
     }
 
+    /// These knobs with one more turned, from `NAME=VALUE` as `demcal run --knob` takes it:
+    /// a factor on the preset's choice, or for `iterations` a count. The names are those of
+    /// `demcal tradeoff --knobs`, so any row of a study reruns as one run.
+    pub fn turn(mut self, knob: &str) -> Result<Self> {
+        let invalid = |allowed: &str| Error::Invalid {
+            field: "--knob".into(),
+            value: knob.into(),
+            allowed: allowed.into(),
+        };
+        let (name, value) = knob
+            .split_once('=')
+            .ok_or_else(|| invalid("NAME=VALUE, e.g. speed=2"))?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| invalid("a positive number after '='"))?;
+        match name.trim() {
+            "size" => self.size = value,
+            "dt" => self.dt = value,
+            "substeps" => self.substeps = value,
+            "stiffness" => self.stiffness = value,
+            "damping" => self.damping = value,
+            "settle" => self.settle = value,
+            "speed" => self.speed = value,
+            "iterations" if value.fract() == 0.0 => self.iterations = value as usize,
+            "iterations" => return Err(invalid("a whole number of iterations, e.g. iterations=4")),
+            _ => {
+                return Err(invalid(
+                    "size, dt, substeps, iterations, stiffness, damping, speed or settle",
+                ))
+            }
+        }
+        Ok(self)
+    }
+
     /// A short label of the knobs that differ from the preset, e.g. "dt x0.5, substeps x2".
     pub fn label(&self) -> String {
         let d = Self::default();
@@ -124,6 +162,29 @@ mod tests {
             t.label(),
             "dt x0.5, substeps x2, stiffness x0.5, iterations 3"
         );
+    }
+
+    #[test]
+    fn a_knob_turns_by_name_and_bad_input_names_the_flag() {
+        let t = Tuning::default()
+            .turn("speed=2")
+            .unwrap()
+            .turn("iterations=4")
+            .unwrap();
+        assert_eq!(t.speed, 2.0);
+        assert_eq!(t.iterations, 4);
+        assert_eq!(t.label(), "speed x2, iterations 4");
+        for bad in [
+            "speed",
+            "speed=0",
+            "speed=-1",
+            "speed=fast",
+            "iterations=1.5",
+            "mass=2",
+        ] {
+            let e = Tuning::default().turn(bad).unwrap_err().to_string();
+            assert!(e.contains("--knob") && e.contains(bad), "{bad}: {e}");
+        }
     }
 
     #[test]
