@@ -364,6 +364,29 @@ pub fn names(run: &Value, wanted: &str) -> bool {
     text("run") == Some(wanted) || scene == wanted || family(scene) == wanted
 }
 
+/// demcal's seed for a heap run: 1, and 2, 3, ... for LIGGGHTS' further seeds of the same
+/// heap (the same deck variables but the seed) in `earlier`, the runs listed before it. It
+/// depends on the reference alone, not on which runs `--scenes` picks.
+fn heap_seed(earlier: &[Value], run: &Value) -> u64 {
+    let heap = |r: &Value| {
+        let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
+        let mut vars = r.get("vars").cloned().unwrap_or(Value::Null);
+        if let Some(v) = vars.as_object_mut() {
+            v.remove("seed");
+        }
+        (family(scene) == "heap").then_some(vars)
+    };
+    match heap(run) {
+        Some(vars) => {
+            1 + earlier
+                .iter()
+                .filter(|r| heap(r).as_ref() == Some(&vars))
+                .count() as u64
+        }
+        None => 0,
+    }
+}
+
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// name, scene or scene family is in `scenes`; `progress` hears each run's name before it
 /// starts and its result when it ends. Scenes demcal does not build yet get a row that says so.
@@ -376,20 +399,11 @@ pub fn run(
         .get("results")
         .and_then(Value::as_array)
         .ok_or_else(|| Error::Setup("results.json has no 'results' list".into()))?;
-    // demcal seed 1 for every heap; LIGGGHTS' further seeds of one heap get 2, 3, ... (fixed
-    // before the runs start, so the table does not depend on their order).
-    let mut heap_seed = 0;
     let mut wanted = Vec::new();
-    for r in runs {
-        if !scenes.iter().any(|s| names(r, s)) {
-            continue;
+    for (i, r) in runs.iter().enumerate() {
+        if scenes.iter().any(|s| names(r, s)) {
+            wanted.push((r, heap_seed(&runs[..i], r)));
         }
-        match r.get("scene").and_then(Value::as_str).unwrap_or("?") {
-            "heap" | "heap_epsd2" => heap_seed = 1,
-            "heap_seeds" => heap_seed += 1,
-            _ => {}
-        }
-        wanted.push((r, heap_seed));
     }
     // One scene a core; each row's CPU time is its own thread's.
     Ok(wanted
@@ -523,5 +537,22 @@ mod tests {
         let rows = run(&reference, &["shear_b".to_string()], &|_| {}).expect("rows");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].run, "shear_b");
+    }
+
+    #[test]
+    fn a_heaps_further_liggghts_seeds_get_demcal_seeds_2_3_whatever_is_selected() {
+        let heap = |run: &str, scene: &str, mur: f64, seed: u64| serde_json::json!({"run": run, "scene": scene, "vars": {"mu": 0.5, "mur": mur, "seed": seed}});
+        let runs = vec![
+            heap("a", "heap", 0.0, 11),
+            heap("b", "heap", 0.1, 11),
+            heap("b2", "heap_seeds", 0.1, 22),
+            heap("a2", "heap_seeds", 0.0, 22),
+            heap("a3", "heap_seeds", 0.0, 33),
+            serde_json::json!({"run": "p", "scene": "packing", "vars": {"mu": 0.5, "seed": 22}}),
+        ];
+        let seeds: Vec<u64> = (0..runs.len())
+            .map(|i| heap_seed(&runs[..i], &runs[i]))
+            .collect();
+        assert_eq!(seeds, [1, 1, 2, 2, 3, 0]);
     }
 }

@@ -40,6 +40,10 @@ RUNS.append(("heap_mu0.5_mur0_E5e7", "heap_stiff", "in.heap",
 for mu, mur in ((0.5, 0.1), (0.5, 0.3), (0.3, 0.1), (0.8, 0.1)):
     RUNS.append(("heap_mu%g_mur%g_epsd2" % (mu, mur), "heap_epsd2", "in.heap",
                  {"mu": mu, "mur": mur, "seed": SEEDS[0], "rmodel": "epsd2"}, "heap"))
+# Seed repeats of the free-rolling heap: its flank fit scatters 3.4 deg between sectors, so one
+# seed says little about the +3.9 deg gap.
+for seed in SEEDS[1:3]:
+    RUNS.append(("heap_mu0.5_mur0_s%d" % seed, "heap_seeds", "in.heap", {"mu": 0.5, "mur": 0.0, "seed": seed}, "heap"))
 
 
 def run_liggghts(name, deck, vars_):
