@@ -542,7 +542,7 @@ mod tests {
     #[test]
     fn a_heaps_further_liggghts_seeds_get_demcal_seeds_2_3_whatever_is_selected() {
         let heap = |run: &str, scene: &str, mur: f64, seed: u64| serde_json::json!({"run": run, "scene": scene, "vars": {"mu": 0.5, "mur": mur, "seed": seed}});
-        let runs = vec![
+        let runs = [
             heap("a", "heap", 0.0, 11),
             heap("b", "heap", 0.1, 11),
             heap("b2", "heap_seeds", 0.1, 22),
