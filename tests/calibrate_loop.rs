@@ -829,6 +829,38 @@ fn a_seed_whose_every_retry_halts_is_dropped_when_the_others_measure() {
 }
 
 #[test]
+fn a_resumed_calibration_drops_a_halted_seed_again_without_simulating_it() {
+    // Every retry of seed 2 halts; the halt is logged, so the same command run again simulates
+    // nothing (before, it re-ran all three attempts of seed 2 on every resume) and drops it again.
+    let dir = temp_dir("halted-resume");
+    let first =
+        calibrate_with(&volume_only(), &options(&dir), &box_fill_halts(2)).expect("calibrates");
+    assert!(dir.join("halted.jsonl").exists());
+    let attempts = std::sync::atomic::AtomicUsize::new(0);
+    let counting = Tweaked::new(|kind, spec: &MaterialSpec, opts: &RunOptions, m| {
+        attempts.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        (box_fill_halts(2).tweak)(kind, spec, opts, m)
+    });
+    let again = calibrate_with(&volume_only(), &options(&dir), &counting).expect("calibrates");
+    assert_eq!(attempts.into_inner(), 0);
+    assert_eq!(again.evaluations, 0);
+    assert_eq!(again.spec.particle.density, first.spec.particle.density);
+    assert_eq!(
+        again.stages[0].steps[0].seeds,
+        first.stages[0].steps[0].seeds
+    );
+    assert!(
+        again
+            .warnings
+            .iter()
+            .any(|w| w.contains("seed 2") && w.contains("dropped")),
+        "{:?}",
+        again.warnings
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_point_whose_only_seed_halts_on_every_retry_takes_the_next_seed() {
     // Seed 1 of every box fill pinches a grain whatever the retry, and the calibration runs
     // one seed a step: the point takes seed 2 instead of ending the calibration.

@@ -10,7 +10,7 @@ use super::evaluator::Evaluator;
 use super::observer::Progress;
 use super::store::{
     calibrated_parameters, material_fingerprint, now_unix, EvalKey, EvaluationRecord,
-    EvaluationStore,
+    EvaluationStore, HaltRecord,
 };
 use super::Step;
 use crate::error::{Error, Result};
@@ -284,18 +284,15 @@ impl<'a> Session<'a> {
         label: &str,
         x: f64,
     ) -> Result<(EvaluationRecord, bool)> {
-        let key = EvalKey {
-            test: kind,
-            stage: stage.to_string(),
-            parameters: parameters
-                .iter()
-                .map(|(k, v)| (k.clone(), v.to_bits()))
-                .collect(),
+        let key = EvalKey::new(
+            kind,
+            stage,
+            parameters,
             seed,
-            fidelity: self.fidelity,
-            material: self.material.clone(),
-            physics: PHYSICS_VERSION,
-        };
+            self.fidelity,
+            &self.material,
+            PHYSICS_VERSION,
+        );
         let known = self.lock_store()?.get(&key).cloned();
         if let Some(rec) = known {
             self.resumed.fetch_add(1, Ordering::SeqCst);
@@ -305,6 +302,13 @@ impl<'a> Session<'a> {
             ));
             return Ok((rec, true));
         }
+        let halted = self.lock_store()?.halted(&key).map(|h| h.error());
+        if let Some(e) = halted {
+            self.progress.line(&format!(
+                "{stage:<14} {label} = {x:.4}  seed {seed}: every retry halted (resumed)"
+            ));
+            return Err(e);
+        }
         let opts = RunOptions {
             fidelity: self.fidelity,
             seed,
@@ -312,11 +316,35 @@ impl<'a> Session<'a> {
             dump_dir: None,
             tuning: Default::default(),
         };
-        // The cost includes the attempts the guard halted, also when every retry halts (a
-        // seed that never measured is not in the log, so a resumed run simulates it again).
+        // The cost includes the attempts the guard halted, also when every retry halts (then the
+        // halt is logged under the key, so a resumed run drops the seed without simulating it).
         let (m, cpu_s) = crate::cpu::timed(|| self.evaluate_with_retries(kind, stage, spec, opts));
         if let Ok(mut cpu) = self.new_cpu_s.lock() {
             *cpu += cpu_s;
+        }
+        if let Err(Error::Unstable {
+            time,
+            step,
+            what,
+            advice,
+        }) = &m
+        {
+            self.lock_store()?.append_halt(HaltRecord {
+                test: kind,
+                stage: stage.to_string(),
+                parameters: parameters.clone(),
+                seed,
+                fidelity: self.fidelity,
+                material: self.material.clone(),
+                physics: PHYSICS_VERSION,
+                time: *time,
+                step: *step,
+                what: what.clone(),
+                advice: advice.clone(),
+                cpu_s,
+                timestamp: now_unix(),
+                bits: Default::default(),
+            })?;
         }
         let m = m?;
         self.new_runs.fetch_add(1, Ordering::SeqCst);

@@ -8,6 +8,11 @@
 //! twice: as numbers for people and tools, and as IEEE-754 bit patterns (`bits`) so a resumed run
 //! sees exactly the values the first run computed and takes exactly the same solver steps. A torn
 //! last line (the process was killed while writing) is skipped, not an error.
+//!
+//! A simulation the guard halted on every retry is kept beside it, in `halted.jsonl` (written
+//! only when one halts), under the same key: a resumed calibration drops that seed again without
+//! simulating it (a dry-sand box fill with a pinched grain halted all three attempts, about three
+//! minutes of CPU, on every resume).
 use std::collections::{BTreeMap, HashMap};
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -22,6 +27,9 @@ use crate::procedures::{Fidelity, TestKind};
 
 /// File name of the evaluation log inside the output directory.
 pub const EVALUATIONS_FILE: &str = "evaluations.jsonl";
+
+/// File name of the log of simulations the guard halted on every retry.
+pub const HALTED_FILE: &str = "halted.jsonl";
 
 /// One finished simulation, as written to `evaluations.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,10 +84,7 @@ pub struct EvaluationRecord {
 impl EvaluationRecord {
     /// Fills [`EvaluationRecord::bits`] from the float fields.
     pub fn with_bits(mut self) -> Self {
-        let mut bits = BTreeMap::new();
-        for (k, v) in &self.parameters {
-            bits.insert(format!("parameters.{k}"), hex(*v));
-        }
+        let mut bits = parameter_bits(&self.parameters);
         bits.insert("measurement".into(), hex(self.measurement));
         bits.insert("scatter".into(), hex(self.scatter));
         self.bits = bits;
@@ -88,20 +93,11 @@ impl EvaluationRecord {
 
     /// Restores the float fields from [`EvaluationRecord::bits`] where present and well formed.
     fn restore_bits(mut self) -> Self {
-        let get = |bits: &BTreeMap<String, String>, key: &str| {
-            bits.get(key)
-                .and_then(|h| u64::from_str_radix(h, 16).ok())
-                .map(f64::from_bits)
-        };
-        for (k, v) in self.parameters.iter_mut() {
-            if let Some(x) = get(&self.bits, &format!("parameters.{k}")) {
-                *v = x;
-            }
-        }
-        if let Some(x) = get(&self.bits, "measurement") {
+        restore_parameters(&mut self.parameters, &self.bits);
+        if let Some(x) = from_hex(&self.bits, "measurement") {
             self.measurement = x;
         }
-        if let Some(x) = get(&self.bits, "scatter") {
+        if let Some(x) = from_hex(&self.bits, "scatter") {
             self.scatter = x;
         }
         self
@@ -109,20 +105,97 @@ impl EvaluationRecord {
 
     /// The key this record answers.
     pub fn key(&self) -> EvalKey {
-        EvalKey {
-            test: self.test,
-            stage: self.stage.clone(),
-            parameters: self
-                .parameters
-                .iter()
-                .map(|(k, v)| (k.clone(), v.to_bits()))
-                .collect(),
-            seed: self.seed,
-            fidelity: self.fidelity,
-            material: self.material.clone(),
-            physics: self.physics,
+        EvalKey::new(
+            self.test,
+            &self.stage,
+            &self.parameters,
+            self.seed,
+            self.fidelity,
+            &self.material,
+            self.physics,
+        )
+    }
+}
+
+/// A simulation whose every retry the guard halted, as written to `halted.jsonl`: its key and the
+/// last attempt's halt.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HaltRecord {
+    /// Which test.
+    pub test: TestKind,
+    /// Calibration stage.
+    pub stage: String,
+    /// Every calibrated parameter of the simulated material, by dotted key.
+    pub parameters: BTreeMap<String, f64>,
+    /// Random seed of the run (its retries ran others: see the warnings of the calibration).
+    pub seed: u64,
+    /// Fidelity preset of the run.
+    pub fidelity: Fidelity,
+    /// Fingerprint of the material's fixed properties.
+    pub material: String,
+    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the build that ran it.
+    pub physics: u32,
+    /// Simulated time at which the last attempt halted, s.
+    pub time: f64,
+    /// Step at which it halted.
+    pub step: u64,
+    /// What the guard saw.
+    pub what: String,
+    /// What the guard advised.
+    pub advice: String,
+    /// CPU seconds of all the attempts.
+    pub cpu_s: f64,
+    /// Seconds since the Unix epoch when the last attempt halted.
+    pub timestamp: u64,
+    /// Exact bit patterns (hex) of `parameters`.
+    #[serde(default)]
+    pub bits: BTreeMap<String, String>,
+}
+
+impl HaltRecord {
+    /// The key this record answers.
+    pub fn key(&self) -> EvalKey {
+        EvalKey::new(
+            self.test,
+            &self.stage,
+            &self.parameters,
+            self.seed,
+            self.fidelity,
+            &self.material,
+            self.physics,
+        )
+    }
+
+    /// The guard's error, as the simulation returned it.
+    pub fn error(&self) -> Error {
+        Error::Unstable {
+            time: self.time,
+            step: self.step,
+            what: self.what.clone(),
+            advice: self.advice.clone(),
         }
     }
+}
+
+fn parameter_bits(parameters: &BTreeMap<String, f64>) -> BTreeMap<String, String> {
+    parameters
+        .iter()
+        .map(|(k, v)| (format!("parameters.{k}"), hex(*v)))
+        .collect()
+}
+
+fn restore_parameters(parameters: &mut BTreeMap<String, f64>, bits: &BTreeMap<String, String>) {
+    for (k, v) in parameters.iter_mut() {
+        if let Some(x) = from_hex(bits, &format!("parameters.{k}")) {
+            *v = x;
+        }
+    }
+}
+
+fn from_hex(bits: &BTreeMap<String, String>, key: &str) -> Option<f64> {
+    bits.get(key)
+        .and_then(|h| u64::from_str_radix(h, 16).ok())
+        .map(f64::from_bits)
 }
 
 fn first_physics() -> u32 {
@@ -148,12 +221,39 @@ pub struct EvalKey {
     pub physics: u32,
 }
 
+impl EvalKey {
+    /// The key of a simulation of `test` at `parameters` (compared bit for bit).
+    pub fn new(
+        test: TestKind,
+        stage: &str,
+        parameters: &BTreeMap<String, f64>,
+        seed: u64,
+        fidelity: Fidelity,
+        material: &str,
+        physics: u32,
+    ) -> Self {
+        Self {
+            test,
+            stage: stage.to_string(),
+            parameters: parameters
+                .iter()
+                .map(|(k, v)| (k.clone(), v.to_bits()))
+                .collect(),
+            seed,
+            fidelity,
+            material: material.to_string(),
+            physics,
+        }
+    }
+}
+
 /// The evaluation log of one output directory: records read at open, appended as runs finish.
 #[derive(Debug)]
 pub struct EvaluationStore {
     path: PathBuf,
     file: File,
     known: HashMap<EvalKey, EvaluationRecord>,
+    halted: HashMap<EvalKey, HaltRecord>,
     skipped_lines: usize,
 }
 
@@ -165,25 +265,26 @@ impl EvaluationStore {
             path: path.clone(),
             source,
         };
-        let mut known = HashMap::new();
-        let mut skipped_lines = 0;
-        let mut torn_tail = false;
-        match std::fs::read_to_string(&path) {
-            Ok(text) => {
-                torn_tail = !text.is_empty() && !text.ends_with('\n');
-                for line in text.lines().filter(|l| !l.trim().is_empty()) {
-                    match serde_json::from_str::<EvaluationRecord>(line) {
-                        Ok(rec) => {
-                            let rec = rec.restore_bits();
-                            known.insert(rec.key(), rec);
-                        }
-                        Err(_) => skipped_lines += 1,
-                    }
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(io(e)),
+        let (known, skipped, torn_tail) = read_lines(&path, |rec: EvaluationRecord| {
+            let rec = rec.restore_bits();
+            (rec.key(), rec)
+        })?;
+        let halted_path = dir.join(HALTED_FILE);
+        let (halted, skipped_halts, torn_halt) = read_lines(&halted_path, |mut h: HaltRecord| {
+            restore_parameters(&mut h.parameters, &h.bits);
+            (h.key(), h)
+        })?;
+        if torn_halt {
+            OpenOptions::new()
+                .append(true)
+                .open(&halted_path)
+                .and_then(|mut f| f.write_all(b"\n"))
+                .map_err(|source| Error::Io {
+                    path: halted_path.clone(),
+                    source,
+                })?;
         }
+        let skipped_lines = skipped + skipped_halts;
         let mut file = OpenOptions::new()
             .create(true)
             .append(true)
@@ -197,6 +298,7 @@ impl EvaluationStore {
             path,
             file,
             known,
+            halted,
             skipped_lines,
         })
     }
@@ -226,24 +328,83 @@ impl EvaluationStore {
         self.known.get(key)
     }
 
+    /// The simulation with this key the guard halted on every retry, if any.
+    pub fn halted(&self, key: &EvalKey) -> Option<&HaltRecord> {
+        self.halted.get(key)
+    }
+
     /// Appends one record as a single line, flushes and syncs it to disk.
     pub fn append(&mut self, record: EvaluationRecord) -> Result<()> {
         let record = record.with_bits();
-        let mut line = serde_json::to_string(&record).map_err(|e| Error::Parse {
-            origin: self.path.display().to_string(),
-            message: format!("cannot serialise an evaluation record: {e}"),
-        })?;
-        line.push('\n');
-        let io = |source| Error::Io {
-            path: self.path.clone(),
-            source,
-        };
-        self.file.write_all(line.as_bytes()).map_err(io)?;
-        self.file.flush().map_err(io)?;
-        self.file.sync_data().map_err(io)?;
+        write_line(&mut self.file, &self.path, &record)?;
         self.known.insert(record.key(), record);
         Ok(())
     }
+
+    /// Appends a simulation the guard halted on every retry to `halted.jsonl` (created by the
+    /// first one).
+    pub fn append_halt(&mut self, mut halt: HaltRecord) -> Result<()> {
+        halt.bits = parameter_bits(&halt.parameters);
+        let path = self.path.with_file_name(HALTED_FILE);
+        let mut file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|source| Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+        write_line(&mut file, &path, &halt)?;
+        self.halted.insert(halt.key(), halt);
+        Ok(())
+    }
+}
+
+/// Reads every complete JSON line of `path` (none if it does not exist) into a map, with the
+/// number of lines that did not parse and whether the last line is torn.
+fn read_lines<R: serde::de::DeserializeOwned, V>(
+    path: &Path,
+    entry: impl Fn(R) -> (EvalKey, V),
+) -> Result<(HashMap<EvalKey, V>, usize, bool)> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(source) => {
+            return Err(Error::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+    };
+    let torn_tail = !text.is_empty() && !text.ends_with('\n');
+    let mut map = HashMap::new();
+    let mut skipped = 0;
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        match serde_json::from_str::<R>(line) {
+            Ok(r) => {
+                let (k, v) = entry(r);
+                map.insert(k, v);
+            }
+            Err(_) => skipped += 1,
+        }
+    }
+    Ok((map, skipped, torn_tail))
+}
+
+/// Writes `value` as one JSON line, flushed and synced to disk.
+fn write_line(file: &mut File, path: &Path, value: &impl Serialize) -> Result<()> {
+    let mut line = serde_json::to_string(value).map_err(|e| Error::Parse {
+        origin: path.display().to_string(),
+        message: format!("cannot serialise a log record: {e}"),
+    })?;
+    line.push('\n');
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    file.write_all(line.as_bytes()).map_err(io)?;
+    file.flush().map_err(io)?;
+    file.sync_data().map_err(io)
 }
 
 /// Hex bit pattern of a float.
@@ -298,4 +459,56 @@ pub fn now_unix() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn halt(seed: u64) -> HaltRecord {
+        HaltRecord {
+            test: TestKind::Volume,
+            stage: "volume".into(),
+            parameters: BTreeMap::from([("particle.density".into(), 2650.0 / 3.0)]),
+            seed,
+            fidelity: Fidelity::Quick,
+            material: "abc".into(),
+            physics: crate::procedures::PHYSICS_VERSION,
+            time: 2.45,
+            step: 2365,
+            what: "overlap".into(),
+            advice: "stiffen".into(),
+            cpu_s: 1.0,
+            timestamp: 0,
+            bits: Default::default(),
+        }
+    }
+
+    #[test]
+    fn halts_survive_a_reopen_exactly_and_a_torn_line_loses_only_itself() {
+        let dir = std::env::temp_dir().join(format!("demcal-halts-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut store = EvaluationStore::open(&dir).unwrap();
+        assert!(!dir.join(HALTED_FILE).exists(), "created before any halt");
+        store.append_halt(halt(2)).unwrap();
+        // Killed while writing the next one.
+        let mut f = OpenOptions::new()
+            .append(true)
+            .open(dir.join(HALTED_FILE))
+            .unwrap();
+        f.write_all(b"{\"test\":\"volume\",\"sta").unwrap();
+        drop((f, store));
+        let mut store = EvaluationStore::open(&dir).unwrap();
+        assert_eq!(store.skipped_lines(), 1);
+        store.append_halt(halt(3)).unwrap();
+        let store = EvaluationStore::open(&dir).unwrap();
+        for seed in [2, 3] {
+            let h = store.halted(&halt(seed).key()).expect("kept");
+            assert_eq!(h.parameters, halt(seed).parameters, "bit for bit");
+            assert!(matches!(h.error(), Error::Unstable { step: 2365, .. }));
+        }
+        assert!(store.halted(&halt(4).key()).is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
