@@ -266,7 +266,7 @@ fn headline(run: &Value) -> String {
 
 /// The drum row: `in.drum`'s drum (diameter 40 d, length 10 d, 40 % fill, Fr 3e-3; grains
 /// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
-fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
+fn drum_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     use crate::procedures::drum::{self, DrumConfig};
     let mut spec = grains(0.5, 0.1, 0.5)?;
     spec.particle.rolling_model = rolling_model(run);
@@ -277,6 +277,7 @@ fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
         .froude(3e-3);
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
+        seed,
         ..RunOptions::default()
     };
     let (m, cpu) = cpu::timed(|| drum::run_with(&spec, &opts, &cfg));
@@ -295,11 +296,11 @@ fn drum_row(run: &Value, mut row: Row) -> Result<Row> {
     Ok(row)
 }
 
-/// The packing row (`vars.mu`: grains and walls).
-fn packing_row(run: &Value, mut row: Row) -> Result<Row> {
+/// The packing row (`vars.mu`: grains and walls); `seed` is demcal's.
+fn packing_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let spec = grains(mu, 0.0, 0.5)?;
-    let (p, cpu) = cpu::timed(|| beds::packing(&spec, 1));
+    let (p, cpu) = cpu::timed(|| beds::packing(&spec, seed));
     let p = p?;
     let theirs = num(run, "solid_fraction").unwrap_or(f64::NAN);
     row.liggghts = format!(
@@ -320,12 +321,12 @@ fn packing_row(run: &Value, mut row: Row) -> Result<Row> {
 }
 
 /// The tilted-bed row (`vars.mu` grains, `vars.muw` plate, `vars.mur` both).
-fn tilt_row(run: &Value, mut row: Row) -> Result<Row> {
+fn tilt_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let get = |k: &str| var(run, k).ok_or_else(|| bad(&row.run, &format!("vars.{k}")));
     let (mu, muw, mur) = (get("mu")?, get("muw")?, get("mur")?);
     let mut spec = grains(mu, mur, 0.5)?;
     spec.particle.rolling_model = rolling_model(run);
-    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, 1));
+    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, seed));
     let t = t?;
     let theirs = num(run, "onset_deg_mean_all");
     let onset = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.1} deg"));
@@ -364,27 +365,20 @@ pub fn names(run: &Value, wanted: &str) -> bool {
     text("run") == Some(wanted) || scene == wanted || family(scene) == wanted
 }
 
-/// demcal's seed for a heap run: 1, and 2, 3, ... for LIGGGHTS' further seeds of the same
-/// heap (the same deck variables but the seed) in `earlier`, the runs listed before it. It
-/// depends on the reference alone, not on which runs `--scenes` picks.
-fn heap_seed(earlier: &[Value], run: &Value) -> u64 {
-    let heap = |r: &Value| {
+/// demcal's seed for a LIGGGHTS run: 1, and 2, 3, ... for LIGGGHTS' further seeds of the same
+/// scene family and deck variables (all but the seed) among `earlier`, the runs listed before
+/// it. It depends on the reference alone, not on which runs `--scenes` picks.
+fn demcal_seed(earlier: &[Value], run: &Value) -> u64 {
+    let setup = |r: &Value| {
         let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
         let mut vars = r.get("vars").cloned().unwrap_or(Value::Null);
         if let Some(v) = vars.as_object_mut() {
             v.remove("seed");
         }
-        (family(scene) == "heap").then_some(vars)
+        (family(scene).to_string(), vars)
     };
-    match heap(run) {
-        Some(vars) => {
-            1 + earlier
-                .iter()
-                .filter(|r| heap(r).as_ref() == Some(&vars))
-                .count() as u64
-        }
-        None => 0,
-    }
+    let this = setup(run);
+    1 + earlier.iter().filter(|r| setup(r) == this).count() as u64
 }
 
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
@@ -402,18 +396,18 @@ pub fn run(
     let mut wanted = Vec::new();
     for (i, r) in runs.iter().enumerate() {
         if scenes.iter().any(|s| names(r, s)) {
-            wanted.push((r, heap_seed(&runs[..i], r)));
+            wanted.push((r, demcal_seed(&runs[..i], r)));
         }
     }
     // One scene a core; each row's CPU time is its own thread's.
     Ok(wanted
         .par_iter()
-        .map(|&(r, heap_seed)| one_row(r, heap_seed, progress))
+        .map(|&(r, seed)| one_row(r, seed, progress))
         .collect())
 }
 
 /// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
-fn one_row(r: &Value, heap_seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
+fn one_row(r: &Value, seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
     let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
     let row = Row {
@@ -435,10 +429,10 @@ fn one_row(r: &Value, heap_seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let result = match scene {
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
-        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), heap_seed),
-        "drum" => drum_row(r, row.clone()),
-        "packing" => packing_row(r, row.clone()),
-        "tilt" | "tilt_epsd2" => tilt_row(r, row.clone()),
+        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed),
+        "drum" | "drum_seeds" => drum_row(r, row.clone(), seed),
+        "packing" | "packing_seeds" => packing_row(r, row.clone(), seed),
+        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed),
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
         "heap_stiff" => Ok(Row {
             liggghts: format!(
@@ -540,8 +534,11 @@ mod tests {
     }
 
     #[test]
-    fn a_heaps_further_liggghts_seeds_get_demcal_seeds_2_3_whatever_is_selected() {
-        let heap = |run: &str, scene: &str, mur: f64, seed: u64| serde_json::json!({"run": run, "scene": scene, "vars": {"mu": 0.5, "mur": mur, "seed": seed}});
+    fn further_liggghts_seeds_of_a_setup_get_demcal_seeds_2_3_whatever_is_selected() {
+        let heap = |run: &str, scene: &str, mur: f64, seed: u64| {
+            let vars = serde_json::json!({"mu": 0.5, "mur": mur, "seed": seed});
+            serde_json::json!({"run": run, "scene": scene, "vars": vars})
+        };
         let runs = [
             heap("a", "heap", 0.0, 11),
             heap("b", "heap", 0.1, 11),
@@ -549,10 +546,13 @@ mod tests {
             heap("a2", "heap_seeds", 0.0, 22),
             heap("a3", "heap_seeds", 0.0, 33),
             serde_json::json!({"run": "p", "scene": "packing", "vars": {"mu": 0.5, "seed": 22}}),
+            serde_json::json!({"run": "p2", "scene": "packing_seeds", "vars": {"mu": 0.5, "seed": 3}}),
+            // Same variables, another family: a first seed.
+            serde_json::json!({"run": "t", "scene": "tilt", "vars": {"mu": 0.5, "seed": 33}}),
         ];
         let seeds: Vec<u64> = (0..runs.len())
-            .map(|i| heap_seed(&runs[..i], &runs[i]))
+            .map(|i| demcal_seed(&runs[..i], &runs[i]))
             .collect();
-        assert_eq!(seeds, [1, 1, 2, 2, 3, 0]);
+        assert_eq!(seeds, [1, 1, 2, 2, 3, 1, 2, 1]);
     }
 }

@@ -44,6 +44,13 @@ for mu, mur in ((0.5, 0.1), (0.5, 0.3), (0.3, 0.1), (0.8, 0.1)):
 # seed says little about the +3.9 deg gap.
 for seed in SEEDS[1:3]:
     RUNS.append(("heap_mu0.5_mur0_s%d" % seed, "heap_seeds", "in.heap", {"mu": 0.5, "mur": 0.0, "seed": seed}, "heap"))
+# Seed repeats of the rows at the edge of their band (packing at mu 0.5, the locked spring bed)
+# and of the drum, whose band is LIGGGHTS' own snapshot scatter.
+for seed in SEEDS[1:3]:
+    RUNS.append(("packing_mu0.5_s%d" % seed, "packing_seeds", "in.packing", {"mu": 0.5, "seed": seed}, "packing"))
+    RUNS.append(("tilt_muw0.4_mur1_epsd2_s%d" % seed, "tilt_epsd2_seeds", "in.tilt",
+                 {"mu": 0.8, "muw": 0.4, "mur": 1.0, "seed": seed, "rmodel": "epsd2"}, "tilt"))
+RUNS.append(("drum_mu0.5_mur0.1_s%d" % SEEDS[1], "drum_seeds", "in.drum", {"seed": SEEDS[1]}, "drum"))
 
 
 def run_liggghts(name, deck, vars_):
