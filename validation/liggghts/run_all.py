@@ -114,10 +114,10 @@ def main_value(r):
         f = lambda x: "none" if x is None else "%.1f" % x
         return "onset mean %s / median %s / top %s deg" % (
             f(r["onset_deg_mean_all"]), f(r["onset_deg_median_all"]), f(r["onset_deg_top_mean"]))
-    if k == "packing":
+    if k.startswith("packing"):
         return "phi %.4f (bed %.4f), surface %.4f m" % (r["solid_fraction"], r["bulk_fraction_whole_bed"],
                                                        r["surface_height_m"])
-    if k == "drum":
+    if k.startswith("drum"):
         return "dynamic angle %.2f +- %.2f deg (%d snaps)" % (r["angle_deg"], r["angle_scatter_deg"],
                                                               r["n_snapshots"])
     return ""
