@@ -2,6 +2,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use demcal::procedures::tuning::Tuning;
 use demcal::validation;
 
 /// Arguments of `demcal validate`.
@@ -15,6 +16,10 @@ pub struct ValidateArgs {
     /// (heap_mu0.5_mur0.3_epsd2).
     #[arg(long, value_delimiter = ',', default_value = "binary")]
     pub scenes: Vec<String>,
+    /// Turn one of `demcal tradeoff`'s knobs in demcal's scenes (not the binary impacts), e.g.
+    /// `--knob damping=0.1` (repeatable; as `demcal run --knob`).
+    #[arg(long = "knob", value_name = "NAME=VALUE")]
+    pub knob: Vec<String>,
     /// Print exactly one JSON object (the rows) on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -51,8 +56,13 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
             )));
         }
     }
+    let tuning = args
+        .knob
+        .iter()
+        .try_fold(Tuning::default(), |t, k| t.turn(k))
+        .map_err(crate::invalid_input)?;
     let progress = |run: &str| eprintln!("validate: {run}");
-    let rows = validation::run(&reference, &args.scenes, &progress)?;
+    let rows = validation::run(&reference, &args.scenes, &tuning, &progress)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {

@@ -4,16 +4,14 @@ use super::RADIUS;
 use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
-use crate::procedures::common;
+use crate::procedures::{common, tuning::Tuning};
 use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
 
 const D: f64 = 2.0 * RADIUS;
 
-fn world(spec: &MaterialSpec, v_max: f64, layers: f64, reach: f32) -> World {
-    let mut w = World::new(
-        common::grain(spec),
-        SimSettings::for_scene(RADIUS, RADIUS, v_max, layers),
-    );
+fn world(spec: &MaterialSpec, v_max: f64, layers: f64, reach: f32, tuning: &Tuning) -> World {
+    let settings = SimSettings::for_scene(RADIUS, RADIUS, v_max, layers);
+    let mut w = World::new(common::grain(spec), tuning.sim(settings, RADIUS, v_max));
     w.set_guard(GuardSettings {
         bounds: Some(([-reach; 3], [reach; 3])),
         ..GuardSettings::default()
@@ -51,10 +49,11 @@ pub struct Packing {
 }
 
 /// `in.packing`: 2500 grains fall into a 15 d x 15 d box whose walls have the grains' own
-/// friction, settle for 2 s, and the solid fraction is sampled inside.
-pub fn packing(spec: &MaterialSpec, seed: u64) -> Result<Packing> {
+/// friction, settle for 2 s, and the solid fraction is sampled inside; `tuning` turns demcal's
+/// settings (`demcal validate --knob`).
+pub fn packing(spec: &MaterialSpec, seed: u64, tuning: &Tuning) -> Result<Packing> {
     let half = 0.0375;
-    let mut w = world(spec, 2.0, 25.0, 0.3);
+    let mut w = world(spec, 2.0, 25.0, 0.3, tuning);
     let wall = common::grain_surface(spec);
     w.add_fixture(FixtureBuilder::new("box", wall).parts(shapes::open_box(
         2.0 * half as f32,
@@ -150,9 +149,15 @@ pub const TILT_RATE_DEG: f64 = 1.0;
 /// rolling friction `plate_mur` between frictionless side walls 10 d apart and end walls 20 d
 /// apart; the end walls go, the bed relaxes, and the plate tips at 1 deg/s until the mean
 /// displacement passes 10 mm (or 40 deg). The onset: the mean displacement passes 0.5 d.
-pub fn tilt(spec: &MaterialSpec, plate_mu: f64, plate_mur: f64, seed: u64) -> Result<Tilt> {
+pub fn tilt(
+    spec: &MaterialSpec,
+    plate_mu: f64,
+    plate_mur: f64,
+    seed: u64,
+    tuning: &Tuning,
+) -> Result<Tilt> {
     let e = spec.particle.restitution as f32;
-    let mut w = world(spec, 1.5, 4.0, 0.5);
+    let mut w = world(spec, 1.5, 4.0, 0.5, tuning);
     let plate_len = 0.25f32;
     let wall_h = 0.07f32;
     let smooth = Surface::new(0.0, 0.0, e);

@@ -22,7 +22,7 @@ use crate::cpu;
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, FixtureBuilder};
 use crate::material::{MaterialSpec, RollingModel};
-use crate::procedures::{self, common, Fidelity, RunOptions, TestKind};
+use crate::procedures::{self, common, tuning::Tuning, Fidelity, RunOptions, TestKind};
 use crate::sim::{SimSettings, Vector, World};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -213,7 +213,7 @@ fn binary_row(run: &Value, mut row: Row) -> Result<Row> {
 }
 
 /// The heap row of one LIGGGHTS run (`vars.mu`, `vars.mur`); `seed` is demcal's.
-fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
+fn heap_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let mur = var(run, "mur").ok_or_else(|| bad(&row.run, "vars.mur"))?;
     let mut spec = heap_spec(mu, mur)?;
@@ -221,6 +221,7 @@ fn heap_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
         seed,
+        tuning: *tuning,
         ..RunOptions::default()
     };
     let m = procedures::run(TestKind::Repose, &spec, &opts)?;
@@ -266,7 +267,7 @@ fn headline(run: &Value) -> String {
 
 /// The drum row: `in.drum`'s drum (diameter 40 d, length 10 d, 40 % fill, Fr 3e-3; grains
 /// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
-fn drum_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
+fn drum_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
     use crate::procedures::drum::{self, DrumConfig};
     let mut spec = grains(0.5, 0.1, 0.5)?;
     spec.particle.rolling_model = rolling_model(run);
@@ -278,6 +279,7 @@ fn drum_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
         seed,
+        tuning: *tuning,
         ..RunOptions::default()
     };
     let (m, cpu) = cpu::timed(|| drum::run_with(&spec, &opts, &cfg));
@@ -297,10 +299,10 @@ fn drum_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
 }
 
 /// The packing row (`vars.mu`: grains and walls); `seed` is demcal's.
-fn packing_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
+fn packing_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let spec = grains(mu, 0.0, 0.5)?;
-    let (p, cpu) = cpu::timed(|| beds::packing(&spec, seed));
+    let (p, cpu) = cpu::timed(|| beds::packing(&spec, seed, tuning));
     let p = p?;
     let theirs = num(run, "solid_fraction").unwrap_or(f64::NAN);
     row.liggghts = format!(
@@ -321,12 +323,12 @@ fn packing_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
 }
 
 /// The tilted-bed row (`vars.mu` grains, `vars.muw` plate, `vars.mur` both).
-fn tilt_row(run: &Value, mut row: Row, seed: u64) -> Result<Row> {
+fn tilt_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
     let get = |k: &str| var(run, k).ok_or_else(|| bad(&row.run, &format!("vars.{k}")));
     let (mu, muw, mur) = (get("mu")?, get("muw")?, get("mur")?);
     let mut spec = grains(mu, mur, 0.5)?;
     spec.particle.rolling_model = rolling_model(run);
-    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, seed));
+    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, seed, tuning));
     let t = t?;
     let theirs = num(run, "onset_deg_mean_all");
     let onset = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.1} deg"));
@@ -384,9 +386,12 @@ fn demcal_seed(earlier: &[Value], run: &Value) -> u64 {
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// name, scene or scene family is in `scenes`; `progress` hears each run's name before it
 /// starts and its result when it ends. Scenes demcal does not build yet get a row that says so.
+/// `tuning` turns demcal's settings for every scene but the binary impacts (`demcal validate
+/// --knob`: does a knob close a gap?).
 pub fn run(
     reference: &Value,
     scenes: &[String],
+    tuning: &Tuning,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Vec<Row>> {
     let runs = reference
@@ -402,12 +407,12 @@ pub fn run(
     // One scene a core; each row's CPU time is its own thread's.
     Ok(wanted
         .par_iter()
-        .map(|&(r, seed)| one_row(r, seed, progress))
+        .map(|&(r, seed)| one_row(r, seed, tuning, progress))
         .collect())
 }
 
 /// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
-fn one_row(r: &Value, seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
+fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
     let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
     let row = Row {
@@ -429,10 +434,10 @@ fn one_row(r: &Value, seed: u64, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let result = match scene {
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
-        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed),
-        "drum" | "drum_seeds" => drum_row(r, row.clone(), seed),
-        "packing" | "packing_seeds" => packing_row(r, row.clone(), seed),
-        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed),
+        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning),
+        "drum" | "drum_seeds" => drum_row(r, row.clone(), seed, tuning),
+        "packing" | "packing_seeds" => packing_row(r, row.clone(), seed, tuning),
+        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed, tuning),
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
         "heap_stiff" => Ok(Row {
             liggghts: format!(
@@ -518,7 +523,13 @@ mod tests {
             {"run": "shear_a", "scene": "shear", "cpu_s": 22.7, "angle_deg": 31.0},
             {"run": "binary_e0.5", "scene": "binary", "vars": {"e": 0.5}},
         ]});
-        let rows = run(&reference, &["shear".to_string()], &|_| {}).expect("rows");
+        let rows = run(
+            &reference,
+            &["shear".to_string()],
+            &Tuning::default(),
+            &|_| {},
+        )
+        .expect("rows");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].demcal, "no demcal scene yet");
         assert_eq!(rows[0].liggghts_cpu_s, Some(22.7));
@@ -528,7 +539,13 @@ mod tests {
             {"run": "shear_a", "scene": "shear_x", "cpu_s": 1.0, "angle_deg": 31.0},
             {"run": "shear_b", "scene": "shear_x", "cpu_s": 2.0, "angle_deg": 32.0},
         ]});
-        let rows = run(&reference, &["shear_b".to_string()], &|_| {}).expect("rows");
+        let rows = run(
+            &reference,
+            &["shear_b".to_string()],
+            &Tuning::default(),
+            &|_| {},
+        )
+        .expect("rows");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].run, "shear_b");
     }
