@@ -4,13 +4,14 @@
 //! is, and how often the rolling joints changed.
 //!
 //! ```sh
-//! cargo run --release --example bed_at_rest [GRAINS] [SECONDS] [rolling|bare]
+//! cargo run --release --example bed_at_rest [GRAINS] [SECONDS] [rolling|bare] [PGS_ITERATIONS]
 //! ```
 //!
 //! rapier puts a whole island (every grain that touches another) to sleep at once, after each
 //! of its bodies has been slower than the threshold for 2 s; one grain that moves resets the
 //! wait for all of them.
-use demcal::bench::box_pour;
+use demcal::bench::{box_pour_with, RADIUS, V_MAX};
+use demcal::sim::SimSettings;
 
 fn arg<T: std::str::FromStr>(i: usize, name: &str, default: T) -> T {
     match std::env::args().nth(i) {
@@ -33,7 +34,9 @@ fn main() -> demcal::Result<()> {
             std::process::exit(2)
         }
     };
-    let mut w = box_pour(n, 1);
+    let mut settings = SimSettings::for_particles(RADIUS as f64, RADIUS as f64, V_MAX);
+    settings.pgs_iterations = arg(4, "PGS_ITERATIONS", settings.pgs_iterations).max(1);
+    let mut w = box_pour_with(n, 1, settings);
     w.set_rolling_resistance(rolling);
     w.set_guard_enabled(rolling);
     let threshold = w.settings().sleep_speed;
