@@ -478,6 +478,8 @@ pub fn table(rows: &[Row]) -> String {
         let gap = match (r.gap, r.allowed) {
             (Some(g), Some(a)) => {
                 let verdict = if g.abs() <= a { "ok" } else { "out" };
+                // The band to three decimals (a snapshot scatter is 0.7814779...).
+                let a = (a * 1e3).round() / 1e3;
                 format!("{g:+.3} ({a}) {verdict}")
             }
             _ => "-".into(),
