@@ -21,7 +21,10 @@ pub const DESIGN_LAYERS: f64 = 30.0;
 /// bed that cannot roll (quick chute, rolling friction 0.5, floor friction 0.4, seed 1) slid at
 /// 19.8 deg with 1 iteration (atan 0.4 = 21.8), 21.2 with 2, 21.8 with 4, for 5.2, 5.2 and
 /// 5.8 s CPU (measured before twisting was resisted; with it, 2 iterations give 22.3 / 22.4
-/// deg for seeds 1 / 3, and 14.6 / 14.9 deg on floor friction 0.25, atan 14.0).
+/// deg for seeds 1 / 3, and 14.6 / 14.9 deg on floor friction 0.25, atan 14.0). Four converge the
+/// joints of a held bed better (LIGGGHTS' locked spring bed: 1.4 deg early instead of 2.3; the
+/// 4000-ball benchmark bed sleeps at 1.5 s instead of never) for 1.12x the CPU of a moving pour;
+/// changing it changes every calibration (README, "rapier settings").
 pub const PGS_ITERATIONS: usize = 2;
 
 /// Every rapier knob demcal sets, with the reason in the field docs.
