@@ -91,11 +91,7 @@ impl From<FidelityArg> for Fidelity {
 pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     let spec = crate::load_spec(&args.material, &args.set)?;
     let kind = TestKind::from(args.test);
-    let tuning = args
-        .knob
-        .iter()
-        .try_fold(Tuning::default(), |t, k| t.turn(k))
-        .map_err(crate::invalid_input)?;
+    let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
     let opts = RunOptions {
         fidelity: args.fidelity.into(),
         seed: args.seed,

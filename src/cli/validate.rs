@@ -56,11 +56,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
             )));
         }
     }
-    let tuning = args
-        .knob
-        .iter()
-        .try_fold(Tuning::default(), |t, k| t.turn(k))
-        .map_err(crate::invalid_input)?;
+    let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
     let progress = |run: &str| eprintln!("validate: {run}");
     let rows = validation::run(&reference, &args.scenes, &tuning, &progress)?;
     if args.json {

@@ -110,6 +110,11 @@ impl Tuning {
         Ok(self)
     }
 
+    /// The preset with every `NAME=VALUE` of `knobs` turned, in order ([`Tuning::turn`]).
+    pub fn from_knobs(knobs: &[String]) -> Result<Self> {
+        knobs.iter().try_fold(Self::default(), |t, k| t.turn(k))
+    }
+
     /// A short label of the knobs that differ from the preset, e.g. "dt x0.5, substeps x2".
     pub fn label(&self) -> String {
         let d = Self::default();
@@ -184,6 +189,11 @@ mod tests {
         ] {
             let e = Tuning::default().turn(bad).unwrap_err().to_string();
             assert!(e.contains("--knob") && e.contains(bad), "{bad}: {e}");
+        }
+        // Every knob of the study turns by its name.
+        for k in crate::tradeoff::KNOBS {
+            let t = Tuning::from_knobs(&[format!("{k}=3")]).unwrap();
+            assert_ne!(t, Tuning::default(), "{k}");
         }
     }
 
