@@ -322,29 +322,12 @@ impl<'a> Session<'a> {
         if let Ok(mut cpu) = self.new_cpu_s.lock() {
             *cpu += cpu_s;
         }
-        if let Err(Error::Unstable {
-            time,
-            step,
-            what,
-            advice,
-        }) = &m
+        if let Some(halt) = m
+            .as_ref()
+            .err()
+            .and_then(|e| HaltRecord::of(&key, e, cpu_s))
         {
-            self.lock_store()?.append_halt(HaltRecord {
-                test: kind,
-                stage: stage.to_string(),
-                parameters: parameters.clone(),
-                seed,
-                fidelity: self.fidelity,
-                material: self.material.clone(),
-                physics: PHYSICS_VERSION,
-                time: *time,
-                step: *step,
-                what: what.clone(),
-                advice: advice.clone(),
-                cpu_s,
-                timestamp: now_unix(),
-                bits: Default::default(),
-            })?;
+            self.lock_store()?.append_halt(halt)?;
         }
         let m = m?;
         self.new_runs.fetch_add(1, Ordering::SeqCst);

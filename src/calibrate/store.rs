@@ -153,6 +153,40 @@ pub struct HaltRecord {
 }
 
 impl HaltRecord {
+    /// The record of the simulation `key` when `error` is the guard's halt (`None` for any
+    /// other error), with the CPU seconds of all its attempts.
+    pub fn of(key: &EvalKey, error: &Error, cpu_s: f64) -> Option<Self> {
+        let Error::Unstable {
+            time,
+            step,
+            what,
+            advice,
+        } = error
+        else {
+            return None;
+        };
+        Some(Self {
+            test: key.test,
+            stage: key.stage.clone(),
+            parameters: key
+                .parameters
+                .iter()
+                .map(|(k, v)| (k.clone(), f64::from_bits(*v)))
+                .collect(),
+            seed: key.seed,
+            fidelity: key.fidelity,
+            material: key.material.clone(),
+            physics: key.physics,
+            time: *time,
+            step: *step,
+            what: what.clone(),
+            advice: advice.clone(),
+            cpu_s,
+            timestamp: now_unix(),
+            bits: Default::default(),
+        })
+    }
+
     /// The key this record answers.
     pub fn key(&self) -> EvalKey {
         EvalKey::new(
@@ -261,10 +295,6 @@ impl EvaluationStore {
     /// Opens (creating if needed) `dir/evaluations.jsonl` and reads every complete record.
     pub fn open(dir: &Path) -> Result<Self> {
         let path = dir.join(EVALUATIONS_FILE);
-        let io = |source| Error::Io {
-            path: path.clone(),
-            source,
-        };
         let (known, skipped, torn_tail) = read_lines(&path, |rec: EvaluationRecord| {
             let rec = rec.restore_bits();
             (rec.key(), rec)
@@ -275,25 +305,10 @@ impl EvaluationStore {
             (h.key(), h)
         })?;
         if torn_halt {
-            OpenOptions::new()
-                .append(true)
-                .open(&halted_path)
-                .and_then(|mut f| f.write_all(b"\n"))
-                .map_err(|source| Error::Io {
-                    path: halted_path.clone(),
-                    source,
-                })?;
+            open_for_append(&halted_path, true)?;
         }
         let skipped_lines = skipped + skipped_halts;
-        let mut file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(io)?;
-        if torn_tail {
-            // Start the next record on a fresh line; the torn one stays unparseable and skipped.
-            file.write_all(b"\n").map_err(io)?;
-        }
+        let file = open_for_append(&path, torn_tail)?;
         Ok(Self {
             path,
             file,
@@ -346,15 +361,7 @@ impl EvaluationStore {
     pub fn append_halt(&mut self, mut halt: HaltRecord) -> Result<()> {
         halt.bits = parameter_bits(&halt.parameters);
         let path = self.path.with_file_name(HALTED_FILE);
-        let mut file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(|source| Error::Io {
-                path: path.clone(),
-                source,
-            })?;
-        write_line(&mut file, &path, &halt)?;
+        write_line(&mut open_for_append(&path, false)?, &path, &halt)?;
         self.halted.insert(halt.key(), halt);
         Ok(())
     }
@@ -389,6 +396,24 @@ fn read_lines<R: serde::de::DeserializeOwned, V>(
         }
     }
     Ok((map, skipped, torn_tail))
+}
+
+/// Opens `path` for appending, creating it if needed; after a torn last line (`torn`) the next
+/// record starts on a fresh line, and the torn one stays unparseable and skipped.
+fn open_for_append(path: &Path, torn: bool) -> Result<File> {
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    if torn {
+        file.write_all(b"\n").map_err(io)?;
+    }
+    Ok(file)
 }
 
 /// Writes `value` as one JSON line, flushed and synced to disk.
