@@ -51,6 +51,20 @@ pub fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     (out, s)
 }
 
+/// The CPU of work that ran `own` seconds on the calling thread's cost clock and handed parts
+/// to worker threads that reported `workers` seconds of their own. A worker's thread clock is
+/// invisible to the caller's (a shear cell's four loads read 0.004 s on the thread that waited
+/// for them), but the caller may have run some parts itself (a rayon worker steals its own
+/// jobs), so the larger of the two. The process clock of `--features parallel` already counts
+/// every thread, and the workers' overlapping readings of it would count them again.
+pub fn with_workers(own: f64, workers: f64) -> f64 {
+    if cfg!(feature = "parallel") {
+        own
+    } else {
+        own.max(workers)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -33,11 +33,11 @@ fn opts() -> RunOptions {
     }
 }
 
-/// The yield loci at particle friction 0.2 and 0.8, computed once for the tests that use them.
+/// The yield loci at particle friction 0.1 and 0.8, computed once for the tests that use them.
 fn loci() -> &'static [(f64, Measurement); 2] {
     static LOCI: OnceLock<[(f64, Measurement); 2]> = OnceLock::new();
     LOCI.get_or_init(|| {
-        [0.2, 0.8].map(|mu| {
+        [0.1, 0.8].map(|mu| {
             let spec = beads(&[&format!("particle.friction={mu}")]);
             let m = shear::run_with(&spec, &opts(), &small(&spec)).expect("a stable shear run");
             println!(
@@ -74,7 +74,7 @@ fn points(m: &Measurement) -> Vec<(f64, f64, f64)> {
 
 #[test]
 fn shear_stress_rises_linearly_with_normal_stress() {
-    // The locus at friction 0.2 (at 0.8 the small cell's steady stress is noisier: stick-slip).
+    // The locus at friction 0.1 (at 0.8 the small cell's steady stress is noisier: stick-slip).
     {
         let (mu, m) = &loci()[0];
         let pts = points(m);
@@ -110,10 +110,14 @@ fn shear_stress_rises_linearly_with_normal_stress() {
 
 #[test]
 fn friction_angle_rises_with_particle_friction() {
+    // Sphere packings gain most of their friction angle below a particle friction of about
+    // 0.3 and little above 0.5 (four PGS iterations: 23.3 / 28.6 / 32.2 deg at 0.1 / 0.2 /
+    // 0.8 in this cell, standard errors 0.7 / 0.7 / 2.6), so the span is wide.
     let [(_, low), (_, high)] = loci();
+    let se = low.scatter.hypot(high.scatter);
     assert!(
-        high.value > low.value + 4.0,
-        "phi {:.1} deg at mu 0.8 vs {:.1} deg at mu 0.2",
+        high.value > low.value + 4.0 && high.value > low.value + 2.0 * se,
+        "phi {:.1} deg at mu 0.8 vs {:.1} deg at mu 0.1 (combined standard error {se:.1})",
         high.value,
         low.value
     );
@@ -122,6 +126,9 @@ fn friction_angle_rises_with_particle_friction() {
         assert!((10.0..50.0).contains(&m.value), "phi {:.1} deg", m.value);
         assert!(m.scatter.is_finite() && m.scatter >= 0.0);
         assert_eq!(m.unit, "deg");
+        // The cost counts every load's world on the thread that ran it (the waiting thread
+        // alone read 0.004 s for the four loads of a quick cell).
+        assert!(m.cost.cpu_s > 0.5, "{:?}", m.cost);
     }
 }
 

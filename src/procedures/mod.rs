@@ -153,7 +153,8 @@ pub struct Cost {
     /// guard), s.
     pub demcal_s: f64,
     /// CPU time of the thread that ran the test, s (set by [`run`]; wall time where the
-    /// thread's CPU time cannot be read): the cost measure on a shared machine.
+    /// thread's CPU time cannot be read): the cost measure on a shared machine. A test that
+    /// spreads its worlds over threads (the shear cell's loads) sums each world's own.
     #[serde(default)]
     pub cpu_s: f64,
 }
@@ -225,7 +226,7 @@ pub fn run(kind: TestKind, spec: &MaterialSpec, opts: &RunOptions) -> Result<Mea
         TestKind::Shear => shear::run(spec, opts),
     });
     m.map(|mut m| {
-        m.cost.cpu_s = cpu_s;
+        m.cost.cpu_s = crate::cpu::with_workers(cpu_s, m.cost.cpu_s);
         m
     })
 }

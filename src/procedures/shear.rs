@@ -63,7 +63,7 @@
 //! displacement in m, shear force in N), a series `"yield locus"` of `(sigma, tau)` points in Pa,
 //! and the fitted line in `fit` (endpoints `(sigma, tau)` in Pa, not metres as for the pile).
 use super::common::{self, stage, Sizes, Stage};
-use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
+use super::{Cost, Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Part};
 use crate::material::MaterialSpec;
@@ -239,6 +239,9 @@ pub struct LoadPoint {
     pub sim_s: f64,
     /// Warnings of this run.
     pub warnings: Vec<String>,
+    /// What this load's world cost (its CPU set by [`run_with`], which times each load on the
+    /// thread that ran it).
+    pub cost: Cost,
 }
 
 /// A least-squares yield locus `tau = cohesion + sigma tan(phi)`.
@@ -311,7 +314,10 @@ pub fn fit_yield_locus(points: &[(f64, f64)]) -> Result<LocusFit> {
 
 /// Runs the shear test at the preset's loads; returns the internal friction angle, deg.
 pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
-    run_with(spec, opts, &ShearConfig::preset(spec, opts.fidelity))
+    let mut cfg = ShearConfig::preset(spec, opts.fidelity);
+    // The size knob widens the cell (more grains) at the same depths and loads.
+    cfg.cell.diameter *= opts.tuning.size;
+    run_with(spec, opts, &cfg)
 }
 
 /// Runs the shear test with an explicit configuration (loads, cell, travel).
@@ -332,7 +338,11 @@ pub fn run_with(spec: &MaterialSpec, opts: &RunOptions, cfg: &ShearConfig) -> Re
         .par_iter()
         .map(|&load| {
             let keep = load == max_load;
-            shear_one(spec, opts, cfg, load, max_load).map(|(p, w)| (p, keep.then_some(w)))
+            let (run, cpu_s) = crate::cpu::timed(|| shear_one(spec, opts, cfg, load, max_load));
+            run.map(|(mut p, w)| {
+                p.cost.cpu_s = cpu_s;
+                (p, keep.then_some(w))
+            })
         })
         .collect();
     let mut points = Vec::new();
@@ -396,6 +406,8 @@ pub fn run_with(spec: &MaterialSpec, opts: &RunOptions, cfg: &ShearConfig) -> Re
         trace,
     );
     m.sim_s = points.iter().map(|p| p.sim_s).sum();
+    // Every load's world, not only the one kept for the plots.
+    m.cost = points.iter().fold(Cost::default(), |a, p| a + p.cost);
     m.particles = points.iter().map(|p| p.particles).max().unwrap_or(0);
     let json_points: Vec<serde_json::Value> = points
         .iter()
@@ -486,10 +498,12 @@ pub fn shear_one(
     let layers = max_load.max(load) / layer + cfg.cell.base_height + cfg.cell.ring_height;
     let drop = z_top + 3.0 * d;
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
-    let mut world = World::new(
-        common::grain(spec),
+    let settings = opts.tuning.sim(
         SimSettings::for_scene(sz.r_min, sz.r_max, v_max, layers),
+        sz.r_min,
+        v_max,
     );
+    let mut world = World::new(common::grain(spec), settings);
     let reach = (r_cell + wall + 10.0 * d) as f32;
     world.set_guard(GuardSettings {
         bounds: Some((
@@ -546,7 +560,7 @@ pub fn shear_one(
         spilled(&mut world);
     }
     let settle = common::find(&table, "settling");
-    let v_rest = common::settle_speed(d);
+    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     while world.time() < settle.end && !common::settled(&world, v_rest) {
         world.run_until(world.time() + 0.02)?;
         spilled(&mut world);
@@ -684,6 +698,7 @@ pub fn shear_one(
         particles: world.particle_count(),
         sim_s: world.time(),
         warnings,
+        cost: Cost::of(&world),
     };
     Ok((point, world))
 }
