@@ -119,7 +119,7 @@ fn knob_grid(knobs: &[String]) -> Result<Vec<Setting>> {
     if on("iterations") {
         let finer = 2 * crate::sim::settings::PGS_ITERATIONS;
         variants.push(Tuning {
-            iterations: 1,
+            iterations: (crate::sim::settings::PGS_ITERATIONS / 2).max(1),
             ..base
         });
         variants.push(Tuning {

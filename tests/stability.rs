@@ -442,11 +442,12 @@ fn extreme_contact_properties_run_cleanly() {
         cell!("rolling resistance 5 (EPSD)", Clean, rolling: 5.0),
         cell!("rolling resistance 5 (constant)", Clean, rolling: 5.0,
             model: RollingModel::Constant),
-        // The strictest energy check: nothing but the soft contacts can dissipate. With the two
-        // PGS iterations the rolling joints need, rapier's restitution at e = 1 gains about the
-        // tolerance (1.18e-3 J by t = 0.82 s) and the guard stops it with its advice; with one
-        // iteration it ran clean, but the rolling cells above did not settle.
-        cell!("elastic frictionless (mu 0, e 1, mu_r 0)", Guard, friction: 0.0,
+        // The strictest energy check: nothing but the soft contacts can dissipate. With two
+        // PGS iterations rapier's restitution at e = 1 gained about the guard's tolerance here
+        // (1.18e-3 J by t = 0.82 s) and the guard stopped it; with four it loses energy
+        // (2.66e-3 -> 1.63e-3 J) and keeps bouncing, but the 12 m/s elastic impact of
+        // `fast_impacts_...` gains it instead: e = 1 sits at the guard's edge either way.
+        cell!("elastic frictionless (mu 0, e 1, mu_r 0)", CleanUnsettled, friction: 0.0,
             restitution: 1.0, rolling: 0.0),
         cell!("all dissipation (mu 2, e 0, mu_r 5)", Clean, friction: 2.0, restitution: 0.0,
             rolling: 5.0),
@@ -515,7 +516,11 @@ fn fast_impacts_run_cleanly_when_the_settings_expect_them() {
     };
     check_all(&[
         cell!("impact 12 m/s", Clean, impact: fast(12.0), duration: 0.8),
-        cell!("impact 12 m/s, restitution 1, friction 0", CleanUnsettled, impact: fast(12.0),
+        // Perfectly elastic and frictionless, nothing but the soft contacts dissipates: with
+        // four PGS iterations the energy grows by 4.9e-4 J (tolerance 3.0e-4) at t = 0.18 s
+        // and the guard stops it with its advice (with two it ran clean; see the elastic
+        // frictionless pour in `extreme_contact_properties_run_cleanly`).
+        cell!("impact 12 m/s, restitution 1, friction 0", Guard, impact: fast(12.0),
             restitution: 1.0, friction: 0.0, duration: 0.45),
         cell!("impact 15 m/s, radius 50 mm", Clean, impact: fast(15.0), r_min: 0.05,
             r_max: 0.05, duration: 2.5),
@@ -588,7 +593,7 @@ fn envelope_row(r: f32, step: Step, label: &str) -> String {
     let crit = critical(&c);
     let o = run(&c);
     let s = &o.settings;
-    let omega_dt = std::f64::consts::TAU * s.contact_hz as f64 * s.dt / s.substeps as f64;
+    let omega_dt = s.omega_dt_substep();
     let full = duration >= base.duration;
     let (result, after) = match &o.error {
         Some(e) => (short(e), "- | - | -".to_string()),

@@ -21,8 +21,8 @@ use std::path::PathBuf;
 /// contact and rolling rules, the rigs, their stage tables and readings. Bump it with any change
 /// that can move a measurement: a calibration's evaluation log keys its records by it, so a
 /// resumed calibration never mixes runs of two versions (records written before the key had
-/// it are version 1).
-pub const PHYSICS_VERSION: u32 = 1;
+/// it are version 1). Version 2: four PGS iterations instead of two.
+pub const PHYSICS_VERSION: u32 = 2;
 
 /// The tests demcal can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

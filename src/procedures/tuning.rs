@@ -174,11 +174,11 @@ mod tests {
         let t = Tuning::default()
             .turn("speed=2")
             .unwrap()
-            .turn("iterations=4")
+            .turn("iterations=8")
             .unwrap();
         assert_eq!(t.speed, 2.0);
-        assert_eq!(t.iterations, 4);
-        assert_eq!(t.label(), "speed x2, iterations 4");
+        assert_eq!(t.iterations, 8);
+        assert_eq!(t.label(), "speed x2, iterations 8");
         for bad in [
             "speed",
             "speed=0",

@@ -16,6 +16,12 @@ pub struct GuardSettings {
     pub energy_rise_radii: f64,
     /// Axis-aligned region particles must stay in, `[min, max]` corners, m.
     pub bounds: Option<([f32; 3], [f32; 3])>,
+    /// Longest substep allowed, as contact angular frequency x substep (`SimSettings` keeps it
+    /// at 2 or less). A contact must resolve within a few substeps: the stability matrix's pour
+    /// (README, "Stable envelope") ran clean up to 5.7 and broke from 10 on, but not always
+    /// visibly: at 23 the bed fell through itself in one step and came to rest 46 % of a
+    /// radius deep without tripping the overlap check, so steps this long are refused outright.
+    pub max_omega_dt_substep: f64,
 }
 
 impl Default for GuardSettings {
@@ -24,6 +30,7 @@ impl Default for GuardSettings {
             max_overlap_fraction: 0.5,
             energy_rise_radii: 0.5,
             bounds: None,
+            max_omega_dt_substep: 8.0,
         }
     }
 }
@@ -97,6 +104,18 @@ pub fn escaped(particle: usize, pos: [f32; 3], time: f64, step: u64) -> Error {
         advice: "particles are tunnelling through walls: reduce the time step, slow the impacts, \
                  or thicken the walls"
             .into(),
+    }
+}
+
+/// The error for a substep too long for the contacts to resolve.
+pub fn substep_too_long(omega_dt: f64, limit: f64, time: f64, step: u64) -> Error {
+    Error::Unstable {
+        time,
+        step,
+        what: format!(
+            "substep too long for the contacts: omega dt_substep {omega_dt:.1} (limit {limit:.0})"
+        ),
+        advice: "reduce the time step, raise the substeps or lower the contact frequency".into(),
     }
 }
 

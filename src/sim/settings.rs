@@ -20,12 +20,12 @@ pub const DESIGN_LAYERS: f64 = 30.0;
 /// rapier's internal PGS iterations per substep. The rolling joints need more than one: a
 /// bed that cannot roll (quick chute, rolling friction 0.5, floor friction 0.4, seed 1) slid at
 /// 19.8 deg with 1 iteration (atan 0.4 = 21.8), 21.2 with 2, 21.8 with 4, for 5.2, 5.2 and
-/// 5.8 s CPU (measured before twisting was resisted; with it, 2 iterations give 22.3 / 22.4
-/// deg for seeds 1 / 3, and 14.6 / 14.9 deg on floor friction 0.25, atan 14.0). Four converge the
-/// joints of a held bed better (LIGGGHTS' locked spring bed: 1.4 deg early instead of 2.3; the
-/// 4000-ball benchmark bed sleeps at 1.5 s instead of never) for 1.12x the CPU of a moving pour;
-/// changing it changes every calibration (README, "rapier settings").
-pub const PGS_ITERATIONS: usize = 2;
+/// 5.8 s CPU (measured before twisting was resisted). Two did not converge the joints of a
+/// held bed: LIGGGHTS' locked spring bed started sliding 2.3 deg early (three seeds), 1.4 with
+/// four; the 4000-ball benchmark bed never slept (a few grains restarted every 0.25-1 s),
+/// with four it sleeps at 1.5 s. Four cost 1.12x the CPU of two on a moving pour and leave
+/// the heaps and the drum within their seed scatter (README, "rapier settings").
+pub const PGS_ITERATIONS: usize = 4;
 
 /// Every rapier knob demcal sets, with the reason in the field docs.
 #[derive(Clone, Debug, PartialEq)]
@@ -135,6 +135,12 @@ impl SimSettings {
         }
     }
 
+    /// Contact angular frequency times the substep: the contacts' resolution per substep
+    /// (at most 2 by [`Self::for_scene`]'s rule).
+    pub fn omega_dt_substep(&self) -> f64 {
+        std::f64::consts::TAU * self.contact_hz as f64 * self.dt / self.substeps as f64
+    }
+
     /// A dynamic body for a grain at `position` moving at `velocity`, with the sleep threshold
     /// and spin rules these settings need (the same in demcal's world and a user's scene).
     pub fn grain_body(&self, position: Vector, velocity: Vector) -> RigidBody {
@@ -194,8 +200,7 @@ mod tests {
         // omega dt / 2 = 7.8, so 8 substeps.
         assert!((s.contact_hz - 598.2).abs() < 1.0, "{}", s.contact_hz);
         assert_eq!(s.substeps, 8);
-        let omega_dt_sub = std::f64::consts::TAU * s.contact_hz as f64 * s.dt / s.substeps as f64;
-        assert!(omega_dt_sub <= 2.0);
+        assert!(s.omega_dt_substep() <= 2.0);
     }
 
     #[test]

@@ -735,6 +735,11 @@ impl World {
         if !self.physics.quarantine().bodies().is_empty() {
             return Err(guard::non_finite(usize::MAX, time, step));
         }
+        let omega_dt = self.settings.omega_dt_substep();
+        if self.live > 0 && omega_dt > self.guard.max_omega_dt_substep {
+            let limit = self.guard.max_omega_dt_substep;
+            return Err(guard::substep_too_long(omega_dt, limit, time, step));
+        }
         let g = self.settings.gravity as f64;
         let mut energy = 0.0f64;
         let mut mass = 0.0f64;
