@@ -1,7 +1,8 @@
 //! Why a bed does or does not fall asleep: the benchmark's box pour (`demcal bench`), stepped on
 //! after the pour, with a line every quarter second of simulated time: grains asleep, grains
 //! faster than the sleep speed (moving, or spinning at the rim), the fastest grain and where it
-//! is, and how often the rolling joints changed.
+//! is, how often the rolling joints changed, and the wall milliseconds a step spent in rapier
+//! and in demcal's own work (rolling joints, guard) over the quarter.
 //!
 //! ```sh
 //! cargo run --release --example bed_at_rest [GRAINS] [SECONDS] [rolling|bare] [PGS_ITERATIONS]
@@ -41,8 +42,9 @@ fn main() -> demcal::Result<()> {
     w.set_guard_enabled(rolling);
     let threshold = w.settings().sleep_speed;
     let mut last = w.rolling_changes();
+    let (mut last_timings, mut last_step) = (w.timings(), w.steps());
     let mut t_next = 0.25;
-    println!("t s | asleep | moving | spinning | fastest m/s at (x, y, z) mm | joints: created removed reforced realigned");
+    println!("t s | asleep | moving | spinning | fastest m/s at (x, y, z) mm | joints: created removed reforced realigned | ms/step rapier demcal");
     while w.time() < t_end {
         w.step()?;
         if w.time() + 1e-9 < t_next {
@@ -68,8 +70,18 @@ fn main() -> demcal::Result<()> {
                 x.z
             )
         });
+        let t = w.timings();
+        let steps = (w.steps() - last_step).max(1) as f64;
+        let ms = |now: std::time::Duration, then: std::time::Duration| {
+            1e3 * (now - then).as_secs_f64() / steps
+        };
+        let (rapier_ms, demcal_ms) = (
+            ms(t.rapier, last_timings.rapier),
+            ms(t.demcal, last_timings.demcal),
+        );
+        (last_timings, last_step) = (t, w.steps());
         println!(
-            "{:.2} | {} | {} | {} | {at} | {} {} {} {}",
+            "{:.2} | {} | {} | {} | {at} | {} {} {} {} | {rapier_ms:.2} {demcal_ms:.2}",
             w.time(),
             w.sleeping_count(),
             moving.count(),
