@@ -205,7 +205,7 @@ fn a_poured_bed_with_rolling_resistance_comes_to_rest_and_sleeps() {
             w.rolling_joint_count() > 300,
             "{model:?}: the bed is resisted"
         );
-        let before = w.rolling_changes();
+        let (before, reused) = (w.rolling_changes(), w.rolling_reused_scans());
         for _ in 0..50 {
             w.step().expect("stable");
         }
@@ -215,5 +215,37 @@ fn a_poured_bed_with_rolling_resistance_comes_to_rest_and_sleeps() {
             "{model:?}: joints changed in a sleeping bed (asleep at {t:.2} s)"
         );
         assert_eq!(w.sleeping_count(), w.particle_count());
+        // Nothing moves, so rapier's pairs stay as they were and are not walked again (the
+        // first sleeping step's scan is kept for the rest).
+        assert!(
+            w.rolling_reused_scans() - reused >= 49,
+            "{model:?}: {} of 50 sleeping steps reused the scan",
+            w.rolling_reused_scans() - reused
+        );
+        // A grain knocked between two steps wakes its island: the contacts are read again
+        // from the next step on, and the bed comes to rest again.
+        let top = w
+            .particles()
+            .max_by(|a, b| a.position.z.total_cmp(&b.position.z))
+            .expect("grains");
+        w.set_particle_velocity(top.id, Vector::new(0.05, 0.0, 0.0), Vector::ZERO);
+        w.step().expect("stable");
+        let reused = w.rolling_reused_scans();
+        w.step().expect("stable");
+        assert_eq!(
+            w.rolling_reused_scans(),
+            reused,
+            "{model:?}: a woken bed was not scanned"
+        );
+        assert!(w.sleeping_count() < w.particle_count());
+        while w.time() < t + 3.0 && w.sleeping_count() < w.particle_count() {
+            w.step().expect("stable");
+        }
+        assert_eq!(
+            w.sleeping_count(),
+            w.particle_count(),
+            "{model:?}: the knocked bed did not rest again, max speed {:.4} m/s",
+            w.max_speed()
+        );
     }
 }

@@ -44,6 +44,10 @@
 //! drifted off the contact normal or it faces a new rolling direction (or when the wanted clamp
 //! falls below the torque in use): a resting heap modifies nothing and may sleep. The joints
 //! read the contacts through one [`ContactScan`] a step, which also gives the deepest overlap.
+//! Once every grain sleeps, rapier's narrow phase leaves their pairs as they are, so a scan would
+//! find what the last one found: it is skipped (walking the ~16 candidate pairs a grain cost a
+//! resting 4000-grain bed 6.5 ms a step against rapier's 4), until a body wakes or a collider
+//! comes or goes.
 pub use crate::material::RollingModel;
 use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
 use rapier3d::prelude::{
@@ -130,6 +134,21 @@ pub struct ContactScan {
     loaded: Vec<Loaded>,
     /// Deepest overlap of any pair that carried load, m.
     pub max_overlap: Real,
+    /// Every dynamic body was asleep when it was read.
+    all_asleep: bool,
+    /// Not read: everything slept since the last scan that was (see [`Resting`]).
+    skipped: bool,
+}
+
+/// The last scan that found every dynamic body asleep: while they sleep, rapier does not touch
+/// their pairs, so it is what every later scan would find.
+#[derive(Clone, Debug)]
+struct Resting {
+    loaded: Vec<Loaded>,
+    max_overlap: Real,
+    /// No collider came or went since: a later scan may be skipped (a skipped scan already
+    /// taken still stands for the pairs as they were).
+    reusable: bool,
 }
 
 /// Rolling resistance for the ball colliders of a rapier scene (see the module docs).
@@ -165,6 +184,8 @@ pub struct RollingResistance {
     contacts: BTreeMap<(u64, u64), ContactJoint>,
     step: u64,
     changes: JointChanges,
+    resting: Option<Resting>,
+    reused_scans: u64,
 }
 
 /// How often the joints were touched since the start: a resting bed should touch none (every
@@ -179,6 +200,13 @@ pub struct JointChanges {
     pub reforced: u64,
     /// Frames re-aligned (the normal tilted or the rolling direction turned).
     pub realigned: u64,
+}
+
+/// Whether every dynamic body sleeps (fixed and kinematic ones do not count).
+fn all_asleep(bodies: &RigidBodySet) -> bool {
+    bodies
+        .iter()
+        .all(|(_, b)| !b.is_dynamic() || b.is_sleeping())
 }
 
 fn key_of(h: ColliderHandle) -> u64 {
@@ -205,11 +233,14 @@ impl RollingResistance {
             contacts: BTreeMap::new(),
             step: 0,
             changes: JointChanges::default(),
+            resting: None,
+            reused_scans: 0,
         }
     }
 
     /// Registers a ball collider of `radius` m with grain-grain rolling friction `mu_r`.
     pub fn add_grain(&mut self, collider: ColliderHandle, radius: Real, mu_r: Real) {
+        self.stop_reusing_the_scan();
         self.roles.insert(
             collider,
             Role::Grain {
@@ -221,6 +252,7 @@ impl RollingResistance {
 
     /// Registers a surface collider with grain-surface rolling friction `mu_r`.
     pub fn add_surface(&mut self, collider: ColliderHandle, mu_r: Real) {
+        self.stop_reusing_the_scan();
         self.roles.insert(
             collider,
             Role::Surface {
@@ -231,7 +263,20 @@ impl RollingResistance {
 
     /// Forgets a collider (call it when you remove one; its joints go at the next step).
     pub fn remove_collider(&mut self, collider: ColliderHandle) {
+        self.stop_reusing_the_scan();
         self.roles.remove(&collider);
+    }
+
+    /// A collider came or went: the next scan reads rapier's pairs again.
+    fn stop_reusing_the_scan(&mut self) {
+        if let Some(r) = &mut self.resting {
+            r.reusable = false;
+        }
+    }
+
+    /// Steps whose contact scan was skipped because every body slept (see the module docs).
+    pub fn reused_scans(&self) -> u64 {
+        self.reused_scans
     }
 
     /// Number of rolling joints alive (one per loaded contact pair).
@@ -246,6 +291,7 @@ impl RollingResistance {
 
     /// Removes every rolling joint from `joints` (e.g. to switch rolling resistance off).
     pub fn clear(&mut self, joints: &mut ImpulseJointSet) {
+        self.resting = None;
         for c in std::mem::take(&mut self.contacts).into_values() {
             joints.remove(c.joint, true);
         }
@@ -304,6 +350,15 @@ impl RollingResistance {
         colliders: &ColliderSet,
         narrow_phase: &NarrowPhase,
     ) -> ContactScan {
+        let all_asleep = all_asleep(bodies);
+        if let (true, Some(r @ Resting { reusable: true, .. })) = (all_asleep, &self.resting) {
+            return ContactScan {
+                loaded: Vec::new(),
+                max_overlap: r.max_overlap,
+                all_asleep,
+                skipped: true,
+            };
+        }
         let mut out = Vec::new();
         let mut max_overlap: Real = 0.0;
         for pair in narrow_phase.contact_pairs() {
@@ -375,6 +430,8 @@ impl RollingResistance {
         ContactScan {
             loaded: out,
             max_overlap,
+            all_asleep,
+            skipped: false,
         }
     }
 
@@ -431,6 +488,23 @@ impl RollingResistance {
         joints: &mut ImpulseJointSet,
     ) {
         self.step += 1;
+        let loaded = if scan.skipped {
+            self.reused_scans += 1;
+            // Nothing woke since (a joint, a lid's force or a velocity set between the steps
+            // can wake a body): nothing to do. Otherwise, what the skipped scan would have read.
+            match &self.resting {
+                Some(_) if all_asleep(bodies) => return,
+                Some(r) => r.loaded.clone(),
+                None => Vec::new(),
+            }
+        } else {
+            self.resting = scan.all_asleep.then(|| Resting {
+                loaded: scan.loaded.clone(),
+                max_overlap: scan.max_overlap,
+                reusable: true,
+            });
+            scan.loaded
+        };
         let step = self.step;
         let dt_sub = params.dt / params.num_solver_iterations.max(1) as Real;
         let asleep = |h: RigidBodyHandle| {
@@ -438,7 +512,7 @@ impl RollingResistance {
                 .get(h)
                 .is_none_or(|b| !b.is_dynamic() || b.is_sleeping())
         };
-        for l in scan.loaded {
+        for l in loaded {
             let (Some(b1), Some(b2)) = (bodies.get(l.body1), bodies.get(l.body2)) else {
                 continue;
             };

@@ -217,6 +217,11 @@ impl World {
         self.rolling.changes()
     }
 
+    /// Steps whose rolling-resistance contact scan was skipped because every grain slept.
+    pub fn rolling_reused_scans(&self) -> u64 {
+        self.rolling.reused_scans()
+    }
+
     /// Number of rolling joints alive.
     pub fn rolling_joint_count(&self) -> usize {
         self.rolling.joint_count()
