@@ -24,6 +24,7 @@ fn json_is_one_object_with_a_run_per_size() {
     let v: serde_json::Value = serde_json::from_str(&stdout).expect("stdout is one JSON object");
     assert_eq!(v["target_overhead_pct"].as_f64(), Some(50.0));
     assert_eq!(v["target_cpu_per_sim_s_4000"].as_f64(), Some(8.0));
+    assert_eq!(v["target_resting_fraction"].as_f64(), Some(0.1));
     let runs = v["runs"].as_array().expect("runs array");
     assert_eq!(runs.len(), 1);
     let run = runs[0].as_object().expect("run object");

@@ -40,6 +40,9 @@ pub const TARGET_OVERHEAD_PCT: u32 = 50;
 /// CPU seconds per simulated second demcal aims for at 4000 balls with rolling resistance on.
 pub const TARGET_CPU_PER_SIM_S_4000: f64 = 8.0;
 
+/// Largest cost of a resting step demcal aims for, as a fraction of a moving one.
+pub const TARGET_RESTING_FRACTION: f64 = 0.1;
+
 /// Longest the demcal world may take to come to rest (nine grains in ten asleep) after the
 /// pour, simulated s.
 pub const MAX_REST_S: f64 = 4.0;
@@ -327,6 +330,8 @@ pub struct BenchReport {
     pub target_overhead_pct: u32,
     /// [`TARGET_CPU_PER_SIM_S_4000`].
     pub target_cpu_per_sim_s_4000: f64,
+    /// [`TARGET_RESTING_FRACTION`].
+    pub target_resting_fraction: f64,
 }
 
 #[cfg(test)]

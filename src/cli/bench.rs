@@ -82,7 +82,9 @@ fn throughput_cmd(args: &BenchArgs) -> anyhow::Result<()> {
 
 /// `demcal bench`: demcal vs bare rapier stepping of the same box pour, one row a size.
 pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
-    use demcal::bench::{self, BenchReport, TARGET_CPU_PER_SIM_S_4000, TARGET_OVERHEAD_PCT};
+    use demcal::bench::{
+        self, BenchReport, TARGET_CPU_PER_SIM_S_4000, TARGET_OVERHEAD_PCT, TARGET_RESTING_FRACTION,
+    };
     if args.throughput {
         return throughput_cmd(args);
     }
@@ -130,6 +132,7 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             runs,
             target_overhead_pct: TARGET_OVERHEAD_PCT,
             target_cpu_per_sim_s_4000: TARGET_CPU_PER_SIM_S_4000,
+            target_resting_fraction: TARGET_RESTING_FRACTION,
         };
         let text = serde_json::to_string(&report).context("serialising the benchmark as JSON")?;
         println!("{text}");
@@ -193,6 +196,24 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             r.cpu_per_sim_s_demcal
         );
     }
+    // The worst resting step against its moving one; a bed that never rested fails it.
+    let resting = runs
+        .iter()
+        .map(|r| {
+            r.resting_ms_per_step
+                .map_or(f64::INFINITY, |ms| ms / r.moving_ms_per_step)
+        })
+        .fold(0.0, f64::max);
+    println!(
+        "target: a resting step < {TARGET_RESTING_FRACTION} of a moving one: {}",
+        if resting < TARGET_RESTING_FRACTION {
+            format!("met (worst 1/{:.0})", 1.0 / resting)
+        } else if resting.is_finite() {
+            format!("NOT met (worst 1/{:.1})", 1.0 / resting)
+        } else {
+            "NOT met (a bed did not come to rest)".to_string()
+        }
+    );
     println!(
         "note: demcal = rolling resistance + guard at demcal's settings; bare = the same scene \
          and settings without them; rapier-like = bare at 1/240 s, 4 substeps, 300 Hz, 1 PGS \
