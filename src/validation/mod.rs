@@ -435,7 +435,7 @@ fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Syn
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
         "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning),
-        "drum" | "drum_seeds" => drum_row(r, row.clone(), seed, tuning),
+        "drum" | "drum_seeds" | "drum_epsd2" => drum_row(r, row.clone(), seed, tuning),
         "packing" | "packing_seeds" => packing_row(r, row.clone(), seed, tuning),
         "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed, tuning),
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.

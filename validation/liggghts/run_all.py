@@ -51,6 +51,10 @@ for seed in SEEDS[1:3]:
     RUNS.append(("tilt_muw0.4_mur1_epsd2_s%d" % seed, "tilt_epsd2_seeds", "in.tilt",
                  {"mu": 0.8, "muw": 0.4, "mur": 1.0, "seed": seed, "rmodel": "epsd2"}, "tilt"))
 RUNS.append(("drum_mu0.5_mur0.1_s%d" % SEEDS[1], "drum_seeds", "in.drum", {"seed": SEEDS[1]}, "drum"))
+# The drum with the elastic-plastic rolling spring: the cdt drum pairs LIGGGHTS' creeping cdt
+# with demcal's clamped type A, which put the cdt heaps 4-7 deg apart.
+RUNS.append(("drum_mu0.5_mur0.1_epsd2", "drum_epsd2", "in.drum",
+             {"seed": SEEDS[0], "rmodel": "epsd2"}, "drum"))
 
 
 def run_liggghts(name, deck, vars_):
