@@ -525,13 +525,16 @@ mod tests {
             {"run": "shear_a", "scene": "shear", "cpu_s": 22.7, "angle_deg": 31.0},
             {"run": "binary_e0.5", "scene": "binary", "vars": {"e": 0.5}},
         ]});
-        let rows = run(
-            &reference,
-            &["shear".to_string()],
-            &Tuning::default(),
-            &|_| {},
-        )
-        .expect("rows");
+        let rows_for = |reference: &Value, wanted: &str| {
+            run(
+                reference,
+                &[wanted.to_string()],
+                &Tuning::default(),
+                &|_| {},
+            )
+            .expect("rows")
+        };
+        let rows = rows_for(&reference, "shear");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].demcal, "no demcal scene yet");
         assert_eq!(rows[0].liggghts_cpu_s, Some(22.7));
@@ -541,13 +544,7 @@ mod tests {
             {"run": "shear_a", "scene": "shear_x", "cpu_s": 1.0, "angle_deg": 31.0},
             {"run": "shear_b", "scene": "shear_x", "cpu_s": 2.0, "angle_deg": 32.0},
         ]});
-        let rows = run(
-            &reference,
-            &["shear_b".to_string()],
-            &Tuning::default(),
-            &|_| {},
-        )
-        .expect("rows");
+        let rows = rows_for(&reference, "shear_b");
         assert_eq!(rows.len(), 1);
         assert_eq!(rows[0].run, "shear_b");
     }
