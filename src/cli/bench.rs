@@ -186,14 +186,17 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         }
     );
     if let Some(r) = runs.iter().find(|r| r.particles == 4000) {
+        // The floor beside it: bare rapier at rapier-like settings, in the same run.
         println!(
-            "target: 4000 balls <= {TARGET_CPU_PER_SIM_S_4000} CPU s per simulated s: {} ({:.2})",
+            "target: 4000 balls <= {TARGET_CPU_PER_SIM_S_4000} CPU s per simulated s: {} ({:.2}; \
+             bare rapier at rapier-like settings {:.2})",
             if r.cpu_per_sim_s_demcal <= TARGET_CPU_PER_SIM_S_4000 {
                 "met"
             } else {
                 "NOT met"
             },
-            r.cpu_per_sim_s_demcal
+            r.cpu_per_sim_s_demcal,
+            r.cpu_per_sim_s_rapier_like
         );
     }
     // The worst resting step against its moving one; a bed that never rested fails it.
