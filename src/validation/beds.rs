@@ -46,6 +46,8 @@ pub struct Packing {
     pub surface_m: f64,
     /// Grains in the box.
     pub grains: usize,
+    /// The contacts' overlap, where a bed's compliance shows.
+    pub contacts: Overlaps,
 }
 
 /// `in.packing`: 2500 grains fall into a 15 d x 15 d box whose walls have the grains' own
@@ -89,7 +91,49 @@ pub fn packing(spec: &MaterialSpec, seed: u64, tuning: &Tuning) -> Result<Packin
         solid_fraction: solid_fraction(&grains, lo, hi, RADIUS / 10.0),
         surface_m,
         grains: grains.len(),
+        contacts: overlaps(&grains),
     })
+}
+
+/// How the spheres of a bed touch: the pairs that overlap, from their centres and radii alone
+/// (as `post_packing.py` reads a LIGGGHTS dump).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Overlaps {
+    /// Overlapping pairs per sphere, each pair counted at both its spheres (the coordination
+    /// number).
+    pub per_grain: f64,
+    /// Mean overlap of the overlapping pairs, as a share of the pair's mean radius.
+    pub mean_over_radius: f64,
+}
+
+/// The overlapping pairs of `spheres` (centre, radius), found through a grid of cells as wide
+/// as the largest diameter.
+pub fn overlaps(spheres: &[([f64; 3], f64)]) -> Overlaps {
+    let cell = 2.0 * spheres.iter().map(|s| s.1).fold(0.0, f64::max);
+    let key = |c: &[f64; 3]| c.map(|x| (x / cell).floor() as i64);
+    let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> = Default::default();
+    for (i, (c, _)) in spheres.iter().enumerate() {
+        grid.entry(key(c)).or_default().push(i);
+    }
+    let (mut pairs, mut sum) = (0usize, 0.0);
+    for (i, (a, ra)) in spheres.iter().enumerate() {
+        let k = key(a);
+        for d in 0..27i64 {
+            let near = [k[0] + d / 9 - 1, k[1] + d / 3 % 3 - 1, k[2] + d % 3 - 1];
+            for &j in grid.get(&near).into_iter().flatten().filter(|&&j| j > i) {
+                let (b, rb) = &spheres[j];
+                let overlap = ra + rb - (0..3).map(|n| (a[n] - b[n]).powi(2)).sum::<f64>().sqrt();
+                if overlap > 0.0 {
+                    pairs += 1;
+                    sum += overlap / (0.5 * (ra + rb));
+                }
+            }
+        }
+    }
+    Overlaps {
+        per_grain: 2.0 * pairs as f64 / spheres.len().max(1) as f64,
+        mean_over_radius: if pairs > 0 { sum / pairs as f64 } else { 0.0 },
+    }
 }
 
 /// The share of the box `[lo, hi]` inside any of the spheres `(centre, radius)`, from a lattice
@@ -261,5 +305,24 @@ mod tests {
         // The same sphere twice is one sphere.
         let twice = solid_fraction(&[([0.0; 3], r), ([0.0; 3], r)], lo, hi, 0.02);
         assert_eq!(twice, whole);
+    }
+
+    #[test]
+    fn overlaps_count_each_touching_pair_once_at_its_depth() {
+        // A row of three unit spheres 1.98 apart (overlap 0.02 = 2 % of a radius) and one far
+        // away: two pairs, four of their ends among four spheres.
+        let row = [
+            ([0.0, 0.0, 0.0], 1.0),
+            ([1.98, 0.0, 0.0], 1.0),
+            ([3.96, 0.0, 0.0], 1.0),
+            ([0.0, 9.0, 0.0], 1.0),
+        ];
+        let o = overlaps(&row);
+        assert!((o.per_grain - 1.0).abs() < 1e-12, "{o:?}");
+        assert!((o.mean_over_radius - 0.02).abs() < 1e-9, "{o:?}");
+        // Across a cell boundary (negative coordinates included) as within one.
+        let shifted: Vec<_> = row.iter().map(|(c, r)| (c.map(|x| x - 2.5), *r)).collect();
+        assert_eq!(overlaps(&shifted).per_grain, o.per_grain);
+        assert_eq!(overlaps(&[]).per_grain, 0.0);
     }
 }

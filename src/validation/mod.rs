@@ -305,15 +305,24 @@ fn packing_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<
     let (p, cpu) = cpu::timed(|| beds::packing(&spec, seed, tuning));
     let p = p?;
     let theirs = num(run, "solid_fraction").unwrap_or(f64::NAN);
+    let contacts = |per_grain: Option<f64>, overlap: Option<f64>| match (per_grain, overlap) {
+        (Some(z), Some(o)) => format!(", {z:.2} contacts a grain overlapping {:.2} % r", 100.0 * o),
+        _ => String::new(),
+    };
     row.liggghts = format!(
-        "solid fraction {theirs:.3}, surface {:.1} mm",
-        1e3 * num(run, "surface_height_m").unwrap_or(f64::NAN)
+        "solid fraction {theirs:.3}, surface {:.1} mm{}",
+        1e3 * num(run, "surface_height_m").unwrap_or(f64::NAN),
+        contacts(num(run, "contacts_per_grain"), num(run, "mean_overlap_r"))
     );
     row.demcal = format!(
-        "solid fraction {:.3}, surface {:.1} mm, {} grains",
+        "solid fraction {:.3}, surface {:.1} mm, {} grains{}",
         p.solid_fraction,
         1e3 * p.surface_m,
-        p.grains
+        p.grains,
+        contacts(
+            Some(p.contacts.per_grain),
+            Some(p.contacts.mean_over_radius)
+        )
     );
     row.demcal_cpu_s = Some(cpu);
     // The acceptance: within 2 % (relative).
@@ -435,7 +444,9 @@ fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Syn
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
         "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning),
-        "drum" | "drum_seeds" | "drum_epsd2" => drum_row(r, row.clone(), seed, tuning),
+        "drum" | "drum_seeds" | "drum_epsd2" | "drum_epsd2_seeds" => {
+            drum_row(r, row.clone(), seed, tuning)
+        }
         "packing" | "packing_seeds" => packing_row(r, row.clone(), seed, tuning),
         "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed, tuning),
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
@@ -447,6 +458,15 @@ fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Syn
                 var(r, "E").unwrap_or(f64::NAN)
             ),
             demcal: "as the E 5 MPa heap: E does not enter demcal's contacts".into(),
+            ..row.clone()
+        }),
+        "packing_stiff" => Ok(Row {
+            liggghts: format!(
+                "solid fraction {:.3} at E {:.0e} Pa",
+                num(r, "solid_fraction").unwrap_or(f64::NAN),
+                var(r, "E").unwrap_or(f64::NAN)
+            ),
+            demcal: "as the E 5 MPa packing: E does not enter demcal's contacts".into(),
             ..row.clone()
         }),
         "heap_long" => Ok(Row {

@@ -6,6 +6,7 @@ Surface height h_s = mean over a 5 x 5 grid of columns (each 3 d x 3 d) of the h
 Sampling region: x,y in [-0.0275, 0.0275] (2 d from each wall), z in [0.010, h_s - 0.015] (2 d above the floor,
 3 d below the surface). Solid fraction = sphere volume inside the region (spheres cut by the region boundary
 integrated numerically: 48 z-slices x 48 x-strips, midpoint rule) / region volume.
+Also the contacts: overlapping pairs per grain and their mean overlap / radius (the grains' compliance).
 """
 import json, math, sys
 import fit_heap
@@ -46,6 +47,31 @@ def clipped_volume(x, y, z, r, box):
     return vol
 
 
+def overlaps(rows):
+    """Overlapping pairs per grain (each pair at both its grains) and their mean overlap as a share
+    of the pair's mean radius: the bed's compliance (demcal's `beds::overlaps` reads its own bed alike)."""
+    cell = 2 * max(p["radius"] for p in rows)
+    key = lambda p: tuple(int(math.floor(p[k] / cell)) for k in ("x", "y", "z"))
+    grid = {}
+    for i, p in enumerate(rows):
+        grid.setdefault(key(p), []).append(i)
+    pairs, total = 0, 0.0
+    for i, a in enumerate(rows):
+        kx, ky, kz = key(a)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for j in grid.get((kx + dx, ky + dy, kz + dz), ()):
+                        if j <= i:
+                            continue
+                        b = rows[j]
+                        o = a["radius"] + b["radius"] - math.dist((a["x"], a["y"], a["z"]), (b["x"], b["y"], b["z"]))
+                        if o > 0:
+                            pairs += 1
+                            total += o / (0.5 * (a["radius"] + b["radius"]))
+    return 2.0 * pairs / max(1, len(rows)), total / pairs if pairs else 0.0
+
+
 def analyse(path):
     rows = fit_heap.read_dump(path)
     ncol = 5
@@ -62,7 +88,8 @@ def analyse(path):
     ke = sum(0.5 * (4 / 3 * math.pi * p["radius"] ** 3 * 2500) * (p["vx"] ** 2 + p["vy"] ** 2 + p["vz"] ** 2) for p in rows)
     # bulk fraction of the whole bed (all grains / footprint x h_s) for reference
     vall = sum(4 / 3 * math.pi * p["radius"] ** 3 for p in rows)
-    return {"solid_fraction": vs / vreg, "surface_height_m": hs, "region_z_m": [box[2][0], box[2][1]],
+    z, ov = overlaps(rows)
+    return {"solid_fraction": vs / vreg, "contacts_per_grain": z, "mean_overlap_r": ov, "surface_height_m": hs, "region_z_m": [box[2][0], box[2][1]],
             "bulk_fraction_whole_bed": vall / ((2 * L) ** 2 * hs), "n_grains": len(rows), "final_ke_J": ke}
 
 

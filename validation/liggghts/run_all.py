@@ -55,6 +55,16 @@ RUNS.append(("drum_mu0.5_mur0.1_s%d" % SEEDS[1], "drum_seeds", "in.drum", {"seed
 # with demcal's clamped type A, which put the cdt heaps 4-7 deg apart.
 RUNS.append(("drum_mu0.5_mur0.1_epsd2", "drum_epsd2", "in.drum",
              {"seed": SEEDS[0], "rmodel": "epsd2"}, "drum"))
+# Its seed repeats: one seed a side put it 0.1 deg past LIGGGHTS' snapshot scatter.
+for seed in SEEDS[1:3]:
+    RUNS.append(("drum_mu0.5_mur0.1_epsd2_s%d" % seed, "drum_epsd2_seeds", "in.drum",
+                 {"seed": seed, "rmodel": "epsd2"}, "drum"))
+# Probe of the packing gap (#11): LIGGGHTS' soft grains overlap under the bed's weight, which
+# adds solid fraction that demcal's stiff contacts lack; stiffer grains (dt scaled by 1/sqrt(E)).
+for mu in (0.0, 0.5):
+    for E, dt in (("5e7", 1.5e-5), ("5e8", 5e-6)):
+        RUNS.append(("packing_mu%g_E%s" % (mu, E), "packing_stiff", "in.packing",
+                     {"mu": mu, "seed": SEEDS[0], "E": float(E), "dt": dt}, "packing"))
 
 
 def run_liggghts(name, deck, vars_):
