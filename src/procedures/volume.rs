@@ -53,6 +53,10 @@ pub fn box_size(f: Fidelity) -> (f64, f64) {
 /// the rim.
 pub const SCRAPER_EDGE_RADII: f64 = 0.5;
 
+/// The contacts of a poured bed are designed for this many times its depth: the fill stands
+/// above the box's rim before the scrape, and a poured bed is loaded deeper while it lands.
+pub const CONTACT_DESIGN_DEPTH: f64 = 1.3;
+
 /// Vibration during filling: amplitude in diameters and frequency, Hz (peak acceleration
 /// `A omega^2 = 0.3 g` for 5 mm grains: gentle, below lift-off).
 const VIBRATION: (f64, f64) = (0.05, 25.0);
@@ -71,7 +75,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let drop = h + 3.0 * d;
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
     let settings = opts.tuning.sim(
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * 1.3),
+        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * CONTACT_DESIGN_DEPTH),
         sz.r_min,
         v_max,
     );

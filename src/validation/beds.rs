@@ -4,7 +4,7 @@ use super::RADIUS;
 use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
-use crate::procedures::{common, tuning::Tuning};
+use crate::procedures::{common, tuning::Tuning, volume::CONTACT_DESIGN_DEPTH};
 use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
 
 const D: f64 = 2.0 * RADIUS;
@@ -55,7 +55,11 @@ pub struct Packing {
 /// settings (`demcal validate --knob`).
 pub fn packing(spec: &MaterialSpec, seed: u64, tuning: &Tuning) -> Result<Packing> {
     let half = 0.0375;
-    let mut w = world(spec, 2.0, 25.0, 0.3, tuning);
+    // The contacts are designed as the volume test designs its box's, for its settled depth
+    // (LIGGGHTS' surface: 49-54 mm, about 11 d), not for the 24 d cloud the grains start as:
+    // the packing follows their compliance (README, "Validation against LIGGGHTS").
+    let bed_layers = 11.0;
+    let mut w = world(spec, 2.0, CONTACT_DESIGN_DEPTH * bed_layers, 0.3, tuning);
     let wall = common::grain_surface(spec);
     w.add_fixture(FixtureBuilder::new("box", wall).parts(shapes::open_box(
         2.0 * half as f32,
