@@ -55,8 +55,9 @@ RUNS.append(("drum_mu0.5_mur0.1_s%d" % SEEDS[1], "drum_seeds", "in.drum", {"seed
 # with demcal's clamped type A, which put the cdt heaps 4-7 deg apart.
 RUNS.append(("drum_mu0.5_mur0.1_epsd2", "drum_epsd2", "in.drum",
              {"seed": SEEDS[0], "rmodel": "epsd2"}, "drum"))
-# Its seed repeats: one seed a side put it 0.1 deg past LIGGGHTS' snapshot scatter.
-for seed in SEEDS[1:3]:
+# Its seed repeats: one seed a side put it 0.1 deg past LIGGGHTS' snapshot scatter, three at it.
+# (SEEDS[4] is the decks' particledistribution seed, which LIGGGHTS refuses as an insertion seed.)
+for seed in SEEDS[1:4]:
     RUNS.append(("drum_mu0.5_mur0.1_epsd2_s%d" % seed, "drum_epsd2_seeds", "in.drum",
                  {"seed": seed, "rmodel": "epsd2"}, "drum"))
 # Probe of the packing gap (#11): LIGGGHTS' soft grains overlap under the bed's weight, which
