@@ -90,6 +90,8 @@ pub fn rebound(spec: &MaterialSpec, v: f64, layers: f64) -> Result<(f64, f64)> {
     };
     let r = RADIUS as f32;
     let vf = v as f32;
+    // Long enough for a slow impact to close its 2 r gap and part again.
+    let t_end = 0.05f64.max(6.0 * RADIUS / v);
     let mut w = world(2.0 * v);
     w.add_fixture(
         FixtureBuilder::new("plate", common::grain_surface(spec))
@@ -100,7 +102,7 @@ pub fn rebound(spec: &MaterialSpec, v: f64, layers: f64) -> Result<(f64, f64)> {
         r,
         Vector::new(0.0, 0.0, -vf),
     );
-    w.run_until(0.05)?;
+    w.run_until(t_end)?;
     let plate = w.particle(ball).map_or(f32::NAN, |p| p.velocity.z) / vf;
 
     let mut w = world(v);
@@ -114,7 +116,7 @@ pub fn rebound(spec: &MaterialSpec, v: f64, layers: f64) -> Result<(f64, f64)> {
         r,
         Vector::new(-0.5 * vf, 0.0, 0.0),
     );
-    w.run_until(0.05)?;
+    w.run_until(t_end)?;
     let va = w.particle(a).map_or(f32::NAN, |p| p.velocity.x);
     let vb = w.particle(b).map_or(f32::NAN, |p| p.velocity.x);
     Ok((plate as f64, ((vb - va) / vf) as f64))
