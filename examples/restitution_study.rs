@@ -1,7 +1,9 @@
 //! What rapier's restitution does in demcal's contacts (#11, item 1): the rebound ratio of one
 //! impact against the restitution set, ball on plate and ball on ball, at impact speeds
 //! 0.05-2 m/s, with the contacts demcal designs for a scene 1 layer deep (its softest) and 30
-//! layers deep (its stiffest). Prints the table and writes `plots/restitution_binary.{png,svg}`.
+//! layers deep (its stiffest); and the dense case: the kinetic energy a loose cloud of grains
+//! keeps after it has hit a plate, against the restitution set. Prints the tables and writes
+//! `plots/restitution.{png,svg}`.
 //!
 //! ```sh
 //! cargo run --release --example restitution_study
@@ -13,8 +15,11 @@
 //! `demcal::validation::rebound`, without gravity).
 use std::path::Path;
 
+use demcal::fixture::{shapes, FixtureBuilder};
+use demcal::procedures::common;
 use demcal::report::plot::{save_stacked, Chart, Series};
-use demcal::validation::{grains, rebound};
+use demcal::sim::{SimSettings, Vector, World};
+use demcal::validation::{grains, rebound, RADIUS};
 
 const SPEEDS: [f64; 6] = [0.05, 0.1, 0.2, 0.5, 1.0, 2.0];
 const LAYERS: [f64; 2] = [1.0, 30.0];
@@ -25,6 +30,55 @@ fn design(layers: f64) -> String {
     } else {
         format!("contacts for {layers} layers")
     }
+}
+
+/// Share of its kinetic energy a cloud of 7 x 7 x 8 frictionless grains (a loose lattice,
+/// spacing 2.4 r, jittered by up to 0.15 r) keeps 0.1 s after it starts at 1 m/s onto the
+/// floor of an 8 d box, without gravity: the whole cloud (10 d tall) has arrived by 0.05 s.
+fn dense_ke_ratio(e: f64, layers: f64) -> demcal::Result<f64> {
+    let spec = grains(0.0, 0.0, e)?;
+    let mut settings = SimSettings::for_scene(RADIUS, RADIUS, 2.0, layers);
+    settings.gravity = 0.0;
+    let mut w = World::new(common::grain(&spec), settings);
+    w.set_guard_enabled(false);
+    let (r, d) = (RADIUS as f32, 2.0 * RADIUS as f32);
+    w.add_fixture(
+        FixtureBuilder::new("box", common::grain_surface(&spec)).parts(shapes::open_box(
+            8.0 * d,
+            8.0 * d,
+            20.0 * d,
+            d,
+        )),
+    )?;
+    let mut seed = 12345u64;
+    let mut jitter = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.3 * r
+    };
+    let v0 = 1.0f32;
+    for i in 0..7 {
+        for j in 0..7 {
+            for k in 0..8 {
+                let at = |n: i32| (n as f32 - 3.0) * 2.4 * r;
+                let p = Vector::new(
+                    at(i) + jitter(),
+                    at(j) + jitter(),
+                    2.0 * r + k as f32 * 2.4 * r + jitter().abs(),
+                );
+                w.add_particle_with_velocity(p, r, Vector::new(0.0, 0.0, -v0));
+            }
+        }
+    }
+    let ke = |w: &World| -> f64 {
+        w.particles()
+            .map(|p| 0.5 * p.mass as f64 * p.velocity.length_squared() as f64)
+            .sum()
+    };
+    let before = ke(&w);
+    w.run_until(0.1)?;
+    Ok(ke(&w) / before)
 }
 
 fn main() -> demcal::Result<()> {
@@ -100,9 +154,32 @@ fn main() -> demcal::Result<()> {
             k += 1;
         }
     }
+    let mut dense = Chart::new(
+        "Dense case: kinetic energy a cloud of 392 grains keeps after it hit a plate at 1 m/s",
+        "restitution set",
+        "kinetic energy after / before",
+    )
+    .x_range(0.0, 1.0)
+    .series(
+        Series::line(
+            "e^2: one binary impact",
+            es.iter().map(|&e| (e, e * e)).collect(),
+        )
+        .color(0),
+    );
+    println!("dense cloud: layers     e   KE after / before");
+    for (i, &layers) in LAYERS.iter().enumerate() {
+        let mut pts = Vec::new();
+        for &e in &es {
+            let k = dense_ke_ratio(e, layers)?;
+            println!("             {layers:>6} {e:>5.1} {k:>8.4}");
+            pts.push((e, k));
+        }
+        dense = dense.series(Series::line_points(&design(layers), pts).color(i + 1));
+    }
     let files = save_stacked(
-        &[by_e, by_v],
-        Path::new("plots/restitution_binary"),
+        &[by_e, by_v, dense],
+        Path::new("plots/restitution"),
         900,
         520,
     )?;
