@@ -34,7 +34,7 @@ fn design(layers: f64) -> String {
 
 /// Share of its kinetic energy a cloud of 7 x 7 x 8 frictionless grains (a loose lattice,
 /// spacing 2.4 r, jittered by up to 0.15 r) keeps 0.1 s after it starts at 1 m/s onto the
-/// floor of an 8 d box, without gravity: the whole cloud (10 d tall) has arrived by 0.05 s.
+/// floor of a 9 d box (the cloud is 8.4 d wide), without gravity: the whole cloud (10 d tall) has arrived by 0.05 s.
 fn dense_ke_ratio(e: f64, layers: f64) -> demcal::Result<f64> {
     let spec = grains(0.0, 0.0, e)?;
     let mut settings = SimSettings::for_scene(RADIUS, RADIUS, 2.0, layers);
@@ -44,8 +44,8 @@ fn dense_ke_ratio(e: f64, layers: f64) -> demcal::Result<f64> {
     let (r, d) = (RADIUS as f32, 2.0 * RADIUS as f32);
     w.add_fixture(
         FixtureBuilder::new("box", common::grain_surface(&spec)).parts(shapes::open_box(
-            8.0 * d,
-            8.0 * d,
+            9.0 * d,
+            9.0 * d,
             20.0 * d,
             d,
         )),
