@@ -15,6 +15,9 @@
 //! `demcal::validation::rebound`, without gravity).
 use std::path::Path;
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
 use demcal::fixture::{shapes, FixtureBuilder};
 use demcal::procedures::common;
 use demcal::report::plot::{save_stacked, Chart, Series};
@@ -34,7 +37,8 @@ fn design(layers: f64) -> String {
 
 /// Share of its kinetic energy a cloud of 7 x 7 x 8 frictionless grains (a loose lattice,
 /// spacing 2.4 r, jittered by up to 0.15 r) keeps 0.1 s after it starts at 1 m/s onto the
-/// floor of a 9 d box (the cloud is 8.4 d wide), without gravity: the whole cloud (10 d tall) has arrived by 0.05 s.
+/// floor of a 9 d box (the cloud is 8.4 d wide), without gravity: the whole cloud (10 d tall)
+/// has arrived by 0.05 s.
 fn dense_ke_ratio(e: f64, layers: f64) -> demcal::Result<f64> {
     let spec = grains(0.0, 0.0, e)?;
     let mut settings = SimSettings::for_scene(RADIUS, RADIUS, 2.0, layers);
@@ -50,13 +54,8 @@ fn dense_ke_ratio(e: f64, layers: f64) -> demcal::Result<f64> {
             d,
         )),
     )?;
-    let mut seed = 12345u64;
-    let mut jitter = || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.3 * r
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(12345);
+    let mut jitter = || rng.gen_range(-0.15 * r..=0.15 * r);
     let v0 = 1.0f32;
     for i in 0..7 {
         for j in 0..7 {
