@@ -55,13 +55,14 @@ RUNS.append(("drum_mu0.5_mur0.1_s%d" % SEEDS[1], "drum_seeds", "in.drum", {"seed
 # with demcal's clamped type A, which put the cdt heaps 4-7 deg apart.
 RUNS.append(("drum_mu0.5_mur0.1_epsd2", "drum_epsd2", "in.drum",
              {"seed": SEEDS[0], "rmodel": "epsd2"}, "drum"))
-# Its seed repeats: one seed a side put it 0.1 deg past LIGGGHTS' snapshot scatter, three at it.
+# Its seed repeats: one seed a side put it 0.1 deg past LIGGGHTS' snapshot scatter, four inside.
 # (SEEDS[4] is the decks' particledistribution seed, which LIGGGHTS refuses as an insertion seed.)
 for seed in SEEDS[1:4]:
     RUNS.append(("drum_mu0.5_mur0.1_epsd2_s%d" % seed, "drum_epsd2_seeds", "in.drum",
                  {"seed": seed, "rmodel": "epsd2"}, "drum"))
 # Probe of the packing gap (#11): LIGGGHTS' soft grains overlap under the bed's weight, which
-# adds solid fraction that demcal's stiff contacts lack; stiffer grains (dt scaled by 1/sqrt(E)).
+# adds solid fraction (the packing follows the contacts' compliance, in demcal too); stiffer
+# grains, the step scaled by 1/sqrt(E).
 for mu in (0.0, 0.5):
     for E, dt in (("5e7", 1.5e-5), ("5e8", 5e-6)):
         RUNS.append(("packing_mu%g_E%s" % (mu, E), "packing_stiff", "in.packing",
