@@ -48,6 +48,14 @@ pub enum Error {
     /// A stop was requested (Ctrl-C or SIGTERM): the simulations in progress ended early.
     #[error("interrupted (Ctrl-C or SIGTERM): the simulations in progress were stopped")]
     Interrupted,
+    /// The CPU budget of a calibration is spent: it stops as on Ctrl-C, with what it has.
+    #[error("CPU budget spent: {spent_s:.0} s of simulation against a budget of {budget_s:.0} s")]
+    BudgetSpent {
+        /// CPU seconds the calibration's simulations took.
+        spent_s: f64,
+        /// The budget, CPU seconds.
+        budget_s: f64,
+    },
     /// A setup that cannot be simulated (e.g. a fixture too small for the particles).
     #[error("impossible setup: {0}")]
     Setup(String),

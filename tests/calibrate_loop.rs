@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use demcal::calibrate::{
-    calibrate_with, AnalyticEvaluator, CalibrateOptions, Evaluator, RollingCoupling, StageReport,
+    calibrate_with, AnalyticEvaluator, CalibrateOptions, Evaluator, RollingCoupling, StageOrder,
+    StageReport,
 };
 use demcal::procedures::{Measurement, RunOptions, TestKind};
 use demcal::{Error, MaterialSpec, Result};
@@ -19,7 +20,7 @@ struct Counting {
 impl Counting {
     fn new() -> Self {
         Self {
-            inner: AnalyticEvaluator::default(),
+            inner: AnalyticEvaluator::independent(),
             calls: Mutex::new(BTreeMap::new()),
         }
     }
@@ -112,7 +113,7 @@ where
 {
     fn new(tweak: F) -> Self {
         Self {
-            inner: AnalyticEvaluator::default(),
+            inner: AnalyticEvaluator::independent(),
             tweak,
         }
     }
@@ -138,7 +139,7 @@ fn recovers_parameters_that_produced_the_targets() {
     let stand_in = AnalyticEvaluator {
         noise_deg: 0.0,
         noise_rel: 0.0,
-        ..Default::default()
+        ..AnalyticEvaluator::independent()
     };
     let mut truth = fixture("wheat");
     truth.particle.density = 1450.0;
@@ -365,19 +366,21 @@ fn an_unreachable_target_is_a_verdict_with_its_range_and_the_next_stages_still_r
 
 #[test]
 fn a_stopped_calibration_returns_what_it_did_and_writes_a_partial_report() {
-    // Every repose simulation fails (the guard halting it, say).
-    let failing_repose = Tweaked::new(|kind, _: &MaterialSpec, _: &RunOptions, m| match kind {
-        TestKind::Repose => Err(Error::Setup("repose: the simulation blew up".into())),
+    // Every volume simulation (the last stage in dependency order) fails.
+    let failing_volume = Tweaked::new(|kind, _: &MaterialSpec, _: &RunOptions, m| match kind {
+        TestKind::Volume => Err(Error::Setup("volume: the simulation blew up".into())),
         _ => Ok(m),
     });
     let spec = fixture("glass_beads");
     let dir = temp_dir("stopped");
     let stopped =
-        calibrate_with(&spec, &options(&dir), &failing_repose).expect_err("repose cannot run");
+        calibrate_with(&spec, &options(&dir), &failing_volume).expect_err("volume cannot run");
     assert!(stopped.to_string().contains("blew up"), "{stopped}");
     let cal = &stopped.calibration;
-    assert!(cal.achieved.bulk_density.is_some() && cal.achieved.slide_angle.contains_key("steel"));
-    assert!(cal.converged()["slide:steel"]);
+    assert!(cal.achieved.angle_of_repose.is_some());
+    assert!(cal.achieved.slide_angle.contains_key("steel"));
+    assert!(cal.achieved.bulk_density.is_none());
+    assert!(cal.converged()["slide:steel"] && !cal.converged()["volume"]);
     demcal::report::write_outputs(&dir, cal, Some(&stopped.to_string())).expect("outputs");
     let report = std::fs::read_to_string(dir.join("report.md")).expect("report");
     assert!(report.contains("PARTIAL"), "{report}");
@@ -624,7 +627,7 @@ fn a_noisy_response_converges_with_extra_seeds_and_a_local_fit() {
     noisy.inner = AnalyticEvaluator {
         noise_deg: 0.0,
         noise_rel: 0.0,
-        ..Default::default()
+        ..AnalyticEvaluator::independent()
     };
     let dir = temp_dir("noisy");
     let cal = calibrate_with(&spec, &options(&dir), &noisy).expect("calibrates");
@@ -698,17 +701,48 @@ fn slide_stage_on_weak_bed(tag: &str, inside: impl Fn(u64) -> f64 + Sync) -> Sta
 }
 
 #[test]
-fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
-    // The bed fails inside the bulk at 5 + 30 x particle friction deg (and says so, as the
-    // slide test does): no surface friction lifts the slide angle above that, until the
-    // repose stage strengthens the bulk.
+fn in_dependency_order_the_repose_stage_strengthens_the_bulk_before_the_slide_runs() {
+    // The bed fails inside the bulk at 5 + 30 x particle friction deg: at the spec's 0.3 it
+    // cannot reach 20 deg on any surface. The repose stage, first, sets particle friction 0.6
+    // (fails at 23 deg), so the slide stage meets its target in the one round.
+    let weak_bed = weak_bed(|spec, _| 5.0 + 30.0 * spec.particle.friction);
+    let mut spec = fixture("dry_sand");
+    spec.particle.friction = 0.3;
+    spec.targets.slide_angle.insert("steel".into(), 20.0);
+    spec.targets.angle_of_repose = Some(33.0);
+    let dir = temp_dir("dependency-weak-bed");
+    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        cal.all_converged(),
+        "{:?} {:?}",
+        cal.converged(),
+        cal.warnings
+    );
+    assert_eq!(cal.rounds, 1);
+    let slides: Vec<_> = cal
+        .stages
+        .iter()
+        .filter(|s| s.stage == "slide:steel")
+        .collect();
+    assert_eq!(slides.len(), 1);
+}
+
+#[test]
+fn in_paper_order_a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop() {
+    // The same weak bed in the paper's order: the slide runs first, on the weak bulk, and no
+    // surface friction lifts the slide angle until the repose stage strengthens the bulk.
     let weak_bed = weak_bed(|spec, _| 5.0 + 30.0 * spec.particle.friction);
     let mut spec = fixture("dry_sand");
     spec.particle.friction = 0.3; // fails at 14 deg
     spec.targets.slide_angle.insert("steel".into(), 20.0);
     spec.targets.angle_of_repose = Some(33.0); // particle friction 0.6: fails at 23 deg
     let dir = temp_dir("stage-loop");
-    let cal = calibrate_with(&spec, &options(&dir), &weak_bed).expect("calibrates");
+    let options = CalibrateOptions {
+        order: StageOrder::Paper,
+        ..options(&dir)
+    };
+    let cal = calibrate_with(&spec, &options, &weak_bed).expect("calibrates");
     let first = cal
         .stages
         .iter()
@@ -725,7 +759,7 @@ fn a_slide_target_above_the_internal_failure_angle_is_met_through_the_stage_loop
     );
     assert_eq!(first.steps.len(), 2, "{:?}", first.steps);
     assert!(first.steps[1].parameter > first.steps[0].parameter);
-    assert_eq!(first.steps[0].seeds.len(), options(&dir).seeds_per_step);
+    assert_eq!(first.steps[0].seeds.len(), options.seeds_per_step);
     assert_eq!(first.steps[1].seeds.len(), 3);
     assert!(first.steps.iter().all(|s| s.fails_inside()));
     assert!(
@@ -756,7 +790,7 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     // box's packing scatters; one run judged alone could land anywhere in that band.
     let stand_in = AnalyticEvaluator {
         noise_rel: 0.02,
-        ..Default::default()
+        ..AnalyticEvaluator::independent()
     };
     let mut spec = fixture("dry_sand");
     spec.targets.slide_angle.clear();
@@ -767,6 +801,9 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     let cal = calibrate_with(&spec, &options(&dir), &stand_in).expect("calibrates");
     let stage = &cal.stages[0];
     assert!(stage.converged, "{}", stage.note);
+    // One point: the paper's one-shot scaling, no confirmation runs.
+    assert_eq!(stage.steps.len(), 1, "{:?}", stage.steps);
+    assert!((stage.achieved - target).abs() < 1e-9 * target);
     // The first point took seeds beyond the three that estimate the error, until the pooled
     // error was a third of the tolerance (1 % of the target).
     assert!(stage.steps[0].seeds.len() > 3, "{:?}", stage.steps[0].seeds);
@@ -974,11 +1011,16 @@ fn noise_alone_does_not_start_a_round_of_the_stage_loop() {
     let stand_in = AnalyticEvaluator {
         noise_deg: 1.0,
         noise_rel: 0.02,
-        ..Default::default()
+        ..AnalyticEvaluator::independent()
     };
     let spec = fixture("dry_sand");
     let dir = temp_dir("noisy-recheck");
-    let cal = calibrate_with(&spec, &options(&dir), &stand_in).expect("calibrates");
+    // The paper's order: its loop re-checks every stage once the repose stage has run.
+    let options = CalibrateOptions {
+        order: StageOrder::Paper,
+        ..options(&dir)
+    };
+    let cal = calibrate_with(&spec, &options, &stand_in).expect("calibrates");
     let _ = std::fs::remove_dir_all(&dir);
     assert!(
         cal.converged().values().all(|&met| met),
@@ -990,10 +1032,152 @@ fn noise_alone_does_not_start_a_round_of_the_stage_loop() {
         "{:?}",
         cal.warnings
     );
+    // The stages whose inputs the repose stage changed (volume, slide); the repose stage's own
+    // inputs did not change after it ran, so its verdict stands without a simulation.
     let rechecks: Vec<_> = cal.stages.iter().filter(|s| s.recheck).collect();
-    assert_eq!(rechecks.len(), 3, "{rechecks:?}");
+    assert_eq!(rechecks.len(), 2, "{rechecks:?}");
     assert!(
         rechecks.iter().all(|s| s.steps[0].seeds.len() >= 3),
         "{rechecks:?}"
     );
+}
+
+/// The truth of every target at `spec`: whether the noise-free stand-in meets it.
+fn meets_every_target(stand_in: &AnalyticEvaluator, spec: &MaterialSpec, o: &CalibrateOptions) {
+    let t = &spec.targets;
+    if let Some(bulk) = t.bulk_density {
+        let got = stand_in.exact(TestKind::Volume, spec, None);
+        assert!(
+            (got / bulk - 1.0).abs() <= o.density_tolerance + 0.003,
+            "bulk {got}"
+        );
+    }
+    for (surface, target) in &t.slide_angle {
+        let got = stand_in.exact(TestKind::Slide, spec, Some(surface));
+        assert!(
+            (got - target).abs() <= o.slide_tolerance_deg + 0.2,
+            "{surface}: {got}"
+        );
+    }
+    if let Some(target) = t.angle_of_repose {
+        let got = stand_in.exact(TestKind::Repose, spec, None);
+        assert!(
+            (got - target).abs() <= o.repose_tolerance_deg + 0.2,
+            "repose {got}"
+        );
+    }
+}
+
+#[test]
+fn tests_that_move_each_other_converge_in_one_round_in_dependency_order_and_need_more_in_the_papers(
+) {
+    // The dry-run stand-in: particle friction loosens the packing and lifts the slide, as the
+    // real tests do (the repose stage lowered shipped materials' friction by 0.3 and moved
+    // their packing 2-4 % and their slides by degrees).
+    let stand_in = AnalyticEvaluator::default();
+    let spec = fixture("dry_sand");
+    let run = |order: StageOrder, tag: &str| {
+        let dir = temp_dir(tag);
+        let o = CalibrateOptions {
+            order,
+            ..options(&dir)
+        };
+        let cal = calibrate_with(&spec, &o, &stand_in).expect("calibrates");
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(cal.all_converged(), "{order:?}: {:?}", cal.converged());
+        meets_every_target(&stand_in, &cal.spec, &o);
+        cal
+    };
+    let dependency = run(StageOrder::Dependency, "order-dependency");
+    assert_eq!(dependency.rounds, 1);
+    assert!(dependency.stages.iter().all(|s| !s.recheck && s.round == 1));
+    let names: Vec<&str> = dependency.stages.iter().map(|s| s.stage.as_str()).collect();
+    assert_eq!(names, ["repose", "slide:steel", "volume"]);
+    for why in [
+        "repose before slide:steel: the slide test depends on particle friction",
+        "repose before volume: the volume test depends on particle friction",
+        "slide:steel before volume: the volume test depends on surfaces.steel friction",
+    ] {
+        assert!(
+            dependency.order_reasons.iter().any(|r| r.starts_with(why)),
+            "{why}: {:?}",
+            dependency.order_reasons
+        );
+    }
+    let paper = run(StageOrder::Paper, "order-paper");
+    assert!(paper.rounds >= 2, "{} rounds", paper.rounds);
+    assert!(paper.evaluations > dependency.evaluations);
+}
+
+#[test]
+fn the_repose_stage_searches_on_small_heaps_and_reports_the_presets_heap() {
+    // Small heaps stand a degree lower than the preset's (4 deg per unit of size, at 0.75 of
+    // it), as quick's 6 d heap stands under its 8 d one: the search aims them at the target
+    // less the offset the paired preset heaps show, and the reported value is a preset heap's.
+    let stand_in = AnalyticEvaluator {
+        noise_deg: 0.3,
+        ..AnalyticEvaluator::default()
+    };
+    let mut spec = fixture("dry_sand");
+    spec.targets.bulk_density = None;
+    spec.targets.slide_angle.clear();
+    let dir = temp_dir("multifidelity");
+    let o = options(&dir);
+    let cal = calibrate_with(&spec, &o, &stand_in).expect("calibrates");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stage = &cal.stages[0];
+    assert!(stage.converged, "{}", stage.note);
+    let chosen = stage
+        .steps
+        .iter()
+        .find(|s| s.parameter == stage.result && s.size == 1.0)
+        .expect("the chosen point is a preset heap");
+    assert_eq!(chosen.value, stage.achieved);
+    meets_every_target(&stand_in, &cal.spec, &o);
+    let cost = stage.cost();
+    assert!(cost.simulations > cost.preset_simulations, "{cost:?}");
+    assert!(cost.preset_simulations <= 10, "{cost:?}");
+    assert!(stage.note.contains("under the preset's"), "{}", stage.note);
+}
+
+#[test]
+fn a_spent_cpu_budget_stops_the_calibration_with_the_verdicts_it_could_certify() {
+    // Every simulation burns about 20 ms of CPU; a budget of 0.1 s lets about five run.
+    let burning = Tweaked::new(|_, _: &MaterialSpec, _: &RunOptions, m| {
+        let (_, spent) = demcal::cpu::timed(|| {
+            let start = demcal::cpu::thread_cpu_s().unwrap_or(0.0);
+            let mut x = 0u64;
+            while demcal::cpu::thread_cpu_s().unwrap_or(1.0) - start < 0.02 {
+                for _ in 0..10_000 {
+                    x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                }
+            }
+            std::hint::black_box(x);
+        });
+        assert!(spent >= 0.02, "{spent}");
+        Ok(m)
+    });
+    let spec = fixture("dry_sand");
+    let dir = temp_dir("budget");
+    let o = CalibrateOptions {
+        budget_cpu_s: Some(0.1),
+        ..options(&dir)
+    };
+    let stopped = calibrate_with(&spec, &o, &burning).expect_err("the budget runs out");
+    assert!(
+        matches!(stopped.error, Error::BudgetSpent { .. }),
+        "{}",
+        stopped.error
+    );
+    let cal = &stopped.calibration;
+    assert!(cal.cpu_s >= 0.1 && cal.cpu_s < 1.0, "{} s", cal.cpu_s);
+    // What did not finish is no verdict.
+    assert!(!cal.all_converged(), "{:?}", cal.converged());
+    demcal::report::write_outputs(&dir, cal, Some(&stopped.to_string())).expect("outputs");
+    let toml = std::fs::read_to_string(dir.join("calibrated.toml")).expect("toml");
+    assert!(
+        toml.contains("PARTIAL") && toml.contains("budget"),
+        "{toml}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

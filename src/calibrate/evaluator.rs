@@ -33,16 +33,29 @@ impl Evaluator for SimEvaluator {
     }
 }
 
-/// A closed-form stand-in for the three tests, for tests, examples and dry runs.
+/// A closed-form stand-in for the tests, for tests, examples and dry runs, whose tests depend
+/// on the calibrated inputs as the real ones do ([`TestKind::depends_on`]).
 ///
-/// Bulk density = `packing` x grain density; slide angle = atan(surface friction) in degrees;
-/// angle of repose = 15 + 30 x particle friction degrees, clipped to [15, 60]. Each value gets a
-/// deterministic seed-dependent noise of at most `noise_deg` (angles) or `noise_rel` (relative,
-/// density).
+/// - bulk density = grain density x (`packing` - `packing_per_friction` x (particle friction -
+///   0.4)): a stronger bulk packs looser, the grain density only scales it;
+/// - slide angle = atan(surface friction) in degrees + `slide_per_friction` x (particle friction
+///   - 0.4): a weaker bulk slides earlier;
+/// - angle of repose = 15 + 30 x particle friction degrees, clipped to [15, 60], plus
+///   `heap_per_size` x (size - 1) for a heap `size` times the preset's (small heaps stand lower).
+///
+/// Each value gets a deterministic seed-dependent noise of at most `noise_deg` (angles) or
+/// `noise_rel` (relative, density).
 #[derive(Debug, Clone, Copy)]
 pub struct AnalyticEvaluator {
-    /// Solid fraction of the poured bulk.
+    /// Solid fraction of the poured bulk at particle friction 0.4.
     pub packing: f64,
+    /// How much the solid fraction falls per unit of particle friction (shipped materials:
+    /// 0.06-0.1, from the 2-4 % their bulk rose when the repose stage lowered friction by 0.3).
+    pub packing_per_friction: f64,
+    /// How much the slide angle rises per unit of particle friction, deg.
+    pub slide_per_friction: f64,
+    /// How much the heap's angle rises per unit of fixture size, deg.
+    pub heap_per_size: f64,
     /// Largest angle noise, deg.
     pub noise_deg: f64,
     /// Largest relative density noise.
@@ -53,6 +66,9 @@ impl Default for AnalyticEvaluator {
     fn default() -> Self {
         Self {
             packing: 0.6,
+            packing_per_friction: 0.1,
+            slide_per_friction: 7.0,
+            heap_per_size: 4.0,
             noise_deg: 0.1,
             noise_rel: 0.001,
         }
@@ -60,18 +76,47 @@ impl Default for AnalyticEvaluator {
 }
 
 impl AnalyticEvaluator {
-    /// The noise-free value of `kind` for `spec` on `surface`.
+    /// A stand-in whose tests do not move each other's measurements (every test depends on
+    /// its own parameter only) and whose heaps do not depend on their size.
+    pub fn independent() -> Self {
+        Self {
+            packing_per_friction: 0.0,
+            slide_per_friction: 0.0,
+            heap_per_size: 0.0,
+            ..Self::default()
+        }
+    }
+
+    /// The noise-free value of `kind` for `spec` on `surface`, at the preset's size.
     pub fn exact(&self, kind: TestKind, spec: &MaterialSpec, surface: Option<&str>) -> f64 {
+        self.exact_sized(kind, spec, surface, 1.0)
+    }
+
+    /// The noise-free value of `kind` for `spec` on `surface`, on fixtures `size` times the
+    /// preset's.
+    pub fn exact_sized(
+        &self,
+        kind: TestKind,
+        spec: &MaterialSpec,
+        surface: Option<&str>,
+        size: f64,
+    ) -> f64 {
+        let bulk = spec.particle.friction - 0.4;
         match kind {
-            TestKind::Volume => self.packing * spec.particle.density,
+            TestKind::Volume => {
+                (self.packing - self.packing_per_friction * bulk) * spec.particle.density
+            }
             TestKind::Slide => {
                 let mu = surface
                     .and_then(|s| spec.surfaces.get(s))
                     .or_else(|| spec.surfaces.values().next())
                     .map_or(0.0, |s| s.friction);
-                mu.atan().to_degrees()
+                mu.atan().to_degrees() + self.slide_per_friction * bulk
             }
-            TestKind::Repose => (15.0 + 30.0 * spec.particle.friction).clamp(15.0, 60.0),
+            TestKind::Repose => {
+                (15.0 + 30.0 * spec.particle.friction).clamp(15.0, 60.0)
+                    + self.heap_per_size * (size - 1.0)
+            }
             // Stand-ins that rise with particle friction like the real tests.
             TestKind::Drum => (20.0 + 30.0 * spec.particle.friction).clamp(20.0, 65.0),
             TestKind::Shear => spec.particle.friction.atan().to_degrees() + 10.0,
@@ -95,7 +140,7 @@ impl Evaluator for AnalyticEvaluator {
         spec: &MaterialSpec,
         opts: &RunOptions,
     ) -> Result<Measurement> {
-        let exact = self.exact(kind, spec, opts.surface.as_deref());
+        let exact = self.exact_sized(kind, spec, opts.surface.as_deref(), opts.tuning.size);
         let n = unit_noise(opts.seed);
         let value = match kind {
             TestKind::Volume => exact * (1.0 + self.noise_rel * n),

@@ -1,23 +1,28 @@
-//! Calibration: the paper's sequence of tests, each adjusting one parameter until the simulated
-//! bulk property meets its measured target (Jensen, Fraser & Laird 2014).
+//! Calibration: the tests of Jensen, Fraser & Laird (2014), each adjusting one parameter until
+//! the simulated bulk property meets its measured target.
 //!
-//! 1. volume test: grain density scaled once by target / measured bulk density, then confirmed
-//!    (within 1 %, at most 3 scalings);
-//! 2. surface friction test, for every surface in `targets.slide_angle`: particle-surface
-//!    friction, sliding = rolling, found by a bracketed root finder;
-//! 3. internal friction test: particle-particle friction (sliding and rolling as
-//!    [`RollingCoupling`] says), same root finder.
+//! - internal friction test: particle-particle friction (sliding and rolling as
+//!   [`RollingCoupling`] says), searched on small heaps and confirmed on the preset's
+//!   ([`multifidelity`]);
+//! - surface friction test, for every surface in `targets.slide_angle`: particle-surface
+//!   friction, sliding = rolling, found by a bracketed root finder;
+//! - volume test: grain density scaled once by target / measured bulk density, the packing
+//!   fraction pinned down by as many box fills as its tolerance needs.
 //!
-//! A stage whose target is absent is skipped. The pieces, argmin style: a [`StageProblem`]
-//! (one test, one target; cost = measured - target), the [`IllinoisSecant`] solver, and the
-//! observers (the [`ConvergenceObserver`] for the convergence plot, the [`EvaluationStore`] log
-//! that makes an interrupted run resumable). Simulations go through the [`Evaluator`] trait, so
-//! the whole loop runs against [`AnalyticEvaluator`] in tests.
+//! The stages run in the order their tests' dependencies give ([`StageOrder::Dependency`],
+//! from [`crate::procedures::TestKind::depends_on`]: the list above), or in the paper's
+//! (volume, slides, repose); the stage loop then re-checks every stage whose inputs a later
+//! stage changed. A stage whose target is absent is skipped. The pieces, argmin style: a
+//! [`StageProblem`] (one test, one target; cost = measured - target), the [`IllinoisSecant`]
+//! solver, and the observers (the [`ConvergenceObserver`] for the convergence plot, the
+//! [`EvaluationStore`] log that makes an interrupted run resumable). Simulations go through the
+//! [`Evaluator`] trait, so the whole loop runs against [`AnalyticEvaluator`] in tests.
 //!
 //! Outputs in [`CalibrateOptions::out_dir`]: `calibrated.toml`, `evaluations.jsonl`,
 //! `report.md`, `report.html`, `convergence.png` and `.svg`.
 pub mod apply;
 pub mod evaluator;
+pub mod multifidelity;
 pub mod observer;
 pub mod pipeline;
 pub mod problem;
@@ -32,6 +37,7 @@ use serde::Serialize;
 
 pub use apply::{apply_to_collider, surface_collider};
 pub use evaluator::{AnalyticEvaluator, Evaluator, SimEvaluator};
+pub use multifidelity::SMALL_HEAP_SIZE;
 pub use observer::{ConvergenceObserver, IterationPoint, Progress};
 pub use problem::{Parameter, RollingCoupling, StageProblem};
 pub use solver::{IllinoisSecant, StepModel};
@@ -69,6 +75,39 @@ pub struct CalibrateOptions {
     pub quiet: bool,
     /// Allowed friction range `(lo, hi)` of the iterative stages.
     pub friction_bounds: (f64, f64),
+    /// The order of the stages: by what each test depends on (default), or the paper's.
+    pub order: StageOrder,
+    /// Fixture size (a factor on the preset's heap) of the repose stage's search heaps; the
+    /// preset's own heaps confirm the search's answer and give the reported value ([`multifidelity`]).
+    /// `None`: every heap at the preset's size.
+    pub small_heap_size: Option<f64>,
+    /// CPU seconds of simulation the calibration may spend; when spent, it stops as on Ctrl-C,
+    /// with the verdicts it could certify. `None`: no limit.
+    pub budget_cpu_s: Option<f64>,
+}
+
+/// The order of a calibration's stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageOrder {
+    /// A stage runs after every stage whose parameter its test depends on
+    /// ([`crate::procedures::TestKind::depends_on`]): no later stage moves an earlier stage's
+    /// measurement (for the three tests: repose, slides, volume).
+    #[default]
+    Dependency,
+    /// The paper's order: volume, slides, repose; the stage loop then re-checks what the
+    /// repose stage moved.
+    Paper,
+}
+
+impl StageOrder {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            StageOrder::Dependency => "dependency",
+            StageOrder::Paper => "paper",
+        }
+    }
 }
 
 impl Default for CalibrateOptions {
@@ -86,6 +125,9 @@ impl Default for CalibrateOptions {
             rolling_coupling: RollingCoupling::Equal,
             quiet: false,
             friction_bounds: (0.02, 1.5),
+            order: StageOrder::default(),
+            small_heap_size: Some(multifidelity::SMALL_HEAP_SIZE),
+            budget_cpu_s: None,
         }
     }
 }
@@ -146,6 +188,9 @@ pub struct Step {
     /// run it simulates), paths as written.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub plots: Vec<std::path::PathBuf>,
+    /// Fixture size of the step's simulations, a factor on the preset's (the repose stage's
+    /// search heaps are smaller than the preset's; 1 = the preset).
+    pub size: f64,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -216,6 +261,59 @@ pub struct StageReport {
     pub recheck: bool,
 }
 
+impl StageReport {
+    /// What the stage run cost.
+    pub fn cost(&self) -> StageCost {
+        let preset = self.steps.iter().filter(|s| s.size == 1.0);
+        StageCost {
+            stage: self.stage.clone(),
+            round: self.round,
+            recheck: self.recheck,
+            points: self.steps.len(),
+            simulations: self.steps.iter().map(|s| s.seeds.len()).sum(),
+            preset_simulations: preset.map(|s| s.seeds.len()).sum(),
+            cpu_s: self.steps.iter().map(|s| s.cpu_s).sum(),
+        }
+    }
+}
+
+/// What one stage run cost: points, simulations and CPU (the figures a budget is planned by).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageCost {
+    /// Stage name.
+    pub stage: String,
+    /// Round of the stage loop.
+    pub round: usize,
+    /// A re-check, not a search.
+    pub recheck: bool,
+    /// Parameter values measured.
+    pub points: usize,
+    /// Simulations (seeds over every point, every size).
+    pub simulations: usize,
+    /// Simulations at the preset's fixture size (the repose stage's preset heaps; the others
+    /// are its small search heaps).
+    pub preset_simulations: usize,
+    /// CPU seconds of those simulations, as recorded (resumed ones included).
+    pub cpu_s: f64,
+}
+
+impl StageCost {
+    /// One line for the terminal and the report, e.g. "repose: 5 points, 11 simulations
+    /// (4 at the preset's size), 812 s CPU".
+    pub fn line(&self) -> String {
+        let what = if self.recheck { " re-check" } else { "" };
+        let sized = if self.preset_simulations != self.simulations {
+            format!(" ({} at the preset's size)", self.preset_simulations)
+        } else {
+            String::new()
+        };
+        format!(
+            "{} (round {}{what}): {} point(s), {} simulation(s){sized}, {:.0} s CPU",
+            self.stage, self.round, self.points, self.simulations, self.cpu_s
+        )
+    }
+}
+
 /// The outcome of [`calibrate`]: the calibrated material and how it was found.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Calibration {
@@ -245,6 +343,12 @@ pub struct Calibration {
     pub fidelity: Fidelity,
     /// Seeds of every step.
     pub seeds: Vec<u64>,
+    /// The order the stages ran in.
+    pub order: StageOrder,
+    /// Why the stages ran in that order, one line a constraint.
+    pub order_reasons: Vec<String>,
+    /// Rounds of the stage loop that ran (1: every stage once, nothing to re-check).
+    pub rounds: usize,
 }
 
 impl Calibration {
@@ -257,6 +361,11 @@ impl Calibration {
             out.insert(s.stage.clone(), s.converged);
         }
         out
+    }
+
+    /// What every stage run cost, in order.
+    pub fn stage_costs(&self) -> Vec<StageCost> {
+        self.stages.iter().map(StageReport::cost).collect()
     }
 
     /// Whether every target is met.

@@ -1,4 +1,5 @@
-//! The sequence: volume, surface friction per surface, internal friction; then the outputs.
+//! The sequence of stages, in the order their tests' dependencies give ([`order`]), then the
+//! stage loop that re-checks every stage whose inputs a later stage changed.
 //!
 //! Each stage starts from the material the stages before it produced. A target a stage cannot
 //! meet is a verdict in its [`StageReport`], and the next stage runs. The evaluation log is
@@ -18,13 +19,13 @@ use super::problem::{more_seeds, seeds_near_target, Parameter, StageProblem, MIN
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE, WITHIN_BAND};
 use super::store::EvaluationStore;
-use super::{Achieved, CalibrateOptions, Calibration, RollingCoupling, StageReport, Step, Stopped};
+use super::{
+    Achieved, CalibrateOptions, Calibration, RollingCoupling, StageOrder, StageReport, Step,
+    Stopped,
+};
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
-use crate::procedures::TestKind;
-
-/// Most density scalings of the volume stage.
-pub const MAX_DENSITY_SCALINGS: usize = 3;
+use crate::procedures::{Input, TestKind};
 
 /// The mutable state of a run, kept so a failure can still be reported.
 struct Run {
@@ -34,6 +35,7 @@ struct Run {
     stages: Vec<StageReport>,
     warnings: Vec<String>,
     achieved: Achieved,
+    order_reasons: Vec<String>,
 }
 
 /// Runs the whole calibration; see [`super::calibrate_with`].
@@ -49,6 +51,7 @@ pub fn run(
         stages: Vec::new(),
         warnings: Vec::new(),
         achieved: Achieved::default(),
+        order_reasons: Vec::new(),
     };
     let seeds: Vec<u64> = (0..options.seeds_per_step as u64)
         .map(|k| options.seed.wrapping_add(k))
@@ -62,7 +65,8 @@ pub fn run(
             options.fidelity,
             seeds.clone(),
             spec,
-        );
+        )
+        .with_budget(options.budget_cpu_s);
         let outcome = stages(&session, &mut run, options);
         session.progress().finish();
         run.warnings.extend(session.take_warnings());
@@ -89,6 +93,9 @@ pub fn run(
         wall_s: start.elapsed().as_secs_f64(),
         fidelity: options.fidelity,
         seeds,
+        order: options.order,
+        order_reasons: run.order_reasons,
+        rounds: run.round,
     };
     match outcome {
         Ok(()) => Ok(calibration),
@@ -171,11 +178,12 @@ fn check_options(o: &CalibrateOptions) -> Result<()> {
     Ok(())
 }
 
-/// Most rounds of the stage loop: the paper's sequence, then rounds that re-check every target
-/// and re-run the drifted stages; the last round only re-checks (the final verdict).
+/// Most rounds of the stage loop: every stage once, then rounds that re-check the stages whose
+/// inputs a later stage changed and re-run the drifted ones; the last round only re-checks (the
+/// final verdict). In dependency order the first round is the last.
 pub const MAX_ROUNDS: usize = 4;
 
-/// One of the paper's stages, with its target.
+/// One of the calibration's stages, with its target.
 #[derive(Clone, Debug, PartialEq)]
 enum Planned {
     Volume(f64),
@@ -199,6 +207,73 @@ impl Planned {
             Planned::Slide(surface, _) => format!("slide:{surface}"),
             Planned::Repose(_) => "repose".into(),
         }
+    }
+
+    fn kind(&self) -> TestKind {
+        match self {
+            Planned::Volume(_) => TestKind::Volume,
+            Planned::Slide(..) => TestKind::Slide,
+            Planned::Repose(_) => TestKind::Repose,
+        }
+    }
+
+    /// The surface the stage's test runs on: the slide's own, else the spec's first
+    /// ([`crate::procedures::surface_name`]).
+    fn test_surface(&self, spec: &MaterialSpec) -> Option<String> {
+        match self {
+            Planned::Slide(s, _) => Some(s.clone()),
+            _ => spec.surfaces.keys().next().cloned(),
+        }
+    }
+
+    /// The input the stage sets, with its surface.
+    fn sets(&self) -> (Input, Option<String>) {
+        match self {
+            Planned::Volume(_) => (Input::ParticleDensity, None),
+            Planned::Slide(s, _) => (Input::SurfaceFriction, Some(s.clone())),
+            Planned::Repose(_) => (Input::ParticleFriction, None),
+        }
+    }
+
+    /// The input of `other`'s that this stage's test depends on, if any.
+    fn depends_on(&self, other: &Planned, spec: &MaterialSpec) -> Option<Input> {
+        let (input, surface) = other.sets();
+        let uses = self.kind().depends_on().contains(&input)
+            && (input != Input::SurfaceFriction || surface == self.test_surface(spec));
+        (uses && self != other).then_some(input)
+    }
+
+    /// The current values of every input the stage's test depends on, by dotted key: what its
+    /// measurement holds for.
+    fn inputs(&self, spec: &MaterialSpec) -> Vec<(String, f64)> {
+        let mut out = Vec::new();
+        for input in self.kind().depends_on() {
+            match input {
+                Input::ParticleDensity => {
+                    out.push(("particle.density".into(), spec.particle.density));
+                }
+                Input::ParticleFriction => {
+                    out.push(("particle.friction".into(), spec.particle.friction));
+                    out.push((
+                        "particle.rolling_friction".into(),
+                        spec.particle.rolling_friction,
+                    ));
+                }
+                Input::SurfaceFriction => {
+                    if let Some((name, s)) = self
+                        .test_surface(spec)
+                        .and_then(|n| spec.surfaces.get(&n).map(|s| (n, s)))
+                    {
+                        out.push((format!("surfaces.{name}.friction"), s.friction));
+                        out.push((
+                            format!("surfaces.{name}.rolling_friction"),
+                            s.rolling_friction,
+                        ));
+                    }
+                }
+            }
+        }
+        out
     }
 
     fn setup(&self, o: &CalibrateOptions) -> Setup {
@@ -252,28 +327,92 @@ fn plan(spec: &MaterialSpec) -> Vec<Planned> {
     plan
 }
 
-/// The paper's sequence, then the stage loop: every target is measured again with the final
-/// parameters (the repose stage changes particle friction, which moves the slide angle and the
-/// packing), and the stages out of tolerance run again, followed by the stages after them,
-/// for at most [`MAX_ROUNDS`] rounds.
+/// The stages of `paper` (the paper's order) in the order `how` asks for, and why: in
+/// dependency order a stage runs after every stage that sets an input its test depends on
+/// (ties keep the paper's order; a cycle, which today's tests do not have, keeps the paper's
+/// order for the stages in it and says so).
+fn order(paper: Vec<Planned>, how: StageOrder, spec: &MaterialSpec) -> (Vec<Planned>, Vec<String>) {
+    if how == StageOrder::Paper {
+        let names: Vec<String> = paper.iter().map(Planned::name).collect();
+        let why = format!(
+            "paper order (--order paper): {}; the stage loop re-checks what a later stage moved",
+            names.join(", ")
+        );
+        return (paper, vec![why]);
+    }
+    let mut left = paper;
+    let mut ordered: Vec<Planned> = Vec::new();
+    let mut reasons = Vec::new();
+    while !left.is_empty() {
+        let ready = left
+            .iter()
+            .position(|s| left.iter().all(|o| s.depends_on(o, spec).is_none()));
+        let i = ready.unwrap_or_else(|| {
+            reasons.push(format!(
+                "{}: its test and a later stage's depend on each other; the paper's order decides",
+                left[0].name()
+            ));
+            0
+        });
+        let next = left.remove(i);
+        for later in &left {
+            if let Some(input) = later.depends_on(&next, spec) {
+                reasons.push(format!(
+                    "{} before {}: the {} test depends on {}, which {} sets",
+                    next.name(),
+                    later.name(),
+                    later.kind().name(),
+                    next.sets().1.map_or(input.key().to_string(), |s| format!(
+                        "surfaces.{s} friction"
+                    )),
+                    next.name()
+                ));
+            }
+        }
+        ordered.push(next);
+    }
+    let names: Vec<String> = ordered.iter().map(Planned::name).collect();
+    reasons.insert(
+        0,
+        format!(
+            "dependency order: {} (no stage moves what an earlier stage measured)",
+            names.join(", ")
+        ),
+    );
+    (ordered, reasons)
+}
+
+/// Every stage once in the chosen order, then the stage loop: a stage whose inputs a later
+/// stage changed is measured again with the final parameters, and the first one out of
+/// tolerance runs again, followed by the stages after it, for at most [`MAX_ROUNDS`] rounds.
+/// A stage whose inputs did not change keeps its verdict without a simulation.
 fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<()> {
-    let plan = plan(&run.spec);
+    let (plan, reasons) = order(plan(&run.spec), o.order, &run.spec);
+    run.order_reasons = reasons;
+    // The inputs each stage's last measurement held for.
+    let mut measured_with: BTreeMap<String, Vec<(String, f64)>> = BTreeMap::new();
     for stage in &plan {
         run_stage(session, run, o, stage)?;
-        stop_if_requested(run)?;
+        measured_with.insert(stage.name(), stage.inputs(&run.spec));
+        stop_if_requested(session, run)?;
     }
     extensions(session, run, o)?;
-    if plan.len() < 2 {
-        return Ok(());
-    }
     for round in 2..=MAX_ROUNDS {
+        let changed: Vec<usize> = (0..plan.len())
+            .filter(|&i| measured_with.get(&plan[i].name()) != Some(&plan[i].inputs(&run.spec)))
+            .collect();
+        if changed.is_empty() {
+            break;
+        }
         run.round = round;
         let mut first_drifted = None;
-        for (i, stage) in plan.iter().enumerate() {
+        for &i in &changed {
+            let stage = &plan[i];
             let before = last_verdict(run, &stage.name());
             let (met, value, tolerance) = recheck(session, run, o, stage)?;
-            stop_if_requested(run)?;
-            // A miss that reads as before (nothing it depends on changed) is not re-run.
+            measured_with.insert(stage.name(), stage.inputs(&run.spec));
+            stop_if_requested(session, run)?;
+            // A miss that reads as before is not re-run.
             let drifted = !met
                 && before
                     .is_none_or(|(was_met, was)| was_met || (value - was).abs() > 0.5 * tolerance);
@@ -298,7 +437,8 @@ fn stages(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Result<
         ));
         for stage in &plan[first..] {
             run_stage(session, run, o, stage)?;
-            stop_if_requested(run)?;
+            measured_with.insert(stage.name(), stage.inputs(&run.spec));
+            stop_if_requested(session, run)?;
         }
     }
     Ok(())
@@ -313,10 +453,15 @@ fn run_stage(
 ) -> Result<()> {
     let model = match stage {
         Planned::Volume(target) => return volume(session, run, o, *target),
+        Planned::Repose(target) => {
+            if let Some(size) = o.small_heap_size.filter(|&s| s != 1.0) {
+                return repose(session, run, o, *target, size);
+            }
+            StepModel::Linear {
+                slope: REPOSE_SLOPE_DEG,
+            }
+        }
         Planned::Slide(..) => StepModel::Atan,
-        Planned::Repose(_) => StepModel::Linear {
-            slope: REPOSE_SLOPE_DEG,
-        },
     };
     let Setup {
         kind,
@@ -339,6 +484,69 @@ fn run_stage(
     )?;
     stage.record(run, achieved);
     Ok(())
+}
+
+/// The repose stage as a multi-fidelity search ([`super::multifidelity`]): small heaps find the
+/// particle friction, the preset's heaps confirm it and give the reported value.
+fn repose(
+    session: &Session<'_>,
+    run: &mut Run,
+    o: &CalibrateOptions,
+    target: f64,
+    size: f64,
+) -> Result<()> {
+    let stage = "repose";
+    let kind = TestKind::Repose;
+    let parameter = Parameter::ParticleFriction(o.rolling_coupling);
+    let tolerance = o.repose_tolerance_deg;
+    let aim = super::multifidelity::Aim {
+        kind,
+        stage,
+        parameter: parameter.clone(),
+        target,
+        tolerance,
+        size,
+    };
+    let (search, outcome) = super::multifidelity::search(session, o, &run.spec, &aim);
+    let mut report = StageReport {
+        steps: search.steps,
+        trace: search.trace,
+        note: search.note,
+        ..empty_report(
+            stage,
+            kind,
+            &parameter,
+            (target, tolerance),
+            o.friction_bounds,
+            run.round,
+        )
+    };
+    if let Some(best) = &search.chosen {
+        report.result = best.parameter;
+        report.achieved = best.value;
+        report.scatter = best.scatter;
+        report.converged = (best.value - target).abs() <= tolerance;
+        parameter.apply(&mut run.spec, best.parameter);
+        run.achieved.angle_of_repose = Some(best.value);
+        if !report.converged {
+            run.warnings.push(format!(
+                "{stage}: not within +-{tolerance} deg of the target {target:.2}{}; using the \
+                 closest preset heap, {:.2} deg at {} = {:.4}",
+                if search.unreachable {
+                    " (the small heaps reached the end of the friction range)"
+                } else {
+                    ""
+                },
+                best.value,
+                parameter.short(),
+                best.parameter
+            ));
+        }
+    } else if let Err(e) = &outcome {
+        report.note = e.to_string();
+    }
+    run.stages.push(report);
+    outcome
 }
 
 /// The last verdict of a stage and the value it achieved.
@@ -382,6 +590,7 @@ fn recheck(
         surface.as_deref(),
         parameter.short(),
         x,
+        1.0,
         |step| seeds_near_target(step, target, tolerance, session.seed_scatter(&name), cap),
     )?;
     let met = (step.value - target).abs() <= tolerance;
@@ -435,7 +644,7 @@ fn extensions(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Res
                 None,
             )?
         };
-        stop_if_requested(run)?;
+        stop_if_requested(session, run)?;
         match kind {
             TestKind::Drum => run.achieved.dynamic_angle = Some(value),
             _ => run.achieved.internal_friction_angle = Some(value),
@@ -447,15 +656,22 @@ fn extensions(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions) -> Res
 /// A stage that a stop request cut short may have judged its last point on the seeds that
 /// finished, fewer than its rules ask for: that is no verdict. Marks the stage just recorded
 /// as not met and ends the calibration.
-fn stop_if_requested(run: &mut Run) -> Result<()> {
-    if !crate::interrupt::requested() {
-        return Ok(());
-    }
+fn stop_if_requested(session: &Session<'_>, run: &mut Run) -> Result<()> {
+    let why = if crate::interrupt::requested() {
+        Error::Interrupted
+    } else {
+        match session.check_budget() {
+            Ok(()) => return Ok(()),
+            Err(e) => e,
+        }
+    };
     if let Some(last) = run.stages.last_mut() {
-        last.converged = false;
-        last.note = format!("{}; stopped by hand before its search ended", last.note);
+        if matches!(why, Error::Interrupted) || session.budget_refused() {
+            last.converged = false;
+            last.note = format!("{}; stopped ({why}) before its search ended", last.note);
+        }
     }
-    Err(Error::Interrupted)
+    Err(why)
 }
 
 /// A check stage: one measurement of the calibrated material against a target; a miss is a
@@ -493,6 +709,35 @@ fn check(
     Ok(value)
 }
 
+/// A stage's report before it has a result: nothing chosen, nothing met yet.
+fn empty_report(
+    stage: &str,
+    kind: TestKind,
+    parameter: &Parameter,
+    (target, tolerance): (f64, f64),
+    bounds: (f64, f64),
+    round: usize,
+) -> StageReport {
+    StageReport {
+        stage: stage.into(),
+        test: kind,
+        parameter: parameter.name(),
+        unit: kind.unit().into(),
+        target,
+        tolerance,
+        bounds,
+        steps: Vec::new(),
+        trace: Vec::new(),
+        converged: false,
+        result: f64::NAN,
+        achieved: f64::NAN,
+        scatter: f64::NAN,
+        note: String::new(),
+        round,
+        recheck: false,
+    }
+}
+
 /// The report of a stage that measured once at the current parameter (a check, a re-check).
 #[allow(clippy::too_many_arguments)]
 fn one_measurement(
@@ -507,69 +752,37 @@ fn one_measurement(
 ) -> StageReport {
     let x = step.parameter;
     StageReport {
-        stage: stage.into(),
-        test: kind,
-        parameter: parameter.name(),
-        unit: kind.unit().into(),
-        target,
-        tolerance,
         bounds: (x, x),
-        trace: Vec::new(),
         converged: (step.value - target).abs() <= tolerance,
         result: x,
         achieved: step.value,
         scatter: step.scatter,
         note,
         steps: vec![step],
-        round,
-        recheck: false,
+        ..empty_report(stage, kind, parameter, (target, tolerance), (x, x), round)
     }
 }
 
-/// Volume stage: scale the grain density by target / measured packing fraction until a run
-/// confirms it.
+/// Volume stage: the paper's one-shot scaling of the grain density by target / measured.
 ///
 /// The packing fraction `phi` (bulk / grain density) does not depend on the grain density:
-/// rapier's contacts are designed by frequency, so every impulse scales with the mass. Every
-/// run of the stage, at any density, samples the same `phi`, and between runs it scatters more
-/// than the tolerance (quick dry sand: 0.527-0.549 over four runs, 1.8 % SD, against 1 %). So
-/// a point takes seeds until the error of `phi` pooled over every run so far is a third of the
-/// tolerance (or the stage has `max_seeds` runs), the density is scaled by the pooled `phi`,
-/// and a point is judged by the pooled `phi` at its density, not by its own runs alone. (Three
-/// runs that happen to agree can stop the first point early; the confirmation's runs join the
-/// pool and ask for more seeds if the error grew.)
+/// rapier's contacts are designed by frequency, so every impulse scales with the mass, and a
+/// box filled at any density packs the same (`tests/dependencies.rs`). So the bulk density is
+/// `phi` times the grain density exactly, and one scaling meets the target; only `phi` is
+/// uncertain. Between fills it scatters more than the tolerance (quick dry sand: 0.527-0.549
+/// over four fills, 1.8 % SD, against 1 %), so the stage fills boxes until the standard error of
+/// their mean `phi` is a third of the tolerance (or the stage has `max_seeds` fills), then
+/// scales once. The target is met when twice that error is inside the tolerance.
 fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f64) -> Result<()> {
     let stage = "volume";
     let parameter = Parameter::Density;
     session
         .progress()
         .set_message(format!("{stage}: bulk density, target {target:.1} kg/m^3"));
-    let mut steps: Vec<Step> = Vec::new();
-    let within = |v: f64| ((v - target) / target).abs() <= o.density_tolerance;
-    let mut report = StageReport {
-        stage: stage.into(),
-        test: TestKind::Volume,
-        parameter: parameter.name(),
-        unit: TestKind::Volume.unit().into(),
-        target,
-        tolerance: target * o.density_tolerance,
-        bounds: (0.0, f64::INFINITY),
-        steps: Vec::new(),
-        trace: Vec::new(),
-        converged: false,
-        result: f64::NAN,
-        achieved: f64::NAN,
-        scatter: f64::NAN,
-        note: String::new(),
-        round: run.round,
-        recheck: false,
-    };
-    let mut density = run.spec.particle.density;
-    let mut outcome = Ok(());
-    // The packing fraction of every run of the stage, and its pooled mean and standard error.
-    let mut phis: Vec<f64> = Vec::new();
-    let pooled = |phis: &[f64]| {
-        let (phi, sd) = super::mean_sd(phis);
+    let density = run.spec.particle.density;
+    let pooled = |values: &[f64]| {
+        let phis: Vec<f64> = values.iter().map(|v| v / density).collect();
+        let (phi, sd) = super::mean_sd(&phis);
         let n = phis.len();
         (
             phi,
@@ -578,89 +791,71 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
     };
     let goal = o.density_tolerance / 3.0;
     let cap = o.seed_cap();
-    for scaling in 0..=MAX_DENSITY_SCALINGS {
-        let mut spec = run.spec.clone();
-        parameter.apply(&mut spec, density);
-        // Seeds until the pooled phi's relative error is known and small.
-        let measured = session.measure_until(
-            TestKind::Volume,
-            stage,
-            &spec,
-            None,
-            "density",
-            density,
-            |step| {
-                let mut all = phis.clone();
-                all.extend(step.values.iter().map(|v| v / density));
-                let (phi, se) = pooled(&all);
-                more_seeds(all.len(), se.map(|se| se / phi), goal, cap)
-            },
-        );
-        let mut step = match measured {
-            Ok(s) => s,
-            Err(e) => {
-                outcome = Err(e);
-                break;
-            }
-        };
-        step.iteration = steps.len();
-        phis.extend(step.values.iter().map(|v| v / density));
-        let (phi, _) = pooled(&phis);
-        // This point's bulk density, judged with every run's packing fraction.
-        let value = density * phi;
-        steps.push(step);
-        if within(value) {
-            report.converged = true;
-            report.note = if scaling == 0 {
-                "initial density already within tolerance".into()
-            } else {
-                format!("confirmed after {scaling} scaling(s)")
-            };
-            break;
+    let measured = session.measure_until(
+        TestKind::Volume,
+        stage,
+        &run.spec,
+        None,
+        parameter.short(),
+        density,
+        1.0,
+        |step| {
+            let (phi, se) = pooled(&step.values);
+            more_seeds(step.values.len(), se.map(|se| se / phi), goal, cap)
+        },
+    );
+    let mut report = empty_report(
+        stage,
+        TestKind::Volume,
+        &parameter,
+        (target, target * o.density_tolerance),
+        (0.0, f64::INFINITY),
+        run.round,
+    );
+    let step = match measured {
+        Ok(step) => step,
+        Err(e) => {
+            report.note = e.to_string();
+            run.stages.push(report);
+            return Err(e);
         }
-        if scaling > 0 {
-            run.warnings.push(format!(
-                "volume: confirmation run {scaling} measured {value:.1} kg/m^3 (with the packing \
-                 fraction of all {} runs), {:+.2} % off the target {target:.1} (tolerance {:.1} %){}",
-                phis.len(),
-                100.0 * (value - target) / target,
-                100.0 * o.density_tolerance,
-                if scaling < MAX_DENSITY_SCALINGS {
-                    "; scaling again"
-                } else {
-                    ""
-                }
-            ));
-        }
-        if scaling == MAX_DENSITY_SCALINGS {
-            report.note = format!("not confirmed within tolerance after {scaling} scalings");
-            break;
-        }
-        if !(value.is_finite() && value > 0.0) {
-            outcome = Err(Error::Setup(format!(
-                "volume: measured bulk density {value} cannot be scaled"
-            )));
-            break;
-        }
-        density *= target / value;
+    };
+    let (phi, se) = pooled(&step.values);
+    let scaled = target / phi;
+    report.steps = vec![step];
+    if !(scaled.is_finite() && scaled > 0.0) {
+        report.note = format!("measured packing fraction {phi} cannot be scaled");
+        run.stages.push(report);
+        return Err(Error::Setup(format!(
+            "volume: measured packing fraction {phi} cannot be scaled"
+        )));
     }
-    // Every point judged with the packing fraction of all the runs: the closest density wins
-    // (the last one, unless the scalings ran out).
-    let (phi, se) = pooled(&phis);
-    if let Some(chosen) = steps.iter().map(|s| s.parameter).min_by(|a, b| {
-        (a * phi - target)
-            .abs()
-            .total_cmp(&(b * phi - target).abs())
-    }) {
-        report.result = chosen;
-        report.achieved = chosen * phi;
-        report.scatter = se.map_or(f64::NAN, |se| chosen * se);
-        parameter.apply(&mut run.spec, chosen);
-        run.achieved.bulk_density = Some(report.achieved);
+    let n = report.steps[0].values.len();
+    report.result = scaled;
+    report.achieved = scaled * phi;
+    report.scatter = se.map_or(f64::NAN, |se| scaled * se);
+    report.converged = se.is_some_and(|se| 2.0 * se / phi <= o.density_tolerance);
+    report.note = match se {
+        Some(se) => format!(
+            "scaled once: packing fraction {phi:.4} +- {se:.4} (seed SE, {n} fills) at \
+             {density:.1} kg/m^3, so {scaled:.1} kg/m^3 for {target:.1}"
+        ),
+        None => format!(
+            "scaled once from {n} fill(s), too few for a seed error: packing fraction {phi:.4}"
+        ),
+    };
+    if !report.converged {
+        run.warnings.push(format!(
+            "volume: the packing fraction's error is not within the tolerance ({}; \
+             tolerance {:.1} %): more fills (--max-seeds) would pin it down",
+            report.note,
+            100.0 * o.density_tolerance
+        ));
     }
-    report.steps = steps;
+    parameter.apply(&mut run.spec, scaled);
+    run.achieved.bulk_density = Some(report.achieved);
     run.stages.push(report);
-    outcome
+    Ok(())
 }
 
 /// An iterative stage: root finding on measured(x) - target; returns the achieved value.
@@ -706,22 +901,15 @@ fn iterate(
         .map(|res| res.state().get_termination_reason().cloned());
     let steps = steps.into_inner().unwrap_or_default();
     let mut report = StageReport {
-        stage: stage.into(),
-        test: kind,
-        parameter: parameter.name(),
-        unit: kind.unit().into(),
-        target,
-        tolerance,
-        bounds: (lo, hi),
-        steps: Vec::new(),
         trace: observer.points(),
-        converged: false,
-        result: f64::NAN,
-        achieved: f64::NAN,
-        scatter: f64::NAN,
-        note: String::new(),
-        round: run.round,
-        recheck: false,
+        ..empty_report(
+            stage,
+            kind,
+            &parameter,
+            (target, tolerance),
+            (lo, hi),
+            run.round,
+        )
     };
     let best = best_step(&steps, target).cloned();
     let mut unreachable = false;

@@ -123,6 +123,8 @@ pub struct StageProblem<'s, 'a> {
     steps: &'s Mutex<Vec<Step>>,
     tolerance: f64,
     max_seeds: usize,
+    /// Fixture size of every simulation, a factor on the preset's.
+    size: f64,
 }
 
 /// Most seeds a step near the target grows to when its uncertainty is too large. The quick
@@ -168,7 +170,16 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             steps,
             tolerance: f64::INFINITY,
             max_seeds: MAX_SEEDS,
+            size: 1.0,
         }
+    }
+
+    /// The problem on fixtures `size` times the preset's (the repose stage's search heaps);
+    /// its records and seed scatter are keyed apart ([`super::multifidelity::sized_stage`]).
+    pub fn sized(mut self, size: f64) -> Self {
+        self.size = size;
+        self.stage = super::multifidelity::sized_stage(&self.stage, size);
+        self
     }
 
     /// Noise-aware steps: a step within 3 tolerances of the target whose seed error is unknown
@@ -238,6 +249,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
             self.surface.as_deref(),
             self.parameter.short(),
             x,
+            self.size,
             |step| match self.flat_below(step) {
                 // A flat response: decided on enough seeds, else confirmed with them.
                 Some(_) => MIN_SEEDS_FOR_ERROR.saturating_sub(step.seeds.len()),
@@ -328,6 +340,7 @@ pub(super) fn merge(a: Step, b: Step) -> Step {
         particles: a.particles.max(b.particles),
         failed_inside: a.failed_inside + b.failed_inside,
         plots: if a.plots.is_empty() { b.plots } else { a.plots },
+        size: a.size,
     }
 }
 
@@ -386,6 +399,7 @@ mod tests {
             particles: 0,
             failed_inside: 0,
             plots: Vec::new(),
+            size: 1.0,
         }
     }
 

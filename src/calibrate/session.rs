@@ -42,6 +42,10 @@ pub struct Session<'a> {
     /// Per stage, the seed variances and counts of its points with an error
     /// ([`Session::seed_scatter`]).
     scatter: Mutex<std::collections::BTreeMap<String, Vec<(f64, usize)>>>,
+    /// CPU seconds of simulation the session may start new runs within.
+    budget_cpu_s: Option<f64>,
+    /// Whether the budget refused a simulation a stage asked for.
+    refused: std::sync::atomic::AtomicBool,
 }
 
 impl<'a> Session<'a> {
@@ -66,6 +70,32 @@ impl<'a> Session<'a> {
             resumed: AtomicUsize::new(0),
             warnings: Mutex::new(Vec::new()),
             scatter: Mutex::new(Default::default()),
+            budget_cpu_s: None,
+            refused: Default::default(),
+        }
+    }
+
+    /// The session with a CPU budget: once its simulations have spent `budget_s` seconds, no
+    /// new one starts ([`Error::BudgetSpent`]); the seeds of a batch already started finish.
+    pub fn with_budget(mut self, budget_s: Option<f64>) -> Self {
+        self.budget_cpu_s = budget_s;
+        self
+    }
+
+    /// Whether the budget refused a simulation that a stage asked for (that stage's verdict
+    /// rests on fewer runs than its rules ask for).
+    pub fn budget_refused(&self) -> bool {
+        self.refused.load(Ordering::SeqCst)
+    }
+
+    /// [`Error::BudgetSpent`] once the budget is spent.
+    pub fn check_budget(&self) -> Result<()> {
+        match self.budget_cpu_s {
+            Some(budget_s) if self.new_cpu_s() >= budget_s => Err(Error::BudgetSpent {
+                spent_s: self.new_cpu_s(),
+                budget_s,
+            }),
+            _ => Ok(()),
         }
     }
 
@@ -132,7 +162,7 @@ impl<'a> Session<'a> {
         label: &str,
         x: f64,
     ) -> Result<Step> {
-        self.measure_seeds(kind, stage, spec, surface, label, x, &self.seeds)
+        self.measure_seeds(kind, stage, spec, surface, label, x, 1.0, &self.seeds)
     }
 
     /// The session's seeds: every step measures at least these.
@@ -144,7 +174,10 @@ impl<'a> Session<'a> {
     /// `more(step)` is how many to add to `step` (0 ends it). Each batch takes the seeds after
     /// every seed tried so far (a dropped one is not tried again) and runs in parallel: the
     /// extra seeds a noise-aware point asks for. A batch whose every seed the guard halted is
-    /// replaced by the next seeds, at most [`MAX_DROPPED_BATCHES`] times a point.
+    /// replaced by the next seeds, at most [`MAX_DROPPED_BATCHES`] times a point. `size` is the
+    /// fixture size (a factor on the preset's, [`crate::procedures::tuning::Tuning::size`]);
+    /// a size other than 1 needs a `stage` of its own ([`super::multifidelity::sized_stage`]),
+    /// which keys its records and its seed scatter.
     #[allow(clippy::too_many_arguments)]
     pub fn measure_until(
         &self,
@@ -154,6 +187,7 @@ impl<'a> Session<'a> {
         surface: Option<&str>,
         label: &str,
         x: f64,
+        size: f64,
         mut more: impl FnMut(&Step) -> usize,
     ) -> Result<Step> {
         let mut last = self.seeds.iter().copied().max().unwrap_or(0);
@@ -162,7 +196,8 @@ impl<'a> Session<'a> {
             last = last.wrapping_add(n as u64);
             batch
         };
-        let run = |seeds: &[u64]| self.measure_seeds(kind, stage, spec, surface, label, x, seeds);
+        let run =
+            |seeds: &[u64]| self.measure_seeds(kind, stage, spec, surface, label, x, size, seeds);
         let mut dropped = 0;
         let mut step = loop {
             let batch = if dropped == 0 {
@@ -182,16 +217,17 @@ impl<'a> Session<'a> {
                 return Ok(step);
             }
             match run(&next_seeds(n)) {
-                // Stopped by hand: the point keeps the seeds it has, and the next
-                // simulation ends the calibration.
-                Err(Error::Interrupted) => return Ok(step),
+                // Stopped by hand or by the budget: the point keeps the seeds it has, and the
+                // stage's next simulation ends the calibration.
+                Err(Error::Interrupted | Error::BudgetSpent { .. }) => return Ok(step),
                 Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
                 r => step = super::problem::merge(step, r?),
             }
         }
     }
 
-    /// [`Session::measure`] with the given seeds (seeds already in the log are not re-run).
+    /// [`Session::measure`] with the given seeds and fixture size (seeds already in the log
+    /// are not re-run).
     #[allow(clippy::too_many_arguments)]
     pub fn measure_seeds(
         &self,
@@ -201,13 +237,24 @@ impl<'a> Session<'a> {
         surface: Option<&str>,
         label: &str,
         x: f64,
+        size: f64,
         seeds: &[u64],
     ) -> Result<Step> {
         let parameters = calibrated_parameters(spec);
         let results: Vec<(u64, Result<(EvaluationRecord, bool)>)> = seeds
             .par_iter()
             .map(|&seed| {
-                let r = self.one(kind, stage, spec, surface, &parameters, seed, label, x);
+                let r = self.one(
+                    kind,
+                    stage,
+                    spec,
+                    surface,
+                    &parameters,
+                    seed,
+                    label,
+                    x,
+                    size,
+                );
                 (seed, r)
             })
             .collect();
@@ -219,7 +266,7 @@ impl<'a> Session<'a> {
         for (seed, r) in results {
             match r {
                 Ok(rec) => records.push(rec),
-                Err(Error::Interrupted) => halted = Some(Error::Interrupted),
+                Err(e @ (Error::Interrupted | Error::BudgetSpent { .. })) => halted = Some(e),
                 Err(e @ Error::Unstable { .. }) => {
                     let msg = format!("{stage} (seed {seed}): dropped, every retry halted: {e}");
                     self.progress.line(&msg);
@@ -234,7 +281,7 @@ impl<'a> Session<'a> {
         if records.is_empty() {
             return Err(halted.unwrap_or_else(|| Error::Setup(format!("{stage}: no seeds to run"))));
         }
-        if matches!(halted, Some(Error::Interrupted)) {
+        if matches!(halted, Some(Error::Interrupted | Error::BudgetSpent { .. })) {
             self.progress.line(&format!(
                 "{stage}: stopped; {} seed(s) of the batch finished",
                 records.len()
@@ -268,6 +315,7 @@ impl<'a> Session<'a> {
                 .find(|(r, _)| !r.plots.is_empty())
                 .map(|(r, _)| r.plots.iter().map(Into::into).collect())
                 .unwrap_or_default(),
+            size,
         })
     }
 
@@ -283,6 +331,7 @@ impl<'a> Session<'a> {
         seed: u64,
         label: &str,
         x: f64,
+        size: f64,
     ) -> Result<(EvaluationRecord, bool)> {
         let key = EvalKey::new(
             kind,
@@ -309,12 +358,19 @@ impl<'a> Session<'a> {
             ));
             return Err(e);
         }
+        if let Err(e) = self.check_budget() {
+            self.refused.store(true, Ordering::SeqCst);
+            return Err(e);
+        }
         let opts = RunOptions {
             fidelity: self.fidelity,
             seed,
             surface: surface.map(str::to_string),
             dump_dir: None,
-            tuning: Default::default(),
+            tuning: crate::procedures::tuning::Tuning {
+                size,
+                ..Default::default()
+            },
         };
         // The cost includes the attempts the guard halted, also when every retry halts (then the
         // halt is logged under the key, so a resumed run drops the seed without simulating it).

@@ -200,6 +200,17 @@ impl IllinoisSecant {
         self
     }
 
+    /// The solver with points already measured, `(x, residual, standard error)`: a search that
+    /// goes on from an earlier one (the repose stage's search heaps, against a target the
+    /// preset's heaps have corrected) starts from every point so far and proposes its first
+    /// step from them instead of measuring the start again.
+    pub fn with_points(mut self, points: &[(f64, f64, f64)]) -> Self {
+        for &(x, f, e) in points {
+            self.push(x, f, e);
+        }
+        self
+    }
+
     /// The weighted line through the [`FIT_POINTS`] points nearest the target (within
     /// [`FIT_REACH`] tolerances of it).
     pub fn local_fit(&self) -> Option<LocalFit> {
@@ -384,6 +395,17 @@ where
             .get_param()
             .copied()
             .unwrap_or(0.5 * (self.lo + self.hi));
+        if !self.points.is_empty() {
+            // Going on from earlier points: the first step is a proposal from all of them.
+            let Some(x) = self.propose() else {
+                return Ok((
+                    state.terminate_with(TerminationReason::SolverExit(UNREACHABLE.into())),
+                    None,
+                ));
+            };
+            let (f, e) = self.evaluate(problem, x)?;
+            return Ok((state.param(x).cost(band(f, e)), Some(Self::kv(x, f))));
+        }
         let x = if start.is_finite() {
             start.clamp(self.lo, self.hi)
         } else {

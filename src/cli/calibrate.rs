@@ -1,7 +1,9 @@
 //! `demcal calibrate`: the paper's three tests in order, then a report and a calibrated spec.
 use std::path::PathBuf;
 
-use demcal::calibrate::{self, CalibrateOptions, Evaluator, RollingCoupling, SimEvaluator};
+use demcal::calibrate::{
+    self, CalibrateOptions, Evaluator, RollingCoupling, SimEvaluator, StageOrder,
+};
 use demcal::material::MaterialSpec;
 use demcal::procedures::{Measurement, RunOptions, TestKind};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -85,6 +87,37 @@ pub struct CalibrateArgs {
     /// (rolling = R x sliding).
     #[arg(long, value_name = "COUPLING", default_value = "equal", value_parser = parse_coupling, allow_negative_numbers = true)]
     pub rolling_coupling: RollingCoupling,
+    /// Order of the stages: `dependency` (each stage after the stages whose parameters its
+    /// test depends on: repose, slides, volume; one round) or `paper` (volume, slides, repose,
+    /// then the stage loop re-checks what the repose stage moved).
+    #[arg(long, value_enum, default_value_t = OrderArg::Dependency)]
+    pub order: OrderArg,
+    /// Size of the repose stage's search heaps, a factor on the preset's heap (the preset's
+    /// heaps confirm the answer and give the reported angle); 1: every heap at the preset's size.
+    #[arg(long, value_name = "FACTOR", default_value_t = calibrate::SMALL_HEAP_SIZE, allow_negative_numbers = true)]
+    pub small_heap_size: f64,
+    /// Most CPU minutes of simulation to spend; then the calibration stops as on Ctrl-C, with
+    /// the verdicts it could certify and the outputs so far (exit 3).
+    #[arg(long, value_name = "MINUTES", allow_negative_numbers = true)]
+    pub budget_cpu: Option<f64>,
+}
+
+/// `--order`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum OrderArg {
+    /// By what each test depends on.
+    Dependency,
+    /// The paper's: volume, slides, repose.
+    Paper,
+}
+
+impl From<OrderArg> for StageOrder {
+    fn from(o: OrderArg) -> Self {
+        match o {
+            OrderArg::Dependency => StageOrder::Dependency,
+            OrderArg::Paper => StageOrder::Paper,
+        }
+    }
 }
 
 /// `--rolling-coupling`: a name or a ratio >= 0.
@@ -120,6 +153,22 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             )));
         }
     }
+    if !(args.small_heap_size.is_finite()
+        && args.small_heap_size > 0.2
+        && args.small_heap_size <= 1.0)
+    {
+        return Err(crate::invalid_input(anyhow::anyhow!(
+            "--small-heap-size {}: a factor on the preset's heap in (0.2, 1] (1: no small heaps)",
+            args.small_heap_size
+        )));
+    }
+    if let Some(m) = args.budget_cpu {
+        if !(m.is_finite() && m > 0.0 && m <= 1e6) {
+            return Err(crate::invalid_input(anyhow::anyhow!(
+                "--budget-cpu {m}: CPU minutes in (0, 1e6]"
+            )));
+        }
+    }
     let options = CalibrateOptions {
         fidelity: args.fidelity.into(),
         seed: args.seed,
@@ -130,6 +179,9 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         repose_tolerance_deg: args.repose_tolerance,
         quiet: args.quiet || args.json,
         rolling_coupling: args.rolling_coupling,
+        order: args.order.into(),
+        small_heap_size: (args.small_heap_size < 1.0).then_some(args.small_heap_size),
+        budget_cpu_s: args.budget_cpu.map(|m| 60.0 * m),
         ..CalibrateOptions::default()
     };
     let plotting = PlottingEvaluator {
@@ -161,6 +213,10 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             "evaluations": cal.evaluations,
             "wall_s": cal.wall_s,
             "cpu_s": cal.cpu_s,
+            "order": cal.order.name(),
+            "order_reasons": cal.order_reasons,
+            "rounds": cal.rounds,
+            "stages": cal.stage_costs(),
             "out_dir": args.out,
             "error": failure,
         });
@@ -172,6 +228,14 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         );
         for [target, verdict, why] in demcal::report::report::verdict_rows(&cal) {
             println!("  {target}: {verdict} ({why})");
+        }
+        println!(
+            "  {} order, {} round(s) of the stage loop",
+            cal.order.name(),
+            cal.rounds
+        );
+        for c in cal.stage_costs() {
+            println!("  {}", c.line());
         }
         println!(
             "  particle density {:.1} kg/m^3, friction {:.3}, rolling friction {:.3}",

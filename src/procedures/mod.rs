@@ -61,6 +61,58 @@ impl TestKind {
     }
 }
 
+/// A calibrated input that a test's measurement can depend on. The calibration orders its
+/// stages by these declarations ([`TestKind::depends_on`]), so that no later stage moves what
+/// an earlier one measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Input {
+    /// `particle.density`.
+    ParticleDensity,
+    /// `particle.friction` and `particle.rolling_friction` (the bulk's strength).
+    ParticleFriction,
+    /// The sliding and rolling friction of the surface the test runs on (its walls, chute or
+    /// plate: [`surface_name`]).
+    SurfaceFriction,
+}
+
+impl Input {
+    /// The spec's key(s), as reports show them.
+    pub fn key(self) -> &'static str {
+        match self {
+            Input::ParticleDensity => "particle.density",
+            Input::ParticleFriction => "particle friction",
+            Input::SurfaceFriction => "surface friction",
+        }
+    }
+}
+
+impl TestKind {
+    /// The calibrated inputs this test's measurement depends on.
+    ///
+    /// - Nothing depends on the particle density but the bulk density: contacts are designed
+    ///   by frequency, so every impulse scales with the mass, and a packing fraction, a slide
+    ///   onset and a heap are the same at any density (`tests/dependencies.rs` measures it: the
+    ///   slide bit for bit, the heap within its seed error).
+    /// - The volume test's box walls are the test's surface, so its packing may move with that
+    ///   surface's friction; the slide moves with both the surface and the bulk.
+    /// - The heap, the drum and the shear cell depend on the bulk: the heap stands on a disc of
+    ///   the spec's first surface behind a rim a grain high, and the surface's friction moved dry
+    ///   sand's quick heap by less than its seed scatter (README, "Calibration"); the drum's
+    ///   shell and the shear cell's walls hold the bulk by their shape.
+    pub fn depends_on(self) -> &'static [Input] {
+        match self {
+            TestKind::Volume => &[
+                Input::ParticleDensity,
+                Input::ParticleFriction,
+                Input::SurfaceFriction,
+            ],
+            TestKind::Slide => &[Input::ParticleFriction, Input::SurfaceFriction],
+            TestKind::Repose | TestKind::Drum | TestKind::Shear => &[Input::ParticleFriction],
+        }
+    }
+}
+
 /// Speed against accuracy: how many particles and how long each stage runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]

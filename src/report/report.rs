@@ -355,7 +355,11 @@ fn step_rows(st: &StageReport) -> Vec<[String; 8]> {
         .map(|s| {
             let seeds: Vec<String> = s.seeds.iter().map(u64::to_string).collect();
             [
-                s.iteration.to_string(),
+                if s.size == 1.0 {
+                    s.iteration.to_string()
+                } else {
+                    format!("{} (heap x{})", s.iteration, s.size)
+                },
                 format!("{:.5}", s.parameter),
                 format!("{:.3}", s.value),
                 {
@@ -387,6 +391,65 @@ fn step_rows(st: &StageReport) -> Vec<[String; 8]> {
             ]
         })
         .collect()
+}
+
+/// The order the stages ran in and why, and how many rounds the stage loop took.
+fn order_lines(cal: &Calibration) -> Vec<String> {
+    let mut lines = cal.order_reasons.clone();
+    lines.push(format!(
+        "{} round(s) of the stage loop{}",
+        cal.rounds,
+        if cal.rounds == 1 {
+            ": no stage's inputs changed after it ran"
+        } else {
+            ""
+        }
+    ));
+    lines
+}
+
+const COST_HEADER: [&str; 6] = [
+    "stage",
+    "round",
+    "points",
+    "simulations",
+    "at the preset's size",
+    "CPU s",
+];
+
+/// One row per stage run: its points, simulations and CPU, then the total.
+fn cost_rows(cal: &Calibration) -> Vec<[String; 6]> {
+    let costs = cal.stage_costs();
+    let mut rows: Vec<[String; 6]> = costs
+        .iter()
+        .map(|c| {
+            [
+                c.stage.clone(),
+                format!("{}{}", c.round, if c.recheck { " (re-check)" } else { "" }),
+                c.points.to_string(),
+                c.simulations.to_string(),
+                c.preset_simulations.to_string(),
+                format!("{:.0}", c.cpu_s),
+            ]
+        })
+        .collect();
+    rows.push([
+        "total".into(),
+        String::new(),
+        costs.iter().map(|c| c.points).sum::<usize>().to_string(),
+        costs
+            .iter()
+            .map(|c| c.simulations)
+            .sum::<usize>()
+            .to_string(),
+        costs
+            .iter()
+            .map(|c| c.preset_simulations)
+            .sum::<usize>()
+            .to_string(),
+        format!("{:.0}", costs.iter().map(|c| c.cpu_s).sum::<f64>()),
+    ]);
+    rows
 }
 
 const STEP_HEADER: [&str; 8] = [
@@ -460,6 +523,12 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
         cal.wall_s,
         cal.cpu_s
     );
+    let _ = writeln!(o, "## Order and cost\n");
+    for line in order_lines(cal) {
+        let _ = writeln!(o, "- {line}");
+    }
+    let _ = writeln!(o);
+    md_table(&mut o, COST_HEADER, &cost_rows(cal));
     let _ = writeln!(o, "## Targets and achieved values\n");
     md_table(
         &mut o,
@@ -562,6 +631,12 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
         cal.wall_s,
         cal.cpu_s
     );
+    o.push_str("<h2>Order and cost</h2>\n<ul>\n");
+    for line in order_lines(cal) {
+        let _ = writeln!(o, "<li>{}</li>", esc(&line));
+    }
+    o.push_str("</ul>\n");
+    html_table(&mut o, COST_HEADER, &cost_rows(cal));
     o.push_str("<h2>Targets and achieved values</h2>\n");
     html_table(
         &mut o,
