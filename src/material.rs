@@ -27,6 +27,37 @@ pub const RADIUS_RANGE: (f64, f64) = (5e-4, 0.025);
 /// Largest allowed ratio `radius_max / radius_min` of a size distribution.
 pub const MAX_RADIUS_RATIO: f64 = 10.0;
 
+/// Grain (solid) densities a spec may give, kg/m^3: from expanded polystyrene beads (about
+/// 20) to past osmium (22 590). Outside it a grain's mass or inertia leaves what rapier's f32
+/// holds with the radii of [`RADIUS_RANGE`], and the volume stage could not scale it back.
+pub const DENSITY_RANGE: (f64, f64) = (10.0, 30_000.0);
+
+/// Target bulk densities, kg/m^3: below the grain densities' upper end ([`DENSITY_RANGE`]).
+pub const BULK_DENSITY_RANGE: (f64, f64) = (1.0, 25_000.0);
+
+/// Young's moduli a spec may give, Pa: from a soft gel (1 kPa) to past diamond (1.2e12 Pa).
+/// Outside it the critical time steps underflow or overflow.
+pub const YOUNGS_MODULUS_RANGE: (f64, f64) = (1e3, 2e12);
+
+/// Largest sliding or rolling friction coefficient (particle or surface): measured values
+/// are below about 1.5 (the calibration searches 0.02-1.5); 10 is a guard against a typo.
+pub const MAX_FRICTION: f64 = 10.0;
+
+/// Longest `[rig.repose]` length (radii, heights, gaps), m: a lab rig, not a silo.
+pub const MAX_RIG_LENGTH: f64 = 5.0;
+
+/// Fastest `[rig.repose]` pour or lift speed, m/s (a grain dropped 100 m lands at 44 m/s).
+pub const MAX_RIG_SPEED: f64 = 50.0;
+
+/// Most grains a `[rig.repose]` pour may insert per second.
+pub const MAX_POUR_RATE: f64 = 1e6;
+
+/// Longest material name, characters.
+pub const MAX_NAME_CHARS: usize = 200;
+
+/// Most `[surfaces]` a spec may define (each target is a calibration stage).
+pub const MAX_SURFACES: usize = 64;
+
 /// A granular material: particle properties, contact surfaces and measured bulk targets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -339,7 +370,26 @@ impl MaterialSpec {
         if self.name.trim().is_empty() {
             return Err(invalid("name", "\"\"", "the name must not be empty"));
         }
+        let chars = self.name.chars().count();
+        if chars > MAX_NAME_CHARS || self.name.chars().any(char::is_control) {
+            let shown: String = self.name.chars().take(40).collect();
+            return Err(invalid(
+                "name",
+                &format!("{shown:?}{}", if chars > 40 { "..." } else { "" }),
+                &format!(
+                    "at most {MAX_NAME_CHARS} characters, no control characters (this one has \
+                     {chars})"
+                ),
+            ));
+        }
         self.particle.validate()?;
+        if self.surfaces.len() > MAX_SURFACES {
+            return Err(invalid(
+                "surfaces",
+                &format!("{} surfaces", self.surfaces.len()),
+                &format!("at most {MAX_SURFACES} surfaces"),
+            ));
+        }
         for (name, s) in &self.surfaces {
             s.validate(name)?;
         }
@@ -446,8 +496,13 @@ impl ParticleSpec {
                 ))
             }
         }
-        positive("particle.density", self.density)?;
-        positive("particle.youngs_modulus", self.youngs_modulus)?;
+        within("particle.density", self.density, DENSITY_RANGE, "kg/m^3")?;
+        within(
+            "particle.youngs_modulus",
+            self.youngs_modulus,
+            YOUNGS_MODULUS_RANGE,
+            "Pa",
+        )?;
         let nu = self.poisson_ratio;
         if !(0.0..0.5).contains(&nu) {
             return Err(invalid(
@@ -457,8 +512,8 @@ impl ParticleSpec {
             ));
         }
         unit_interval("particle.restitution", self.restitution)?;
-        non_negative("particle.friction", self.friction)?;
-        non_negative("particle.rolling_friction", self.rolling_friction)
+        friction("particle.friction", self.friction)?;
+        friction("particle.rolling_friction", self.rolling_friction)
     }
 }
 
@@ -475,8 +530,8 @@ impl SurfaceSpec {
                 "surface names must be non-empty and use only a-z, 0-9, '_' and '-'",
             ));
         }
-        non_negative(&format!("surfaces.{name}.friction"), self.friction)?;
-        non_negative(
+        friction(&format!("surfaces.{name}.friction"), self.friction)?;
+        friction(
             &format!("surfaces.{name}.rolling_friction"),
             self.rolling_friction,
         )?;
@@ -492,7 +547,7 @@ impl Targets {
         if let Some(b) = self.bulk_density {
             // Calibration changes the particle density, so a bulk density above the current
             // grain density is not an error here.
-            positive("targets.bulk_density", b)?;
+            within("targets.bulk_density", b, BULK_DENSITY_RANGE, "kg/m^3")?;
         }
         if let Some(a) = self.angle_of_repose {
             angle("targets.angle_of_repose", a)?;
@@ -567,8 +622,10 @@ impl ReposeRigSpec {
                 return Err(unused(key, &fmt(v)));
             }
         }
+        let length = |key: &str, v: f64| within(&f(key), v, (0.0, MAX_RIG_LENGTH), "m");
         let at_least_d = |key: &str, v: f64, n: f64| -> Result<()> {
             positive(&f(key), v)?;
+            length(key, v)?;
             if v < n * d {
                 return Err(invalid(
                     &f(key),
@@ -598,7 +655,7 @@ impl ReposeRigSpec {
             }
         }
         if let Some(h) = self.rim_height {
-            non_negative(&f("rim_height"), h)?;
+            length("rim_height", h)?;
             if let Some(b) = self.base_radius {
                 if h > 0.5 * b {
                     return Err(invalid(
@@ -628,6 +685,7 @@ impl ReposeRigSpec {
         }
         if let Some(q) = self.pour_rate {
             positive(&f("pour_rate"), q)?;
+            within(&f("pour_rate"), q, (0.0, MAX_POUR_RATE), "grains/s")?;
         }
         if let Some(n) = self.pour_count {
             if !(MIN_POUR_COUNT..=MAX_POUR_COUNT).contains(&n) {
@@ -639,13 +697,14 @@ impl ReposeRigSpec {
             }
         }
         if let Some(v) = self.pour_speed {
-            non_negative(&f("pour_speed"), v)?;
+            within(&f("pour_speed"), v, (0.0, MAX_RIG_SPEED), "m/s")?;
         }
         if let Some(g) = self.pour_gap {
-            non_negative(&f("pour_gap"), g)?;
+            length("pour_gap", g)?;
         }
         if let Some(v) = self.lift_speed {
             positive(&f("lift_speed"), v)?;
+            within(&f("lift_speed"), v, (0.0, MAX_RIG_SPEED), "m/s")?;
         }
         if let Some(c) = self.cylinder_height {
             at_least_d("cylinder_height", c, 4.0)?;
@@ -682,7 +741,7 @@ fn apply_override(table: &mut toml::Table, ov: &str) -> Result<()> {
     if path.iter().any(|p| p.is_empty()) {
         return Err(bad("empty key or key segment"));
     }
-    let value = parse_value(raw.trim());
+    let value = parse_value(raw.trim()).map_err(|why| invalid(key.trim(), raw.trim(), &why))?;
     let (last, parents) = path.split_last().ok_or_else(|| bad("empty key"))?;
     let mut cur = table;
     for (i, seg) in parents.iter().enumerate() {
@@ -712,14 +771,22 @@ fn apply_override(table: &mut toml::Table, ov: &str) -> Result<()> {
 }
 
 /// Parses an override value as a TOML value (number, bool, string, array, inline table),
-/// falling back to the raw text as a string.
-fn parse_value(raw: &str) -> toml::Value {
+/// falling back to the raw text as a string; a number TOML cannot hold (`1e999`, beyond the
+/// 64-bit float range) is an error, not a string the deserialiser later calls a wrong type.
+fn parse_value(raw: &str) -> std::result::Result<toml::Value, String> {
     let doc = format!("v = {raw}");
     match toml::from_str::<toml::Table>(&doc) {
-        Ok(mut t) if t.len() == 1 => t
+        Ok(mut t) if t.len() == 1 => Ok(t
             .remove("v")
-            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
-        _ => toml::Value::String(raw.to_string()),
+            .unwrap_or_else(|| toml::Value::String(raw.to_string()))),
+        _ => match raw.replace('_', "").parse::<f64>() {
+            Ok(_) => Err(
+                "a finite number: this one is beyond what a 64-bit float holds \
+                 (about 1.8e308), or not a TOML number"
+                    .into(),
+            ),
+            Err(_) => Ok(toml::Value::String(raw.to_string())),
+        },
     }
 }
 
@@ -731,9 +798,14 @@ fn invalid(field: &str, value: &str, allowed: &str) -> Error {
     }
 }
 
-/// Formats a number as the user would have written it (shortest round-trip form).
+/// Formats a number as the user would have written it (shortest round-trip form), in
+/// scientific notation when it is very large or very small (`1e308`, not 309 digits).
 fn fmt(v: f64) -> String {
-    format!("{v}")
+    if v != 0.0 && v.is_finite() && !(1e-6..1e15).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 fn list_names(surfaces: &BTreeMap<String, SurfaceSpec>) -> String {
@@ -776,11 +848,36 @@ fn radius(field: &str, v: f64) -> Result<()> {
     }
 }
 
-fn non_negative(field: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
+/// A finite `v` in `[lo, hi]` (`unit` for the message).
+fn within(field: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<()> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(invalid(field, &fmt(v), "must be a finite number >= 0"))
+        Err(invalid(
+            field,
+            &fmt(v),
+            &format!(
+                "must be a finite number from {} to {} {unit}",
+                fmt(lo),
+                fmt(hi)
+            ),
+        ))
+    }
+}
+
+/// A sliding or rolling friction coefficient in `[0, MAX_FRICTION]`.
+fn friction(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && (0.0..=MAX_FRICTION).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            &fmt(v),
+            &format!(
+                "a friction coefficient from 0 to {} (measured ones are below about 1.5)",
+                fmt(MAX_FRICTION)
+            ),
+        ))
     }
 }
 

@@ -27,6 +27,12 @@ pub const DEFAULT_V_MAX: f64 = 2.0;
 /// Default LS-DYNA `NORMK` penalty scale for the Cundall estimate: the middle of 0.001-0.1.
 pub const DEFAULT_NORMK: f64 = 0.01;
 
+/// Allowed `v_max`, m/s: from a creeping flow to ten times the speed of sound in air.
+pub const V_MAX_RANGE: (f64, f64) = (1e-3, 3e3);
+
+/// Allowed `NORMK`: around LS-DYNA's typical 0.001-0.1, three decades either side.
+pub const NORMK_RANGE: (f64, f64) = (1e-6, 100.0);
+
 /// Fraction of the smallest critical step used as the time step (Jensen et al. 2014).
 pub const SAFETY_FACTOR: f64 = 0.2;
 
@@ -75,14 +81,18 @@ impl TimestepInputs {
         }
     }
 
-    /// Checks `v_max` and `normk` (finite, > 0); material values are checked by the material spec.
+    /// Checks `v_max` and `normk` ([`V_MAX_RANGE`], [`NORMK_RANGE`]); material values are
+    /// checked by the material spec.
     pub fn validate(&self) -> Result<()> {
-        for (field, v) in [("v_max", self.v_max), ("normk", self.normk)] {
-            if !(v.is_finite() && v > 0.0) {
+        for (field, v, (lo, hi), unit) in [
+            ("v_max", self.v_max, V_MAX_RANGE, " m/s"),
+            ("normk", self.normk, NORMK_RANGE, ""),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(Error::Invalid {
                     field: field.to_string(),
                     value: format!("{v}"),
-                    allowed: "must be a finite number > 0".to_string(),
+                    allowed: format!("must be a finite number from {lo:e} to {hi:e}{unit}"),
                 });
             }
         }

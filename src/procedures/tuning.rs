@@ -6,6 +6,12 @@ use crate::sim::settings::PGS_ITERATIONS;
 use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
 
+/// Allowed factor of a `--knob` (all but `iterations`): two decades either way of the preset.
+pub const KNOB_FACTOR_RANGE: (f64, f64) = (0.01, 100.0);
+
+/// Most solver iterations a `--knob iterations=N` may ask for.
+pub const MAX_ITERATIONS: usize = 1000;
+
 /// Multipliers on a preset's own choices; the default (all 1) is the preset itself.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Tuning {
@@ -85,12 +91,24 @@ impl Tuning {
         let (name, value) = knob
             .split_once('=')
             .ok_or_else(|| invalid("NAME=VALUE, e.g. speed=2"))?;
+        let (lo, hi) = KNOB_FACTOR_RANGE;
         let value: f64 = value
             .trim()
             .parse()
             .ok()
             .filter(|v: &f64| v.is_finite() && *v > 0.0)
             .ok_or_else(|| invalid("a positive number after '='"))?;
+        if name.trim() == "iterations" {
+            if !(1.0..=MAX_ITERATIONS as f64).contains(&value) {
+                return Err(invalid(&format!(
+                    "a whole number of iterations from 1 to {MAX_ITERATIONS}"
+                )));
+            }
+        } else if !(lo..=hi).contains(&value) {
+            return Err(invalid(&format!(
+                "a factor on the preset's choice, from {lo} to {hi}"
+            )));
+        }
         match name.trim() {
             "size" => self.size = value,
             "dt" => self.dt = value,
