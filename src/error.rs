@@ -33,6 +33,19 @@ pub enum Error {
         /// What is allowed.
         allowed: String,
     },
+    /// An output directory another calibration holds (its lock file is locked).
+    #[error(
+        "{dir}: another calibration is using this output directory ({holder}); wait for it to \
+         end or choose another --out (the lock is {lock})"
+    )]
+    Locked {
+        /// The output directory.
+        dir: PathBuf,
+        /// The lock file inside it.
+        lock: PathBuf,
+        /// Who holds it, as the holder wrote it (process id and start time).
+        holder: String,
+    },
     /// The simulation became unphysical and was stopped by the stability guard.
     #[error("simulation stopped at t = {time:.4} s (step {step}): {what}. {advice}")]
     Unstable {

@@ -6,17 +6,26 @@
 //! build, [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION)) and what it measured. A rerun
 //! with the same output directory looks each simulation up before running it. Floats are written
 //! twice: as numbers for people and tools, and as IEEE-754 bit patterns (`bits`) so a resumed run
-//! sees exactly the values the first run computed and takes exactly the same solver steps. A torn
-//! last line (the process was killed while writing) is skipped, not an error.
+//! sees exactly the values the first run computed and takes exactly the same solver steps.
+//!
+//! The store survives what happens to files: the output directory is held by an exclusive lock
+//! ([`OutLock`], the file `.demcal.lock`), so a second calibration on it refuses
+//! ([`Error::Locked`]) instead of simulating every point again beside the first. A damaged line
+//! (torn by a kill mid-write, garbage, bytes that are not UTF-8) is skipped and named by its line
+//! number ([`EvaluationStore::damage`]); the log is then repaired: the original is kept as
+//! `evaluations.jsonl.bak-<unix time>` and the log is rewritten atomically (a temporary file
+//! renamed over it) without the damaged lines, so a later run neither re-reads nor re-reports
+//! them.
 //!
 //! A simulation the guard halted on every retry is kept beside it, in `halted.jsonl` (written
 //! only when one halts), under the same key: a resumed calibration drops that seed again without
 //! simulating it (a dry-sand box fill with a pinched grain halted all three attempts, about three
 //! minutes of CPU, on every resume).
 use std::collections::{BTreeMap, HashMap};
-use std::fs::{File, OpenOptions};
+use std::fs::{File, OpenOptions, TryLockError};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, Weak};
 
 use serde::{Deserialize, Serialize};
 
@@ -30,6 +39,113 @@ pub const EVALUATIONS_FILE: &str = "evaluations.jsonl";
 
 /// File name of the log of simulations the guard halted on every retry.
 pub const HALTED_FILE: &str = "halted.jsonl";
+
+/// File name of the lock that holds an output directory for one calibration.
+pub const LOCK_FILE: &str = ".demcal.lock";
+
+/// The output directories this process holds, so every holder in it shares one lock.
+static HELD: Mutex<Vec<(PathBuf, Weak<File>)>> = Mutex::new(Vec::new());
+
+/// An exclusive hold on an output directory (an OS file lock on `.demcal.lock` inside it),
+/// released when the last clone is dropped or the process ends, however it ends. Holders in
+/// one process share it ([`OutLock::acquire`] again is free); another process is refused.
+#[derive(Debug, Clone)]
+pub struct OutLock {
+    _file: Arc<File>,
+    dir: PathBuf,
+}
+
+impl OutLock {
+    /// Locks `dir` (which must exist) for this process, or fails with [`Error::Locked`] when
+    /// another process holds it.
+    pub fn acquire(dir: &Path) -> Result<Self> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| Error::Io { path, source }
+        };
+        let canonical = dir.canonicalize().map_err(io(dir))?;
+        let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+        held.retain(|(_, w)| w.strong_count() > 0);
+        if let Some(file) = held
+            .iter()
+            .find(|(d, _)| *d == canonical)
+            .and_then(|(_, w)| w.upgrade())
+        {
+            return Ok(Self {
+                _file: file,
+                dir: dir.to_path_buf(),
+            });
+        }
+        let lock = canonical.join(LOCK_FILE);
+        let mut file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&lock)
+            .map_err(io(&lock))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(TryLockError::WouldBlock) => {
+                let holder = std::fs::read_to_string(&lock)
+                    .ok()
+                    .map(|t| t.trim().to_string())
+                    .filter(|t| !t.is_empty())
+                    .unwrap_or_else(|| "a process that is starting".into());
+                return Err(Error::Locked {
+                    dir: dir.to_path_buf(),
+                    lock,
+                    holder,
+                });
+            }
+            Err(TryLockError::Error(source)) => return Err(io(&lock)(source)),
+        }
+        // Who holds it, for the message of the one refused (best effort: the lock is what
+        // counts, not this text).
+        let _ = file.set_len(0).and_then(|()| {
+            write!(
+                file,
+                "pid {} since unix time {}",
+                std::process::id(),
+                now_unix()
+            )
+        });
+        let file = Arc::new(file);
+        held.push((canonical, Arc::downgrade(&file)));
+        Ok(Self {
+            _file: file,
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// The directory held.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+}
+
+/// A line of a log that could not be read back, by its number (from 1).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DamagedLine {
+    /// The log file.
+    pub file: PathBuf,
+    /// Line number, from 1.
+    pub line: usize,
+    /// Why it was skipped: not UTF-8, torn (no end of line), not a record.
+    pub why: String,
+}
+
+impl std::fmt::Display for DamagedLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: line {} skipped: {}",
+            self.file.display(),
+            self.line,
+            self.why
+        )
+    }
+}
 
 /// One finished simulation, as written to `evaluations.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -288,34 +404,44 @@ pub struct EvaluationStore {
     file: File,
     known: HashMap<EvalKey, EvaluationRecord>,
     halted: HashMap<EvalKey, HaltRecord>,
+    damage: Vec<String>,
     skipped_lines: usize,
+    _lock: OutLock,
 }
 
 impl EvaluationStore {
-    /// Opens (creating if needed) `dir/evaluations.jsonl` and reads every complete record.
+    /// Locks `dir` ([`OutLock`]), opens (creating if needed) `dir/evaluations.jsonl` and reads
+    /// every record; damaged lines are skipped and the log repaired (module docs).
     pub fn open(dir: &Path) -> Result<Self> {
+        let lock = OutLock::acquire(dir)?;
         let path = dir.join(EVALUATIONS_FILE);
-        let (known, skipped, torn_tail) = read_lines(&path, |rec: EvaluationRecord| {
+        let mut damage = Vec::new();
+        let (known, skipped) = read_and_repair(&path, &mut damage, |rec: EvaluationRecord| {
             let rec = rec.restore_bits();
             (rec.key(), rec)
         })?;
         let halted_path = dir.join(HALTED_FILE);
-        let (halted, skipped_halts, torn_halt) = read_lines(&halted_path, |mut h: HaltRecord| {
-            restore_parameters(&mut h.parameters, &h.bits);
-            (h.key(), h)
-        })?;
-        if torn_halt {
-            open_for_append(&halted_path, true)?;
-        }
-        let skipped_lines = skipped + skipped_halts;
-        let file = open_for_append(&path, torn_tail)?;
+        let (halted, skipped_halts) =
+            read_and_repair(&halted_path, &mut damage, |mut h: HaltRecord| {
+                restore_parameters(&mut h.parameters, &h.bits);
+                (h.key(), h)
+            })?;
+        let file = open_for_append(&path, ends_torn(&path))?;
         Ok(Self {
             path,
             file,
             known,
             halted,
-            skipped_lines,
+            damage,
+            skipped_lines: skipped + skipped_halts,
+            _lock: lock,
         })
+    }
+
+    /// What was wrong with the logs at open, one message a damaged line (with its number) and
+    /// one for the repair; empty when nothing was.
+    pub fn damage(&self) -> &[String] {
+        &self.damage
     }
 
     /// The log file's path.
@@ -361,21 +487,25 @@ impl EvaluationStore {
     pub fn append_halt(&mut self, mut halt: HaltRecord) -> Result<()> {
         halt.bits = parameter_bits(&halt.parameters);
         let path = self.path.with_file_name(HALTED_FILE);
-        write_line(&mut open_for_append(&path, false)?, &path, &halt)?;
+        write_line(&mut open_for_append(&path, ends_torn(&path))?, &path, &halt)?;
         self.halted.insert(halt.key(), halt);
         Ok(())
     }
 }
 
-/// Reads every complete JSON line of `path` (none if it does not exist) into a map, with the
-/// number of lines that did not parse and whether the last line is torn.
-fn read_lines<R: serde::de::DeserializeOwned, V>(
+/// Reads every record of the JSON-lines log `path` (none if it does not exist) into a map, with
+/// the number of lines skipped. Each damaged line (not UTF-8, not a record, torn) is reported in
+/// `damage` by its number; then the log is repaired: copied to `<name>.bak-<unix time>` and
+/// rewritten atomically with its good lines only. A repair that fails is reported, not an error
+/// (the damaged lines are then skipped again next time).
+fn read_and_repair<R: serde::de::DeserializeOwned, V>(
     path: &Path,
+    damage: &mut Vec<String>,
     entry: impl Fn(R) -> (EvalKey, V),
-) -> Result<(HashMap<EvalKey, V>, usize, bool)> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+) -> Result<(HashMap<EvalKey, V>, usize)> {
+    let bytes = match std::fs::read(path) {
+        Ok(bytes) => bytes,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
         Err(source) => {
             return Err(Error::Io {
                 path: path.to_path_buf(),
@@ -383,23 +513,131 @@ fn read_lines<R: serde::de::DeserializeOwned, V>(
             })
         }
     };
-    let torn_tail = !text.is_empty() && !text.ends_with('\n');
+    let torn_tail = !bytes.is_empty() && !bytes.ends_with(b"\n");
     let mut map = HashMap::new();
-    let mut skipped = 0;
-    for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        match serde_json::from_str::<R>(line) {
-            Ok(r) => {
-                let (k, v) = entry(r);
-                map.insert(k, v);
-            }
-            Err(_) => skipped += 1,
+    let mut good: Vec<&[u8]> = Vec::new();
+    let mut damaged = Vec::new();
+    let lines: Vec<&[u8]> = bytes.split(|&b| b == b'\n').collect();
+    let count = if bytes.ends_with(b"\n") {
+        lines.len() - 1
+    } else {
+        lines.len()
+    };
+    for (i, raw) in lines.iter().take(count).enumerate() {
+        let last = i + 1 == count;
+        let why = match std::str::from_utf8(raw) {
+            Err(e) => Some(format!("not UTF-8 (byte {})", e.valid_up_to() + 1)),
+            Ok(line) if line.trim().is_empty() => continue,
+            Ok(line) => match serde_json::from_str::<R>(line) {
+                Ok(r) => {
+                    let (k, v) = entry(r);
+                    map.insert(k, v);
+                    good.push(raw);
+                    None
+                }
+                Err(_) if last && torn_tail => {
+                    Some("torn (no end of line: a run killed while writing it)".to_string())
+                }
+                Err(e) => Some(format!("not a record ({e})")),
+            },
+        };
+        if let Some(why) = why {
+            damaged.push(DamagedLine {
+                file: path.to_path_buf(),
+                line: i + 1,
+                why,
+            });
         }
     }
-    Ok((map, skipped, torn_tail))
+    let skipped = damaged.len();
+    // At most a few lines a file in the warnings: a log of garbage is one message, not 10 000.
+    const SHOWN: usize = 5;
+    damage.extend(damaged.iter().take(SHOWN).map(|d| d.to_string()));
+    if skipped > SHOWN {
+        damage.push(format!(
+            "{}: {} more damaged line(s) skipped",
+            path.display(),
+            skipped - SHOWN
+        ));
+    }
+    if skipped > 0 {
+        match repair(path, &bytes, &good) {
+            Ok(backup) => damage.push(format!(
+                "{}: rewritten without the {skipped} damaged line(s); the original is kept as {}",
+                path.display(),
+                backup.display()
+            )),
+            Err(e) => damage.push(format!(
+                "{}: could not be repaired ({e}); its damaged lines are skipped",
+                path.display()
+            )),
+        }
+    }
+    Ok((map, skipped))
 }
 
-/// Opens `path` for appending, creating it if needed; after a torn last line (`torn`) the next
-/// record starts on a fresh line, and the torn one stays unparseable and skipped.
+/// Keeps `original` (the bytes of `path`) as `<path>.bak-<unix time>` and replaces `path` by
+/// `good` (one line each), atomically; returns the copy's path.
+fn repair(path: &Path, original: &[u8], good: &[&[u8]]) -> Result<PathBuf> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| Error::Io { path: p, source }
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stamp = now_unix();
+    let mut backup = path.with_file_name(format!("{name}.bak-{stamp}"));
+    let mut n = 1;
+    while backup.exists() && n < 1000 {
+        backup = path.with_file_name(format!("{name}.bak-{stamp}-{n}"));
+        n += 1;
+    }
+    write_atomic(&backup, original).map_err(io(&backup))?;
+    let mut text = Vec::with_capacity(original.len());
+    for line in good {
+        text.extend_from_slice(line);
+        text.push(b'\n');
+    }
+    write_atomic(path, &text).map_err(io(path))?;
+    Ok(backup)
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory, synced and renamed
+/// into place: a reader (or a crash) sees the old file or the new one, never a part.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let written = (|| {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
+}
+
+/// Whether `path` exists and its last byte is not an end of line (a torn last line).
+fn ends_torn(path: &Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut f) = File::open(path) else {
+        return false;
+    };
+    let mut last = [0u8; 1];
+    f.seek(SeekFrom::End(-1))
+        .and_then(|_| f.read_exact(&mut last))
+        .is_ok_and(|()| last[0] != b'\n')
+}
+
+/// Opens `path` for appending, creating it if needed; after a torn last line (`torn`: a repair
+/// that could not be written) the next record starts on a fresh line.
 fn open_for_append(path: &Path, torn: bool) -> Result<File> {
     let io = |source| Error::Io {
         path: path.to_path_buf(),
