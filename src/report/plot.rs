@@ -107,20 +107,47 @@ trait Figure {
     ) -> std::result::Result<(), String>;
 }
 
-/// Draws the same figure into a PNG and an SVG file.
+/// Draws the same figure into a PNG and an SVG file, each drawn into a temporary file beside
+/// it (same extension: the PNG encoder goes by it) and renamed into place, so a failed drawing
+/// leaves the old picture whole.
 fn render_both(stem: &Path, size: (u32, u32), fig: &impl Figure) -> Result<Vec<PathBuf>> {
     let (png, svg) = prepare(stem)?;
     let size = (size.0.max(50), size.1.max(50));
-    {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
-        fig.draw(&root).map_err(|e| io_err(&png, e))?;
-        root.present().map_err(|e| io_err(&png, e))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
-        fig.draw(&root).map_err(|e| io_err(&svg, e))?;
-        root.present().map_err(|e| io_err(&svg, e))?;
-    }
+    let temp = |path: &Path| {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        path.with_file_name(format!(".tmp-{}-{name}", std::process::id()))
+    };
+    let place = |tmp: &Path, path: &Path, drawn: Result<()>| {
+        let placed = drawn.and_then(|()| {
+            std::fs::rename(tmp, path).map_err(|source| Error::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        });
+        if placed.is_err() {
+            let _ = std::fs::remove_file(tmp);
+        }
+        placed
+    };
+    let png_tmp = temp(&png);
+    let drawn = {
+        let root = BitMapBackend::new(&png_tmp, size).into_drawing_area();
+        fig.draw(&root)
+            .map_err(|e| io_err(&png, e))
+            .and_then(|()| root.present().map_err(|e| io_err(&png, e)))
+    };
+    place(&png_tmp, &png, drawn)?;
+    let svg_tmp = temp(&svg);
+    let drawn = {
+        let root = SVGBackend::new(&svg_tmp, size).into_drawing_area();
+        fig.draw(&root)
+            .map_err(|e| io_err(&svg, e))
+            .and_then(|()| root.present().map_err(|e| io_err(&svg, e)))
+    };
+    place(&svg_tmp, &svg, drawn)?;
     Ok(vec![png, svg])
 }
 
@@ -311,8 +338,14 @@ impl Chart {
         x.is_finite() && (!self.log_x || x > 0.0)
     }
 
-    /// The (x, y) ranges actually plotted.
+    /// The (x, y) ranges actually plotted, each within [`MAX_AXIS`] (plotters' tick search
+    /// never ends on a span that overflows).
     fn ranges(&self) -> ((f64, f64), (f64, f64)) {
+        let (xr, yr) = self.raw_ranges();
+        (bounded(xr, self.log_x), bounded(yr, false))
+    }
+
+    fn raw_ranges(&self) -> ((f64, f64), (f64, f64)) {
         let pts = || {
             self.series
                 .iter()
@@ -341,6 +374,30 @@ impl Chart {
             }
         };
         (xr, yr)
+    }
+}
+
+/// Largest magnitude an axis shows: a span of twice it stays finite through plotters' tick
+/// arithmetic (a range near 1e308 made it loop forever).
+pub const MAX_AXIS: f64 = 1e100;
+
+/// `r` clamped to [`MAX_AXIS`] (and above 1 / `MAX_AXIS` on a log axis), never empty.
+fn bounded((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
+    let min = if log { 1.0 / MAX_AXIS } else { -MAX_AXIS };
+    let clamp = |v: f64| {
+        if v.is_nan() {
+            0.0
+        } else {
+            v.clamp(min, MAX_AXIS)
+        }
+    };
+    let (lo, hi) = (clamp(lo), clamp(hi));
+    if lo < hi {
+        (lo, hi)
+    } else if log {
+        (1.0, 10.0)
+    } else {
+        (0.0, 1.0)
     }
 }
 

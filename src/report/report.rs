@@ -20,9 +20,40 @@ pub const CONVERGENCE_STEM: &str = "convergence";
 /// File name of the calibrated material inside the output directory.
 pub const CALIBRATED_FILE: &str = "calibrated.toml";
 
+/// What a calibration's output directory already holds, judged by its `calibrated.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Existing {
+    /// No `calibrated.toml` (or one demcal did not write).
+    None,
+    /// The outputs of a stopped calibration (`PARTIAL` in the header).
+    Partial,
+    /// The outputs of a calibration that ran to the end.
+    Complete,
+}
+
+/// What `dir` already holds ([`Existing`]): a stopped calibration must not replace complete
+/// outputs with its partial ones.
+pub fn existing_outputs(dir: &Path) -> Existing {
+    let Ok(bytes) = std::fs::read(dir.join(CALIBRATED_FILE)) else {
+        return Existing::None;
+    };
+    let first = bytes.split(|&b| b == b'\n').next().unwrap_or_default();
+    let first = String::from_utf8_lossy(first);
+    if !first.starts_with("# Calibrated by demcal.") {
+        Existing::None
+    } else if first.contains("PARTIAL") {
+        Existing::Partial
+    } else {
+        Existing::Complete
+    }
+}
+
 /// Writes every output of a calibration into `dir`: `calibrated.toml` (headed by the verdict
 /// per target), `report.md`, `report.html` and the convergence plot. `failure` is the error a
 /// stopped calibration ended with (the report is then marked partial). Returns the files.
+///
+/// Each file is written to a temporary file beside it and renamed into place, so a failure
+/// (a full disk, a kill) leaves the old file whole, never a part of the new one.
 pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io {
         path: dir.to_path_buf(),
@@ -126,8 +157,9 @@ pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec
     Ok(written)
 }
 
+/// Writes `text` to `path` atomically (a temporary file renamed into place).
 fn write_file(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|source| Error::Io {
+    crate::calibrate::store::write_atomic(path, text.as_bytes()).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
     })
