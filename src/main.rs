@@ -1,9 +1,35 @@
 //! The `demcal` command line: check material specs, report time steps, run and calibrate tests.
 //!
-//! Exit codes: 0 success, 1 runtime failure, 2 invalid input (bad arguments, spec or file), 3 a
-//! calibration that missed a target, 130 interrupted (Ctrl-C, SIGTERM).
+//! Exit codes: 0 success, 1 runtime failure, 2 invalid input (bad arguments, spec or file, an
+//! output directory another calibration holds), 3 a calibration that missed a target, 130
+//! interrupted (Ctrl-C, SIGTERM). A reader that closes the pipe early (`demcal check S | head`)
+//! ends the command quietly with 0; any other failure to write stdout (a full disk) is one line
+//! on stderr and exit 1.
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+/// `println!` that returns the write's failure instead of panicking: `outln!(...)?`.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!` that returns the write's failure instead of panicking: `out!(...)?`.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::write_stdout(format_args!($($arg)*))
+    };
+}
+
+/// `eprintln!` that never panics: a closed or full stderr loses the note, not the run.
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
 
 mod cli;
 
@@ -69,6 +95,33 @@ struct TimestepArgs {
     json: bool,
 }
 
+/// Writing to stdout failed: a reader that closed the pipe, a full disk.
+#[derive(Debug)]
+struct StdoutFailed(std::io::Error);
+
+impl std::fmt::Display for StdoutFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "writing to stdout: {}", self.0)
+    }
+}
+
+impl std::error::Error for StdoutFailed {}
+
+/// Writes to stdout (line-buffered), returning a failure as [`StdoutFailed`].
+fn write_stdout(args: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(args)
+        .map_err(|e| anyhow::Error::new(StdoutFailed(e)))
+}
+
+/// Whether `err` is a reader closing stdout early (`| head`): the command ends quietly.
+fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|e| {
+        e.downcast_ref::<StdoutFailed>()
+            .is_some_and(|s| s.0.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 /// Marks an error as caused by the user's input (exit code 2).
 #[derive(Debug)]
 struct InvalidInput(anyhow::Error);
@@ -108,10 +161,17 @@ fn main() -> ExitCode {
         if demcal::interrupt::requested() {
             std::process::exit(INTERRUPTED.into());
         }
-        eprintln!(
-            "\nstopping: the simulations end at their next step (Ctrl-C again exits at once)"
-        );
+        note!("\nstopping: the simulations end at their next step (Ctrl-C again exits at once)");
         demcal::interrupt::request();
+        // Whatever the command is doing, it ends within its grace period (a dry run's is
+        // under a second), even in work that never looks at the request.
+        if let Some(grace) = demcal::interrupt::grace() {
+            std::thread::spawn(move || {
+                std::thread::sleep(grace);
+                note!("stopping: not finished {grace:?} after the request; exiting");
+                std::process::exit(INTERRUPTED.into());
+            });
+        }
     });
     let result = match cli.command {
         Command::Check(args) => check(&args),
@@ -125,10 +185,17 @@ fn main() -> ExitCode {
     // A study that records failed runs and goes on (tradeoff, validate) ends normally after a
     // stop request, with the runs it finished: still an interrupted command.
     let result = result.and_then(|()| demcal::interrupt::check().map_err(anyhow::Error::new));
+    // What is still buffered fails here, not silently at exit.
+    let result = result.and_then(|()| {
+        std::io::stdout()
+            .flush()
+            .map_err(|e| anyhow::Error::new(StdoutFailed(e)))
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            note!("error: {err:#}");
             ExitCode::from(exit_code(&err))
         }
     }
@@ -151,7 +218,11 @@ fn exit_code(err: &anyhow::Error) -> u8 {
         e.is::<InvalidInput>()
             || matches!(
                 e.downcast_ref::<demcal::Error>(),
-                Some(demcal::Error::Parse { .. } | demcal::Error::Invalid { .. })
+                Some(
+                    demcal::Error::Parse { .. }
+                        | demcal::Error::Invalid { .. }
+                        | demcal::Error::Locked { .. }
+                )
             )
     });
     if input {
@@ -174,39 +245,39 @@ fn load_spec(path: &Path, overrides: &[String]) -> anyhow::Result<MaterialSpec> 
 fn check(args: &CheckArgs) -> anyhow::Result<()> {
     let spec = load_spec(&args.file, &args.set)?;
     let p = &spec.particle;
-    println!("ok: {}", args.file.display());
-    println!("  name              {}", spec.name);
+    outln!("ok: {}", args.file.display())?;
+    outln!("  name              {}", spec.name)?;
     let (lo, hi) = p.radius_range();
     if p.radius.is_some() {
-        println!("  radius            {} m (monodisperse)", lo);
+        outln!("  radius            {} m (monodisperse)", lo)?;
     } else {
-        println!("  radius            {} - {} m (uniform in radius)", lo, hi);
+        outln!("  radius            {} - {} m (uniform in radius)", lo, hi)?;
     }
-    println!("  density           {} kg/m^3", p.density);
-    println!("  youngs_modulus    {:e} Pa", p.youngs_modulus);
-    println!("  poisson_ratio     {}", p.poisson_ratio);
-    println!("  restitution       {}", p.restitution);
-    println!("  friction          {}", p.friction);
-    println!(
+    outln!("  density           {} kg/m^3", p.density)?;
+    outln!("  youngs_modulus    {:e} Pa", p.youngs_modulus)?;
+    outln!("  poisson_ratio     {}", p.poisson_ratio)?;
+    outln!("  restitution       {}", p.restitution)?;
+    outln!("  friction          {}", p.friction)?;
+    outln!(
         "  rolling_friction  {} ({} model)",
         p.rolling_friction,
         match p.rolling_model {
             RollingModel::Epsd => "epsd",
             RollingModel::Constant => "constant",
         }
-    );
+    )?;
     if spec.surfaces.is_empty() {
-        println!("  surfaces          (none)");
+        outln!("  surfaces          (none)")?;
     }
     for (name, s) in &spec.surfaces {
-        println!(
+        outln!(
             "  surface {name:<9} friction {}, rolling_friction {}, restitution {}",
             s.friction,
             s.rolling_friction,
             s.restitution_or(p.restitution)
-        );
+        )?;
     }
-    print_mapping(&spec);
+    print_mapping(&spec)?;
     let t = &spec.targets;
     let mut targets = Vec::new();
     if let Some(b) = t.bulk_density {
@@ -225,15 +296,15 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
         targets.push(format!("internal_friction_angle {a} deg"));
     }
     if targets.is_empty() {
-        println!("  targets           (none)");
+        outln!("  targets           (none)")?;
     }
     for line in targets {
-        println!("  target            {line}");
+        outln!("  target            {line}")?;
     }
     match &spec.rig.repose {
-        None => println!(
+        None => outln!(
             "  rig.repose        (none: the preset's fixed-base heap, sized from the target angle)"
-        ),
+        )?,
         Some(r) => {
             let mut given: Vec<String> = r
                 .given()
@@ -248,18 +319,19 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
             } else {
                 given.join(", ")
             };
-            println!("  rig.repose        {}: {rest}", r.method.name());
+            outln!("  rig.repose        {}: {rest}", r.method.name())?;
         }
     }
     Ok(())
 }
 
 /// `demcal check`: the rapier values the DEM parameters map to.
-fn print_mapping(spec: &MaterialSpec) {
-    println!("  rapier (mapped from the DEM values above, demcal::sim::mapping):");
+fn print_mapping(spec: &MaterialSpec) -> anyhow::Result<()> {
+    outln!("  rapier (mapped from the DEM values above, demcal::sim::mapping):")?;
     for line in demcal::sim::mapping::describe(spec) {
-        println!("    {line}");
+        outln!("    {line}")?;
     }
+    Ok(())
 }
 
 /// The unit of a `[rig.repose]` key, for `demcal check`.
@@ -274,35 +346,35 @@ fn rig_unit(key: &str) -> &'static str {
 
 /// `demcal timestep FILE`: the three critical steps and the chosen one.
 fn timestep_cmd(args: &TimestepArgs) -> anyhow::Result<()> {
-    for (flag, v) in [("--v-max", args.v_max), ("--normk", args.normk)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(invalid_input(anyhow::anyhow!(
-                "{flag} = {v}: must be a finite number > 0"
-            )));
-        }
-    }
+    cli::bounds::decimal("--v-max", args.v_max, timestep::V_MAX_RANGE, " m/s")?;
+    cli::bounds::decimal("--normk", args.normk, timestep::NORMK_RANGE, "")?;
     let spec = load_spec(&args.file, &args.set)?;
     let inputs = TimestepInputs::from_material(&spec, args.v_max, args.normk);
     inputs.validate().map_err(invalid_input)?;
     let t = timestep::critical_timesteps(&inputs);
     if args.json {
         let text = serde_json::to_string(&t).context("serialising the time steps as JSON")?;
-        println!("{text}");
+        outln!("{text}")?;
     } else {
-        print_table(&spec, &t);
+        print_table(&spec, &t)?;
     }
     Ok(())
 }
 
-fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
+fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) -> anyhow::Result<()> {
     let i = &t.inputs;
-    println!("{}: critical time steps", spec.name);
-    println!(
+    outln!("{}: critical time steps", spec.name)?;
+    outln!(
         "  r = {} m (smallest), rho = {} kg/m^3, E = {:e} Pa, nu = {}, v_max = {} m/s, NORMK = {}",
-        i.radius, i.density, i.youngs_modulus, i.poisson_ratio, i.v_max, i.normk
-    );
+        i.radius,
+        i.density,
+        i.youngs_modulus,
+        i.poisson_ratio,
+        i.v_max,
+        i.normk
+    )?;
     let limiting = t.limiting();
-    println!("  {:<10} {:>12} {:>12}", "estimate", "s", "us");
+    outln!("  {:<10} {:>12} {:>12}", "estimate", "s", "us")?;
     for (name, v) in [
         ("Rayleigh", t.rayleigh_s),
         ("Hertz", t.hertz_s),
@@ -313,18 +385,19 @@ fn print_table(spec: &MaterialSpec, t: &CriticalTimesteps) {
         } else {
             ""
         };
-        println!("  {name:<10} {v:>12.4e} {:>12.3}{mark}", v * 1e6);
+        outln!("  {name:<10} {v:>12.4e} {:>12.3}{mark}", v * 1e6)?;
     }
-    println!(
+    outln!(
         "  {:<10} {:>12.4e} {:>12.3}  = {} x {limiting}",
         "dt",
         t.dt_s,
         t.dt_s * 1e6,
         timestep::SAFETY_FACTOR
-    );
-    println!(
+    )?;
+    outln!(
         "note: rapier is an impulse solver with soft contacts; these are the classic DEM \
          (penalty-spring) limits, reported for reference. The step demcal uses comes from the \
          sim settings."
-    );
+    )?;
+    Ok(())
 }

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Numbers of balls to pour, comma separated.
-    #[arg(long, value_name = "N,N,..", value_delimiter = ',', default_values_t = [1000usize, 4000, 10000])]
+    #[arg(long, value_name = "N,N,..", value_delimiter = ',', default_values_t = [1000usize, 4000, 10000], value_parser = crate::cli::bounds::balls, allow_negative_numbers = true)]
     sizes: Vec<usize>,
     /// Simulated time of each run, s.
     #[arg(
@@ -18,8 +18,8 @@ pub struct BenchArgs {
         allow_negative_numbers = true
     )]
     sim_seconds: f64,
-    /// Seed of the lattice jitter.
-    #[arg(long, default_value_t = 1)]
+    /// Seed of the lattice jitter (0 to 2^53).
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::bounds::seed, allow_negative_numbers = true)]
     seed: u64,
     /// Print exactly one JSON object on stdout instead of the table (and no progress).
     #[arg(long)]
@@ -47,7 +47,7 @@ fn throughput_cmd(args: &BenchArgs) -> anyhow::Result<()> {
     let fidelity: demcal::procedures::Fidelity = args.fidelity.into();
     let scratch = std::env::temp_dir().join(format!("demcal-throughput-{}", std::process::id()));
     if !args.json {
-        eprintln!(
+        note!(
             "timing one repose evaluation and one whole calibration of '{}' ({} preset)...",
             spec.name,
             fidelity.name()
@@ -58,15 +58,21 @@ fn throughput_cmd(args: &BenchArgs) -> anyhow::Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     let jobs = result?;
     if args.json {
-        println!("{}", serde_json::to_string(&jobs)?);
+        outln!("{}", serde_json::to_string(&jobs)?)?;
         return Ok(());
     }
-    println!(
+    outln!(
         "  {:<40} {:>8} {:>5} {:>9} {:>8} {:>12} {:>7}",
-        "job", "wall s", "sims", "particles", "sim s", "part-steps/s", "rapier"
-    );
+        "job",
+        "wall s",
+        "sims",
+        "particles",
+        "sim s",
+        "part-steps/s",
+        "rapier"
+    )?;
     for j in &jobs {
-        println!(
+        outln!(
             "  {:<40} {:>8.1} {:>5} {:>9} {:>8.2} {:>12.3e} {:>6.1}%",
             j.job,
             j.wall_s,
@@ -75,7 +81,7 @@ fn throughput_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             j.sim_s,
             j.particle_steps_per_s,
             100.0 * j.rapier_share
-        );
+        )?;
     }
     Ok(())
 }
@@ -95,11 +101,7 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         )));
     }
     let s = args.sim_seconds;
-    if !(s.is_finite() && s > 0.0) {
-        return Err(invalid_input(anyhow::anyhow!(
-            "--sim-seconds = {s}: must be a finite number > 0"
-        )));
-    }
+    crate::cli::bounds::decimal("--sim-seconds", s, (1e-3, 600.0), " s")?;
     let mut runs = Vec::with_capacity(args.sizes.len());
     for &n in &args.sizes {
         let bar = if args.json {
@@ -135,14 +137,14 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             target_resting_fraction: TARGET_RESTING_FRACTION,
         };
         let text = serde_json::to_string(&report).context("serialising the benchmark as JSON")?;
-        println!("{text}");
+        outln!("{text}")?;
         return Ok(());
     }
-    println!(
+    outln!(
         "box pour of 5 mm glass beads, {s} simulated s each, stepped in turn in one process; \
          CPU s of the stepping thread per simulated s"
-    );
-    println!(
+    )?;
+    outln!(
         "  {:>6} {:>6} {:>8} {:>8} {:>9} {:>11} {:>8} {:>9} {:>9} {:>7}",
         "balls",
         "steps",
@@ -154,12 +156,12 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         "moving ms",
         "resting",
         "asleep"
-    );
+    )?;
     for r in &runs {
         let resting = r
             .resting_ms_per_step
             .map_or("-".to_string(), |ms| format!("{ms:.2}"));
-        println!(
+        outln!(
             "  {:>6} {:>6} {:>8.2} {:>8.2} {:>8.1}% {:>11.2} {:>8.2} {:>9.2} {:>9} {:>6.0}%",
             r.particles,
             r.steps,
@@ -171,23 +173,23 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             r.moving_ms_per_step,
             resting,
             100.0 * r.resting_asleep
-        );
+        )?;
     }
     let worst = runs
         .iter()
         .map(|r| r.rolling_overhead_pct)
         .fold(f64::MIN, f64::max);
-    println!(
+    outln!(
         "target: rolling resistance + guard <= {TARGET_OVERHEAD_PCT} % over bare rapier: {}",
         if worst <= TARGET_OVERHEAD_PCT as f64 {
             "met".to_string()
         } else {
             format!("NOT met (worst {worst:.1} %)")
         }
-    );
+    )?;
     if let Some(r) = runs.iter().find(|r| r.particles == 4000) {
         // The floor beside it: bare rapier at rapier-like settings, in the same run.
-        println!(
+        outln!(
             "target: 4000 balls <= {TARGET_CPU_PER_SIM_S_4000} CPU s per simulated s: {} ({:.2}; \
              bare rapier at rapier-like settings {:.2})",
             if r.cpu_per_sim_s_demcal <= TARGET_CPU_PER_SIM_S_4000 {
@@ -197,7 +199,7 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
             },
             r.cpu_per_sim_s_demcal,
             r.cpu_per_sim_s_rapier_like
-        );
+        )?;
     }
     // The worst resting step against its moving one; a bed that never rested fails it.
     let resting = runs
@@ -207,7 +209,7 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
                 .map_or(f64::INFINITY, |ms| ms / r.moving_ms_per_step)
         })
         .fold(0.0, f64::max);
-    println!(
+    outln!(
         "target: a resting step < {TARGET_RESTING_FRACTION} of a moving one: {}",
         if resting < TARGET_RESTING_FRACTION {
             format!("met (worst 1/{:.0})", 1.0 / resting)
@@ -216,13 +218,13 @@ pub fn bench_cmd(args: &BenchArgs) -> anyhow::Result<()> {
         } else {
             "NOT met (a bed did not come to rest)".to_string()
         }
-    );
-    println!(
+    )?;
+    outln!(
         "note: demcal = rolling resistance + guard at demcal's settings; bare = the same scene \
          and settings without them; rapier-like = bare at 1/240 s, 4 substeps, 300 Hz, 1 PGS \
          iteration; ratio = demcal / rapier-like. moving = CPU ms per demcal step during the \
          pour, resting = once nine grains in ten sleep (asleep: the share then; '-': the bed \
          did not come to rest within 4 simulated s). The worlds step in turn so all see the same machine load."
-    );
+    )?;
     Ok(())
 }

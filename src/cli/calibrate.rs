@@ -37,6 +37,7 @@ impl Evaluator for PlottingEvaluator {
     }
 }
 
+use crate::cli::bounds;
 use crate::cli::run::FidelityArg;
 
 /// Arguments of `demcal calibrate`.
@@ -53,21 +54,21 @@ pub struct CalibrateArgs {
     /// Speed/accuracy preset of every simulation.
     #[arg(long, value_enum, default_value_t = FidelityArg::Quick)]
     pub fidelity: FidelityArg,
-    /// First seed.
-    #[arg(long, default_value_t = 1)]
+    /// First seed (0 to 2^53).
+    #[arg(long, default_value_t = 1, value_parser = bounds::seed, allow_negative_numbers = true)]
     pub seed: u64,
-    /// Simulations (seeds) averaged per step, run in parallel.
-    #[arg(long, default_value_t = 1)]
+    /// Simulations (seeds) averaged per step, run in parallel (1 to 1024).
+    #[arg(long, default_value_t = 1, value_parser = bounds::seed_count, allow_negative_numbers = true)]
     pub seeds: usize,
     /// Most seeds a step near its target grows to while its seed error is above a third of
-    /// the tolerance (1: no extra seeds).
-    #[arg(long, default_value_t = demcal::calibrate::problem::MAX_SEEDS)]
+    /// the tolerance (1: no extra seeds; at most 1024).
+    #[arg(long, default_value_t = demcal::calibrate::problem::MAX_SEEDS, value_parser = bounds::seed_count, allow_negative_numbers = true)]
     pub max_seeds: usize,
-    /// Tolerance on slide angles, deg.
-    #[arg(long, default_value_t = 0.5)]
+    /// Tolerance on slide angles, deg (0.01 to 10).
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     pub slide_tolerance: f64,
-    /// Tolerance on the angle of repose, deg.
-    #[arg(long, default_value_t = 1.0)]
+    /// Tolerance on the angle of repose, deg (0.01 to 10).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub repose_tolerance: f64,
     /// Print exactly one JSON object on stdout.
     #[arg(long)]
@@ -87,38 +88,69 @@ pub struct CalibrateArgs {
     pub rolling_coupling: RollingCoupling,
 }
 
-/// `--rolling-coupling`: a name or a ratio >= 0.
+/// Allowed `--slide-tolerance` and `--repose-tolerance`, deg.
+pub const TOLERANCE_RANGE_DEG: (f64, f64) = (0.01, 10.0);
+
+/// Largest `--rolling-coupling` ratio (rolling friction is at most [`MAX_FRICTION`] too).
+///
+/// [`MAX_FRICTION`]: demcal::material::MAX_FRICTION
+pub const MAX_COUPLING_RATIO: f64 = 10.0;
+
+/// `--rolling-coupling`: a name or a ratio from 0 to [`MAX_COUPLING_RATIO`].
 fn parse_coupling(s: &str) -> Result<RollingCoupling, String> {
     match s {
         "equal" => Ok(RollingCoupling::Equal),
         "fixed-rolling" => Ok(RollingCoupling::FixedRolling),
         "fixed-sliding" => Ok(RollingCoupling::FixedSliding),
         _ => match s.parse::<f64>() {
-            Ok(r) if r.is_finite() && r >= 0.0 => Ok(RollingCoupling::Ratio(r)),
+            Ok(r) if r.is_finite() && (0.0..=MAX_COUPLING_RATIO).contains(&r) => {
+                Ok(RollingCoupling::Ratio(r))
+            }
             _ => Err(format!(
-                "'{s}' is not equal, fixed-rolling, fixed-sliding or a ratio >= 0 (e.g. 0.5)"
+                "'{s}' is not equal, fixed-rolling, fixed-sliding or a ratio from 0 to \
+                 {MAX_COUPLING_RATIO} (e.g. 0.5)"
             )),
         },
     }
 }
 
 /// Runs the calibration and prints the outcome.
+///
+/// Every input is checked before anything is written; the output directory is then locked
+/// for the run (a second calibration on it is refused, exit 2) and its evaluation log read
+/// and repaired. A stopped calibration writes its partial outputs only where they are not
+/// worse than what is there: never over complete outputs, and over partial ones only when it
+/// ran a simulation.
 pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
-    let spec = crate::load_spec(&args.file, &args.set)?;
-    if args.seeds == 0 {
-        return Err(crate::invalid_input(anyhow::anyhow!(
-            "--seeds 0: at least one simulation per step"
-        )));
-    }
     for (flag, v) in [
         ("--slide-tolerance", args.slide_tolerance),
         ("--repose-tolerance", args.repose_tolerance),
     ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(crate::invalid_input(anyhow::anyhow!(
-                "{flag} {v}: must be a positive number of degrees"
-            )));
+        bounds::decimal(flag, v, TOLERANCE_RANGE_DEG, " deg")?;
+    }
+    let spec = crate::load_spec(&args.file, &args.set)?;
+    bounds::out_dir("--out", &args.out)?;
+    // Held to the end: the outputs are written under it too.
+    let _lock = calibrate::store::OutLock::acquire(&args.out)?;
+    let untouched = || {
+        format!(
+            "nothing was written: the outputs in {} are as they were",
+            args.out.display()
+        )
+    };
+    // The log is read (and a damaged one repaired) here, so its damage is reported by line
+    // in every output mode, and a log that cannot be opened is the error, before any output.
+    let store_warnings = calibrate::EvaluationStore::open(&args.out)
+        .map(|store| store.damage().to_vec())
+        .map_err(|e| anyhow::Error::new(e).context(untouched()))?;
+    if args.quiet && !args.json {
+        for w in &store_warnings {
+            note!("warning: {w}");
         }
+    }
+    if args.dry_run {
+        // The stand-ins take a second: a stop request ends the process soon after.
+        demcal::interrupt::set_grace(Some(std::time::Duration::from_millis(800)));
     }
     let options = CalibrateOptions {
         fidelity: args.fidelity.into(),
@@ -143,7 +175,45 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         Err(stopped) => (*stopped.calibration, Some(stopped.error)),
     };
     let failure = stopped.as_ref().map(|e| e.to_string());
-    demcal::report::write_outputs(&args.out, &cal, failure.as_deref())?;
+    let store_count = store_warnings.len();
+    let mut warnings = store_warnings;
+    warnings.extend(cal.warnings.iter().cloned());
+    // Outputs never replaced by worse ones: a stopped run's are partial.
+    let existing = demcal::report::report::existing_outputs(&args.out);
+    let write = match (&stopped, existing) {
+        (None, _) | (Some(_), demcal::report::report::Existing::None) => true,
+        (Some(_), demcal::report::report::Existing::Partial) => cal.evaluations > 0,
+        (Some(_), demcal::report::report::Existing::Complete) => false,
+    };
+    let kept = if write {
+        match demcal::report::write_outputs(&args.out, &cal, failure.as_deref()) {
+            Ok(_) => None,
+            // The stop is the first cause; an output that cannot be written is the error
+            // only of a run that did not stop.
+            Err(e) if stopped.is_some() => {
+                warnings.push(format!("the partial outputs could not be written: {e}"));
+                Some(format!("the partial outputs could not be written ({e})"))
+            }
+            Err(e) => return Err(e.into()),
+        }
+    } else {
+        let why = format!(
+            "{} are kept: this stopped run {} than them",
+            args.out.join(demcal::report::CALIBRATED_FILE).display(),
+            if cal.evaluations == 0 {
+                "simulated nothing new, so it knows no more"
+            } else {
+                "is partial, and so worse"
+            }
+        );
+        warnings.push(why.clone());
+        Some(why)
+    };
+    if args.quiet && !args.json {
+        for w in warnings.iter().skip(store_count) {
+            note!("warning: {w}");
+        }
+    }
     let converged = cal.converged();
     if args.json {
         let parameters = serde_json::json!({
@@ -163,38 +233,47 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             "cpu_s": cal.cpu_s,
             "out_dir": args.out,
             "error": failure,
+            "warnings": warnings,
+            "outputs_written": write && kept.is_none(),
         });
-        println!("{}", serde_json::to_string(&out)?);
+        outln!("{}", serde_json::to_string(&out)?)?;
     } else if !args.quiet {
-        println!(
+        outln!(
             "calibrated '{}' in {:.0} s ({} simulations, {:.0} s of CPU)",
-            cal.spec.name, cal.wall_s, cal.evaluations, cal.cpu_s
-        );
+            cal.spec.name,
+            cal.wall_s,
+            cal.evaluations,
+            cal.cpu_s
+        )?;
         for [target, verdict, why] in demcal::report::report::verdict_rows(&cal) {
-            println!("  {target}: {verdict} ({why})");
+            outln!("  {target}: {verdict} ({why})")?;
         }
-        println!(
+        outln!(
             "  particle density {:.1} kg/m^3, friction {:.3}, rolling friction {:.3}",
             cal.spec.particle.density,
             cal.spec.particle.friction,
             cal.spec.particle.rolling_friction
-        );
+        )?;
         for (name, s) in &cal.spec.surfaces {
-            println!(
+            outln!(
                 "  surface {name}: friction {:.3}, rolling friction {:.3}",
-                s.friction, s.rolling_friction
-            );
+                s.friction,
+                s.rolling_friction
+            )?;
         }
-        for w in &cal.warnings {
-            println!("  warning: {w}");
+        for w in &warnings {
+            outln!("  warning: {w}")?;
         }
-        println!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl, runs/ (plots of each simulation)", args.out.display());
+        if kept.is_none() {
+            outln!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl, runs/ (plots of each simulation)", args.out.display())?;
+        }
     }
     if let Some(error) = stopped {
-        return Err(anyhow::Error::new(error).context(format!(
-            "calibration stopped; the outputs so far are in {}",
-            args.out.display()
-        )));
+        let where_ = match &kept {
+            None => format!("the outputs so far are in {}", args.out.display()),
+            Some(why) => why.clone(),
+        };
+        return Err(anyhow::Error::new(error).context(format!("calibration stopped; {where_}")));
     }
     let missed: Vec<&str> = converged
         .iter()

@@ -21,8 +21,8 @@ pub struct RunArgs {
     /// Speed/accuracy preset.
     #[arg(long, value_enum, default_value_t = FidelityArg::Quick)]
     pub fidelity: FidelityArg,
-    /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    /// Random seed (0 to 2^53).
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::bounds::seed, allow_negative_numbers = true)]
     pub seed: u64,
     /// Turn a fidelity knob away from the preset, as `demcal tradeoff` does, e.g. `--knob
     /// speed=2` (a factor; `iterations=N` a count; repeatable).
@@ -92,6 +92,13 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     let spec = crate::load_spec(&args.material, &args.set)?;
     let kind = TestKind::from(args.test);
     let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
+    if let Some(name) = &args.surface {
+        spec.surface(name).map_err(crate::invalid_input)?;
+    }
+    crate::cli::bounds::out_dir("--out", &args.out)?;
+    if let Some(dump) = &args.dump {
+        crate::cli::bounds::out_dir("--dump", dump)?;
+    }
     let opts = RunOptions {
         fidelity: args.fidelity.into(),
         seed: args.seed,
@@ -99,11 +106,8 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
         dump_dir: args.dump.clone(),
         tuning,
     };
-    if let Some(name) = &opts.surface {
-        spec.surface(name).map_err(crate::invalid_input)?;
-    }
     if !args.json {
-        eprintln!(
+        note!(
             "running the {} test on '{}' ({} preset{}, seed {})...",
             kind.name(),
             spec.name,
@@ -120,24 +124,26 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     if args.json {
         let mut v = serde_json::to_value(&m)?;
         v["plots"] = serde_json::json!(files);
-        println!("{}", serde_json::to_string(&v)?);
+        outln!("{}", serde_json::to_string(&v)?)?;
     } else {
-        println!(
+        outln!(
             "{}: {:.2} {} (scatter {:.2})",
             kind.name(),
             m.value,
             m.unit,
             m.scatter
-        );
-        println!(
+        )?;
+        outln!(
             "  {} particles, {:.2} s simulated in {:.1} s wall",
-            m.particles, m.sim_s, m.wall_s
-        );
+            m.particles,
+            m.sim_s,
+            m.wall_s
+        )?;
         for w in &m.warnings {
-            println!("  warning: {w}");
+            outln!("  warning: {w}")?;
         }
         for f in files {
-            println!("  plot: {}", f.display());
+            outln!("  plot: {}", f.display())?;
         }
     }
     Ok(())

@@ -15,7 +15,7 @@ pub struct TradeoffArgs {
     #[arg(long, value_enum, default_value_t = StudyTest::All)]
     pub test: StudyTest,
     /// Seeds a setting (the seed scatter needs at least 2).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::bounds::seed_count_u64, allow_negative_numbers = true)]
     pub seeds: u64,
     /// Directory for tradeoff.png/.svg, tradeoff.json and tradeoff.md.
     #[arg(long, default_value = "out/tradeoff")]
@@ -127,7 +127,7 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
             bar.set_position(done as u64);
             bar.set_message(what.to_string());
         } else {
-            eprintln!("tradeoff: {done}/{total} runs done ({what})");
+            note!("tradeoff: {done}/{total} runs done ({what})");
         }
     };
     let study = tradeoff::run(
@@ -157,11 +157,11 @@ fn write_outputs(study: &tradeoff::Study, args: &TradeoffArgs) -> anyhow::Result
     if args.json {
         let mut v = serde_json::to_value(study)?;
         v["files"] = serde_json::json!(files);
-        println!("{}", serde_json::to_string(&v)?);
+        outln!("{}", serde_json::to_string(&v)?)?;
     } else {
-        print!("{table}");
+        out!("{table}")?;
         for f in &files {
-            println!("wrote {}", f.display());
+            outln!("wrote {}", f.display())?;
         }
     }
     Ok(())

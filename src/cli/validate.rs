@@ -57,12 +57,12 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
         }
     }
     let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
-    let progress = |run: &str| eprintln!("validate: {run}");
+    let progress = |run: &str| note!("validate: {run}");
     let rows = validation::run(&reference, &args.scenes, &tuning, &progress)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {
-        print!("{}", validation::table(&rows));
+        out!("{}", validation::table(&rows))?;
     }
     Ok(())
 }
