@@ -348,18 +348,43 @@ impl MaterialSpec {
         let spec: MaterialSpec = if overrides.is_empty() {
             toml::from_str(text).map_err(|e| parse_err(origin, e))?
         } else {
-            let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_err(origin, e))?;
+            let base: toml::Table = toml::from_str(text).map_err(|e| parse_err(origin, e))?;
+            // Each prefix of the overrides, deserialised strictly: the error names the
+            // override that broke the spec, not a line of a merged text the user never saw.
+            let deserialise = |table: &toml::Table| -> std::result::Result<Self, String> {
+                let merged = toml::to_string(table).map_err(|e| e.to_string())?;
+                toml::from_str(&merged).map_err(|e| e.to_string())
+            };
+            let mut table = base.clone();
+            let mut prefixes = vec![deserialise(&base).is_ok()];
             for ov in overrides {
                 apply_override(&mut table, ov)?;
+                prefixes.push(deserialise(&table).is_ok());
             }
-            // Re-serialise so the strict deserialiser reports unknown keys and bad types with
-            // the key and a snippet of the (overridden) text.
-            let merged = toml::to_string(&table).map_err(|e| Error::Parse {
-                origin: origin.to_string(),
-                message: e.to_string(),
-            })?;
-            let origin = format!("{origin} (with --set overrides)");
-            toml::from_str(&merged).map_err(|e| parse_err(&origin, e))?
+            match deserialise(&table) {
+                Ok(spec) => spec,
+                Err(message) => {
+                    // The last override after which the spec no longer deserialises.
+                    let blamed = (1..prefixes.len())
+                        .rev()
+                        .find(|&i| prefixes[i - 1] && !prefixes[i])
+                        .map(|i| &overrides[i - 1]);
+                    let reason = message
+                        .lines()
+                        .rev()
+                        .find(|l| !l.trim().is_empty())
+                        .unwrap_or("does not fit the spec")
+                        .trim()
+                        .to_string();
+                    return Err(Error::Parse {
+                        origin: format!("{origin} (with --set overrides)"),
+                        message: match blamed {
+                            Some(ov) => format!("--set {ov}: {reason}"),
+                            None => message.trim_end().to_string(),
+                        },
+                    });
+                }
+            }
         };
         spec.validate()?;
         Ok(spec)
@@ -1143,7 +1168,152 @@ slide_angle = { steel = 20.0 }
         }
     }
 
+    /// Every key a spec may hold (with the GLASS surface `steel`), for the property tests.
+    const KEYS: &[&str] = &[
+        "name",
+        "particle",
+        "particle.radius",
+        "particle.radius_min",
+        "particle.radius_max",
+        "particle.density",
+        "particle.youngs_modulus",
+        "particle.poisson_ratio",
+        "particle.restitution",
+        "particle.friction",
+        "particle.rolling_friction",
+        "particle.rolling_model",
+        "surfaces",
+        "surfaces.steel",
+        "surfaces.steel.friction",
+        "surfaces.steel.rolling_friction",
+        "surfaces.steel.restitution",
+        "surfaces.pvc.friction",
+        "targets",
+        "targets.bulk_density",
+        "targets.angle_of_repose",
+        "targets.slide_angle",
+        "targets.slide_angle.steel",
+        "targets.dynamic_angle",
+        "targets.internal_friction_angle",
+        "rig.repose",
+        "rig.repose.method",
+        "rig.repose.base_radius",
+        "rig.repose.rim_height",
+        "rig.repose.pour_radius",
+        "rig.repose.pour_height",
+        "rig.repose.pour_rate",
+        "rig.repose.pour_count",
+        "rig.repose.pour_speed",
+        "rig.repose.pour_gap",
+        "rig.repose.reading",
+        "rig.repose.lift_speed",
+        "rig.repose.cylinder_height",
+    ];
+
+    /// What a field named in an `Invalid` error may start with.
+    const ROOTS: &[&str] = &[
+        "name",
+        "particle",
+        "surfaces",
+        "targets",
+        "rig.repose",
+        "--set",
+    ];
+
+    /// Values as a user may type them after `=`: any float (NaN, infinities, subnormals and
+    /// 1e308 included), any integer, numbers TOML cannot hold, other types, free text.
+    fn toml_value() -> impl Strategy<Value = String> {
+        prop_oneof![
+            any::<f64>().prop_map(|v| format!("{v:e}")),
+            any::<f64>().prop_map(|v| format!("{v}")),
+            any::<i64>().prop_map(|v| v.to_string()),
+            (0.0f64..2.0).prop_map(|v| format!("{v}")),
+            "[-+]?[0-9]{1,30}(\\.[0-9]{0,5})?([eE][-+]?[0-9]{1,4})?",
+            Just("nan".to_string()),
+            Just("-inf".to_string()),
+            Just("1e999".to_string()),
+            Just("true".to_string()),
+            Just("\"fixed_base\"".to_string()),
+            Just("[1, 2]".to_string()),
+            Just("{}".to_string()),
+            Just("{ friction = 0.1 }".to_string()),
+            "\\PC{0,20}",
+        ]
+    }
+
+    /// Every number of an accepted spec is finite and within its documented range.
+    fn assert_bounded(s: &MaterialSpec) {
+        let p = &s.particle;
+        let (lo, hi) = p.radius_range();
+        assert!(RADIUS_RANGE.0 <= lo && hi <= RADIUS_RANGE.1, "{lo} {hi}");
+        assert!((DENSITY_RANGE.0..=DENSITY_RANGE.1).contains(&p.density));
+        let e = p.youngs_modulus;
+        assert!((YOUNGS_MODULUS_RANGE.0..=YOUNGS_MODULUS_RANGE.1).contains(&e));
+        for mu in [p.friction, p.rolling_friction].into_iter().chain(
+            s.surfaces
+                .values()
+                .flat_map(|f| [f.friction, f.rolling_friction]),
+        ) {
+            assert!((0.0..=MAX_FRICTION).contains(&mu), "{mu}");
+        }
+        if let Some(b) = s.targets.bulk_density {
+            assert!((BULK_DENSITY_RANGE.0..=BULK_DENSITY_RANGE.1).contains(&b));
+        }
+        if let Some(r) = &s.rig.repose {
+            for (k, v) in r.given() {
+                assert!(v.is_finite() && v >= 0.0, "{k} {v}");
+                if !matches!(k, "pour_rate" | "pour_count" | "pour_speed" | "lift_speed") {
+                    assert!(v <= MAX_RIG_LENGTH, "{k} {v}");
+                }
+            }
+        }
+    }
+
     proptest! {
+        #[test]
+        fn every_set_rejection_names_a_field_and_every_acceptance_is_bounded(
+            k1 in proptest::sample::select(KEYS), v1 in toml_value(),
+            k2 in proptest::sample::select(KEYS), v2 in toml_value(),
+        ) {
+            let (a, b) = (format!("{k1}={v1}"), format!("{k2}={v2}"));
+            match parse(&[&a, &b]) {
+                Ok(s) => assert_bounded(&s),
+                Err(Error::Invalid { field, .. }) => prop_assert!(
+                    ROOTS.iter().any(|r| field.starts_with(r)),
+                    "{a} {b}: field {field:?}"
+                ),
+                Err(Error::Parse { message, .. }) => prop_assert!(
+                    message.contains(&a) || message.contains(&b),
+                    "{a} {b}: {message}"
+                ),
+                Err(other) => prop_assert!(false, "{a} {b}: {other:?}"),
+            }
+        }
+
+        #[test]
+        fn every_file_rejection_names_the_key_and_every_acceptance_is_bounded(
+            line in proptest::sample::select(
+                GLASS.lines().filter(|l| l.contains(" = ")).collect::<Vec<_>>()
+            ),
+            v in toml_value(),
+        ) {
+            // The file with one value replaced, as a user's typo would.
+            let key = line.split(" = ").next().unwrap_or_default();
+            let text = GLASS.replacen(line, &format!("{key} = {v}"), 1);
+            match MaterialSpec::from_toml_str(&text, "<prop>", &[]) {
+                Ok(s) => assert_bounded(&s),
+                Err(Error::Invalid { field, .. }) => prop_assert!(
+                    ROOTS.iter().any(|r| field.starts_with(r)),
+                    "{key} = {v}: field {field:?}"
+                ),
+                Err(Error::Parse { message, .. }) => prop_assert!(
+                    message.contains(key),
+                    "{key} = {v}: {message}"
+                ),
+                Err(other) => prop_assert!(false, "{key} = {v}: {other:?}"),
+            }
+        }
+
         #[test]
         fn never_panics_on_random_text(text in "\\PC{0,200}", ov in "\\PC{0,40}") {
             let _ = MaterialSpec::from_toml_str(&text, "<prop>", &[ov]);

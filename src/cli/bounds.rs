@@ -76,6 +76,19 @@ impl Display for Shortest {
     }
 }
 
+/// Fails when the output directory `dir` of `flag` exists as something else than a
+/// directory (checked before any directory is created).
+pub fn not_a_file(flag: &str, dir: &Path) -> anyhow::Result<()> {
+    match std::fs::metadata(dir) {
+        Ok(m) if !m.is_dir() => Err(crate::invalid_input(anyhow::anyhow!(
+            "{flag} {}: exists and is not a directory; it must be a directory demcal can \
+             create or write into",
+            dir.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// An output directory named by `flag`: an existing directory, or one that can be created
 /// now (so a bad `--out` is invalid input before any simulation, not a failure after them).
 pub fn out_dir(flag: &str, dir: &Path) -> anyhow::Result<()> {

@@ -39,6 +39,7 @@ impl Evaluator for PlottingEvaluator {
 
 use crate::cli::bounds;
 use crate::cli::run::FidelityArg;
+use demcal::report::report::Existing;
 
 /// Arguments of `demcal calibrate`.
 #[derive(Debug, clap::Args)]
@@ -114,6 +115,18 @@ fn parse_coupling(s: &str) -> Result<RollingCoupling, String> {
     }
 }
 
+/// Whether a calibration writes its outputs over `existing` ones: one that ran to the end
+/// always; a stopped one (its outputs are partial) where there are none, over partial ones
+/// only when it simulated something (`evaluations`, else it knows no more than they show),
+/// never over complete ones.
+fn writes_outputs(stopped: bool, existing: Existing, evaluations: usize) -> bool {
+    match (stopped, existing) {
+        (false, _) | (true, Existing::None) => true,
+        (true, Existing::Partial) => evaluations > 0,
+        (true, Existing::Complete) => false,
+    }
+}
+
 /// Runs the calibration and prints the outcome.
 ///
 /// Every input is checked before anything is written; the output directory is then locked
@@ -131,7 +144,14 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
     let spec = crate::load_spec(&args.file, &args.set)?;
     bounds::out_dir("--out", &args.out)?;
     // Held to the end: the outputs are written under it too.
-    let _lock = calibrate::store::OutLock::acquire(&args.out)?;
+    let _lock = calibrate::store::OutLock::acquire(&args.out).map_err(|e| match e {
+        e @ demcal::Error::Locked { .. } => anyhow::Error::new(e),
+        other => crate::invalid_input(anyhow::anyhow!(
+            "--out {}: cannot hold its lock file ({other}); it must be a directory demcal can \
+             write into",
+            args.out.display()
+        )),
+    })?;
     let untouched = || {
         format!(
             "nothing was written: the outputs in {} are as they were",
@@ -180,11 +200,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
     warnings.extend(cal.warnings.iter().cloned());
     // Outputs never replaced by worse ones: a stopped run's are partial.
     let existing = demcal::report::report::existing_outputs(&args.out);
-    let write = match (&stopped, existing) {
-        (None, _) | (Some(_), demcal::report::report::Existing::None) => true,
-        (Some(_), demcal::report::report::Existing::Partial) => cal.evaluations > 0,
-        (Some(_), demcal::report::report::Existing::Complete) => false,
-    };
+    let write = writes_outputs(stopped.is_some(), existing, cal.evaluations);
     let kept = if write {
         match demcal::report::write_outputs(&args.out, &cal, failure.as_deref()) {
             Ok(_) => None,
@@ -288,4 +304,18 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         ))));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stopped_run_never_replaces_better_outputs() {
+        assert!(writes_outputs(false, Existing::Complete, 0));
+        assert!(writes_outputs(true, Existing::None, 0));
+        assert!(!writes_outputs(true, Existing::Partial, 0));
+        assert!(writes_outputs(true, Existing::Partial, 1));
+        assert!(!writes_outputs(true, Existing::Complete, 5));
+    }
 }

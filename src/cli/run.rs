@@ -95,9 +95,15 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(name) = &args.surface {
         spec.surface(name).map_err(crate::invalid_input)?;
     }
-    crate::cli::bounds::out_dir("--out", &args.out)?;
-    if let Some(dump) = &args.dump {
-        crate::cli::bounds::out_dir("--dump", dump)?;
+    // Both paths checked before either directory is created.
+    let dirs: Vec<(&str, &std::path::Path)> = std::iter::once(("--out", args.out.as_path()))
+        .chain(args.dump.as_deref().map(|d| ("--dump", d)))
+        .collect();
+    for (flag, dir) in &dirs {
+        crate::cli::bounds::not_a_file(flag, dir)?;
+    }
+    for (flag, dir) in &dirs {
+        crate::cli::bounds::out_dir(flag, dir)?;
     }
     let opts = RunOptions {
         fidelity: args.fidelity.into(),
