@@ -439,6 +439,17 @@ fn cases(good: &str) -> Vec<Case> {
         vec!["bench".into(), "--seed".into(), "-1".into()],
         &["--seed"],
     );
+    line(
+        "tradeoff --out file",
+        vec![
+            "tradeoff".into(),
+            "--material".into(),
+            good.into(),
+            "--out".into(),
+            good.into(),
+        ],
+        &["--out", "not a directory"],
+    );
     for v in ["0", "-1", "5000"] {
         line(
             "tradeoff --seeds",
@@ -635,4 +646,44 @@ fn a_closed_pipe_ends_quietly_and_a_full_disk_in_one_line() {
         }
     }
     let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn the_first_ctrl_c_ends_a_dry_run_within_a_second() {
+    let root = temp_dir("sigint");
+    // 1024 seeds a step: the stand-ins take seconds, long enough to be interrupted.
+    let child = Command::new(env!("CARGO_BIN_EXE_demcal"))
+        .args([
+            "calibrate",
+            "fixtures/materials/dry_sand.toml",
+            "--dry-run",
+            "--quiet",
+            "--seeds",
+            "1024",
+            "--max-seeds",
+            "1024",
+            "--out",
+        ])
+        .arg(root.join("out"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    std::thread::sleep(Duration::from_millis(300));
+    let signal = Command::new("sh")
+        .arg("-c")
+        .arg(format!("kill -INT {}", child.id()))
+        .status()
+        .expect("sends the signal");
+    assert!(signal.success());
+    let sent = Instant::now();
+    let out = child.wait_with_output().expect("exits");
+    let waited = sent.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let _ = std::fs::remove_dir_all(&root);
+    if out.status.code() == Some(0) {
+        // Finished before the signal came (a fast machine): nothing to measure.
+        return;
+    }
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(waited < Duration::from_secs(1), "{waited:?}: {stderr}");
 }

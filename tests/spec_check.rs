@@ -92,7 +92,7 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             "radius_one_nanometre",
             edit("radius = 0.0025", "radius = 1e-9"),
             vec![],
-            vec!["particle.radius", "0.000000001", "0.0005 m", "0.025 m"],
+            vec!["particle.radius", "1e-9", "0.0005 m", "0.025 m"],
         ),
         (
             "radius_ten_metres",
@@ -258,7 +258,7 @@ fn bad_specs_exit_2_and_name_field_and_value() {
             "rig_negative_pour_gap",
             format!("{GOOD}\n[rig.repose]\nmethod = \"fixed_base\"\npour_gap = -0.01\n"),
             vec![],
-            vec!["rig.repose.pour_gap", "-0.01", ">= 0"],
+            vec!["rig.repose.pour_gap", "-0.01", "from 0 to 5 m"],
         ),
         (
             "rig_reading_unused_by_method",

@@ -108,8 +108,7 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
             "--seeds: 0 is not allowed: at least 1"
         )));
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    crate::cli::bounds::out_dir("--out", &args.out)?;
     let total = grids.iter().map(|(_, g)| g.len() as u64).sum::<u64>() * args.seeds;
     let bar = indicatif::ProgressBar::new(total);
     bar.set_style(
