@@ -570,6 +570,12 @@ fn every_bad_input_is_rejected_clearly_without_a_crash_a_hang_or_an_output() {
     let ok = run_limited(&["check".into(), good.clone()]).expect("check ends");
     assert_eq!(ok.status.code(), Some(0), "{ok:?}");
     let all = cases(&good);
+    let spec_files = spec_cases().len();
+    let on_spec_files = all.iter().filter(|c| c.spec.is_some()).count();
+    eprintln!(
+        "bad-input suite: {spec_files} spec files in {on_spec_files} cases, {} command lines",
+        all.len() - on_spec_files
+    );
     let mut tally = Tally::default();
     for (i, c) in all.iter().enumerate() {
         check_case(c, i, &root, &good, &mut tally);
