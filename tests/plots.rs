@@ -252,3 +252,34 @@ fn unwritable_path_is_an_error() {
     // A stem whose parent exists but is a file: the image itself cannot be created.
     assert!(Chart::new("t", "x", "y").save(&file.join("chart")).is_err());
 }
+
+/// Regression: a calibration at a 1e308 bulk-density target hung in plotters' tick search
+/// (an axis span that overflows to infinity). The axes are clamped; the save ends, and a
+/// save leaves no temporary file beside the pictures.
+#[test]
+fn chart_with_values_near_the_largest_double_saves_and_ends() {
+    let dir = out_dir("huge");
+    let stem = dir.join("huge");
+    let chart = Chart::new("Near f64::MAX", "iteration", "value")
+        .series(Series::line_points(
+            "measured",
+            vec![(0.0, -1e308), (1.0, 1.6e308), (2.0, f64::MAX)],
+        ))
+        .hband(1e308 * 0.99, 1e308 * 1.01, "target")
+        .hline(1e308, "target");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let s = stem.clone();
+    std::thread::spawn(move || {
+        let _ = tx.send(chart.save(&s).map(|p| p.len()));
+    });
+    let saved = rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("the save ends");
+    assert_eq!(saved.expect("saved"), 2);
+    let stray: Vec<_> = std::fs::read_dir(&dir.0)
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name())
+        .filter(|n| n.to_string_lossy().starts_with(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+}
