@@ -300,7 +300,11 @@ fn torn_last_line_is_ignored_and_only_the_lost_simulation_reruns() {
     let again = calibrate_with(&spec, &options(&dir), &ev).expect("torn tail is not an error");
     assert_eq!(ev.total(), 0);
     assert_eq!(again.spec, first.spec);
-    assert!(again.warnings.iter().any(|w| w.contains("unreadable")));
+    assert!(
+        again.warnings.iter().any(|w| w.contains("damaged")),
+        "{:?}",
+        again.warnings
+    );
 
     // A kill -9 while writing the last record itself: that one simulation runs again.
     let text = std::fs::read_to_string(&log).expect("read");

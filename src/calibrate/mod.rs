@@ -355,7 +355,18 @@ impl Calibration {
     /// Per target stage (`volume`, `slide:<surface>`, `repose`, ...): whether the final
     /// material meets it within tolerance.
     pub fn converged(&self) -> BTreeMap<String, bool> {
-        let mut out = BTreeMap::new();
+        // A target whose stage never ran (a stop before it) is not met.
+        let t = &self.spec.targets;
+        let mut out: BTreeMap<String, bool> = t
+            .slide_angle
+            .keys()
+            .map(|s| format!("slide:{s}"))
+            .chain(t.bulk_density.map(|_| "volume".to_string()))
+            .chain(t.angle_of_repose.map(|_| "repose".to_string()))
+            .chain(t.dynamic_angle.map(|_| "drum".to_string()))
+            .chain(t.internal_friction_angle.map(|_| "shear".to_string()))
+            .map(|name| (name, false))
+            .collect();
         for s in &self.stages {
             // A stage run again in a later round overrides the earlier verdict.
             out.insert(s.stage.clone(), s.converged);

@@ -120,13 +120,7 @@ fn open_store(
         source,
     })?;
     let store = EvaluationStore::open(dir)?;
-    if store.skipped_lines() > 0 {
-        run.warnings.push(format!(
-            "{}: ignored {} unreadable line(s) (e.g. a run killed while writing)",
-            store.path().display(),
-            store.skipped_lines()
-        ));
-    }
+    run.warnings.extend(store.damage().iter().cloned());
     Ok(store)
 }
 
@@ -138,6 +132,18 @@ fn check_options(o: &CalibrateOptions) -> Result<()> {
     };
     if o.seeds_per_step == 0 {
         return Err(bad("seeds_per_step", "0".into(), "at least 1"));
+    }
+    // Seeds are `seed + k`: far from wrapping, and counts a machine can run.
+    if o.seed > MAX_SEED {
+        return Err(bad("seed", o.seed.to_string(), "at most 2^53"));
+    }
+    for (field, n) in [
+        ("seeds_per_step", o.seeds_per_step),
+        ("max_seeds", o.max_seeds),
+    ] {
+        if n > MAX_SEED_COUNT {
+            return Err(bad(field, n.to_string(), "at most 1024"));
+        }
     }
     if o.max_seeds == 0 {
         return Err(bad("max_seeds", "0".into(), "at least 1"));
@@ -177,6 +183,12 @@ fn check_options(o: &CalibrateOptions) -> Result<()> {
     }
     Ok(())
 }
+
+/// The largest first seed a calibration takes (seeds are `seed + k`).
+pub const MAX_SEED: u64 = 1 << 53;
+
+/// Most seeds a step, or a point, may take.
+pub const MAX_SEED_COUNT: usize = 1024;
 
 /// Most rounds of the stage loop: every stage once, then rounds that re-check the stages whose
 /// inputs a later stage changed and re-run the drifted ones; the last round only re-checks (the
@@ -831,6 +843,21 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         )));
     }
     let n = report.steps[0].values.len();
+    let (lo, hi) = crate::material::DENSITY_RANGE;
+    if !(lo..=hi).contains(&scaled) {
+        let kept = scaled.clamp(lo, hi);
+        report.note = format!(
+            "the target needs a grain density of {scaled:.1} kg/m^3 (packing fraction {phi:.4}), \
+             outside the {lo}-{hi} kg/m^3 a spec allows; kept {kept:.1}"
+        );
+        run.warnings.push(format!("volume: {}", report.note));
+        report.result = kept;
+        report.achieved = kept * phi;
+        parameter.apply(&mut run.spec, kept);
+        run.achieved.bulk_density = Some(report.achieved);
+        run.stages.push(report);
+        return Ok(());
+    }
     report.result = scaled;
     report.achieved = scaled * phi;
     report.scatter = se.map_or(f64::NAN, |se| scaled * se);
