@@ -466,7 +466,9 @@ fn run_stage(
     let model = match stage {
         Planned::Volume(target) => return volume(session, run, o, *target),
         Planned::Repose(target) => {
-            if let Some(size) = o.small_heap_size.filter(|&s| s != 1.0) {
+            // A spec's own rig has its dimensions: only the preset's heap has a size to shrink.
+            let sized = run.spec.rig.repose.is_none();
+            if let Some(size) = o.small_heap_size.filter(|&s| s != 1.0 && sized) {
                 return repose(session, run, o, *target, size);
             }
             StepModel::Linear {

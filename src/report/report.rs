@@ -65,7 +65,15 @@ pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Re
         let first = err.lines().next().unwrap_or("");
         let _ = write!(text, " PARTIAL: the calibration stopped: {first}");
     }
-    text.push_str("\n# Per target (report.md has the detail):\n");
+    let _ = write!(
+        text,
+        "\n# Holds for demcal's physics version {} (the tests' settings, contacts and rigs), \
+         fidelity {}, {} order, {} round(s).\n# Per target (report.md has the detail):\n",
+        crate::procedures::PHYSICS_VERSION,
+        cal.fidelity.name(),
+        cal.order.name(),
+        cal.rounds
+    );
     for [target, verdict, why] in verdict_rows(cal) {
         let _ = writeln!(
             text,
