@@ -212,22 +212,58 @@ pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
                 .filter(|s| s.round == *round)
                 .flat_map(|s| s.steps.iter().map(move |p| (*s, p)))
                 .collect();
-            let mut pts = Vec::new();
-            let mut errs = Vec::new();
-            let mut params = Vec::new();
+            // The repose stage's small search heaps get a series of their own: they steer,
+            // the preset's heaps give the value.
+            let mut by_size: Vec<(bool, Vec<(f64, f64)>, Vec<f64>, Vec<(f64, f64)>)> = Vec::new();
             for (st, step) in steps {
-                pts.push((k as f64, step.value));
-                errs.push(uncertainty(st.test, step).0);
-                params.push((k as f64, step.parameter));
+                let small = step.size != 1.0;
+                if by_size.iter().all(|b| b.0 != small) {
+                    by_size.push((small, Vec::new(), Vec::new(), Vec::new()));
+                }
+                if let Some(b) = by_size.iter_mut().find(|b| b.0 == small) {
+                    b.1.push((k as f64, step.value));
+                    b.2.push(uncertainty(st.test, step).0);
+                    b.3.push((k as f64, step.parameter));
+                }
                 k += 1;
             }
-            let label = if rounds.len() > 1 {
-                format!("round {round}")
-            } else {
-                "measured".into()
-            };
-            measured = measured.series(Series::line_points(&label, pts).error_bars(errs).color(j));
-            parameter = parameter.series(Series::line_points(&label, params).color(j));
+            for (i, (small, pts, errs, params)) in by_size.into_iter().enumerate() {
+                let mut label = if rounds.len() > 1 {
+                    format!("round {round}")
+                } else {
+                    "measured".into()
+                };
+                if small {
+                    label = format!("{label}, small heaps");
+                }
+                let color = j + i * rounds.len();
+                measured = measured.series(
+                    Series::line_points(&label, pts)
+                        .error_bars(errs)
+                        .color(color),
+                );
+                parameter = parameter.series(Series::line_points(&label, params).color(color));
+            }
+            // The volume stage's one-shot scaling: the density chosen, never simulated (the
+            // bulk density is the packing fraction times it).
+            let scalings: Vec<&StageReport> = runs
+                .iter()
+                .filter(|s| s.round == *round && s.test == TestKind::Volume && !s.recheck)
+                .filter(|s| s.result.is_finite())
+                .copied()
+                .collect();
+            for st in scalings {
+                let label = format!("scaled once (round {round})");
+                let color = j + 2 * rounds.len();
+                measured = measured.series(
+                    Series::line_points(&label, vec![(k as f64, st.achieved)])
+                        .error_bars(vec![st.scatter])
+                        .color(color),
+                );
+                parameter = parameter
+                    .series(Series::line_points(&label, vec![(k as f64, st.result)]).color(color));
+                k += 1;
+            }
         }
         let span = (k as f64 - 0.8).max(1.2);
         charts.push(measured.x_range(-0.2, span));
