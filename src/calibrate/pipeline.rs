@@ -863,14 +863,20 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
     report.result = scaled;
     report.achieved = scaled * phi;
     report.scatter = se.map_or(f64::NAN, |se| scaled * se);
-    report.converged = se.is_some_and(|se| 2.0 * se / phi <= o.density_tolerance);
+    // Too few fills for an error only when the seed cap allows no more (`--max-seeds 1`):
+    // then one fill is judged as every stage judges a single run.
+    report.converged = match se {
+        Some(se) => 2.0 * se / phi <= o.density_tolerance,
+        None => n >= cap,
+    };
     report.note = match se {
         Some(se) => format!(
             "scaled once: packing fraction {phi:.4} +- {se:.4} (seed SE, {n} fills) at \
              {density:.1} kg/m^3, so {scaled:.1} kg/m^3 for {target:.1}"
         ),
         None => format!(
-            "scaled once from {n} fill(s), too few for a seed error: packing fraction {phi:.4}"
+            "scaled once from {n} fill(s), too few for a seed error (at most {cap} allowed): \
+             packing fraction {phi:.4}"
         ),
     };
     if !report.converged {

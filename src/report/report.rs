@@ -173,6 +173,10 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
     })
 }
 
+/// One size's points of a round: whether small, (measurement, value), error bars, and
+/// (measurement, parameter).
+type SizeSeries = (bool, Vec<(f64, f64)>, Vec<f64>, Vec<(f64, f64)>);
+
 /// Two charts per iterative stage: measured value (with the target band) and parameter, both
 /// against iteration.
 pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
@@ -214,7 +218,7 @@ pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
                 .collect();
             // The repose stage's small search heaps get a series of their own: they steer,
             // the preset's heaps give the value.
-            let mut by_size: Vec<(bool, Vec<(f64, f64)>, Vec<f64>, Vec<(f64, f64)>)> = Vec::new();
+            let mut by_size: Vec<SizeSeries> = Vec::new();
             for (st, step) in steps {
                 let small = step.size != 1.0;
                 if by_size.iter().all(|b| b.0 != small) {
