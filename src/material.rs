@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 /// quick preset: solid fraction 0.547-0.560 from 0.5 to 25 mm). Below, at 0.25 mm, the pour
 /// ends on the overlap guard and at 0.1 mm and less grains tunnel out of the box while it
 /// fills; above, at 50 mm, the scraper pushes grains 150 % of a radius into each other (the
-/// simulation core itself is stable from 0.5 to 50 mm: README, "Stable envelope").
+/// simulation core itself is stable from 0.5 to 50 mm: docs/physics.md, "Stable envelope").
 pub const RADIUS_RANGE: (f64, f64) = (5e-4, 0.025);
 
 /// Largest allowed ratio `radius_max / radius_min` of a size distribution.

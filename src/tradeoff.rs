@@ -54,7 +54,7 @@ pub fn grid(knobs: &[String], standard: bool) -> Result<Vec<Setting>> {
 }
 
 /// The presets alone: quick, and standard as the reference (does quick read what the larger
-/// standard fixture reads? `demcal tradeoff --presets`, README "Repose presets").
+/// standard fixture reads? `demcal tradeoff --presets`, docs/performance.md, "Repose presets").
 pub fn presets_grid() -> Vec<Setting> {
     let quick = Setting {
         label: "quick".into(),

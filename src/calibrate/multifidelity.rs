@@ -32,7 +32,7 @@ use crate::procedures::TestKind;
 
 /// Size of the repose stage's search heaps, a factor on the preset's heap: quick's 8 d heap
 /// becomes a 6 d one. Shipped dry sand's 6.75 d heap read within a degree of the 8-9 d heaps
-/// (README, "Repose presets"); the offset is measured anyway, on paired seeds.
+/// (docs/performance.md, "Repose presets"); the offset is measured anyway, on paired seeds.
 pub const SMALL_HEAP_SIZE: f64 = 0.75;
 
 /// Most preset points (each several seeds) the stage pours to confirm the search.

@@ -98,7 +98,7 @@ impl TestKind {
     ///   surface's friction; the slide moves with both the surface and the bulk.
     /// - The heap, the drum and the shear cell depend on the bulk: the heap stands on a disc of
     ///   the spec's first surface behind a rim a grain high, and the surface's friction moved dry
-    ///   sand's quick heap by less than its seed scatter (README, "Calibration"); the drum's
+    ///   sand's quick heap by less than its seed scatter (docs/calibration.md, "Calibration"); the drum's
     ///   shell and the shear cell's walls hold the bulk by their shape.
     pub fn depends_on(self) -> &'static [Input] {
         match self {

@@ -152,7 +152,7 @@ pub fn heap_pour_rate(radius: f64, d: f64) -> f64 {
 /// ([`POUR_RISE_D_PER_S`]); quick then reads the standard heap +1.1 deg (dry sand, 39.3
 /// against 38.2) and +1.0 deg (pellets, 32.3 against 31.3), seed SD 0.65 / 0.49 deg (3 seeds);
 /// pouring each in a fixed time, dry sand's quick heap read 2.2 deg under the standard one.
-/// README, "Repose presets".
+/// docs/performance.md, "Repose presets".
 pub fn preset_heap_height(f: Fidelity) -> f64 {
     common::pick(f, (8.0, 10.0, 12.5))
 }

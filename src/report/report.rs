@@ -785,9 +785,11 @@ fn final_pictures(cal: &Calibration) -> Vec<(String, Vec<std::path::PathBuf>)> {
                 .iter()
                 .rev()
                 .filter(|s| &s.stage == stage)
-                .flat_map(|s| {
-                    let chosen = s.steps.iter().filter(move |p| p.parameter == s.result);
-                    chosen.map(|p| p.plots.clone())
+                .filter_map(|s| {
+                    // The point chosen; the volume stage's scaled density was never simulated,
+                    // so its picture is of the fills it scaled from.
+                    let chosen = s.steps.iter().find(|p| p.parameter == s.result);
+                    chosen.or(s.steps.last()).map(|p| p.plots.clone())
                 })
                 .find(|p| !p.is_empty())?;
             Some((stage.clone(), pics))

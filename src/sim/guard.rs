@@ -18,7 +18,7 @@ pub struct GuardSettings {
     pub bounds: Option<([f32; 3], [f32; 3])>,
     /// Longest substep allowed, as contact angular frequency x substep (`SimSettings` keeps it
     /// at 2 or less). A contact must resolve within a few substeps: the stability matrix's pour
-    /// (README, "Stable envelope") ran clean up to 5.7 and broke from 10 on, but not always
+    /// (docs/physics.md, "Stable envelope") ran clean up to 5.7 and broke from 10 on, but not always
     /// visibly: at 23 the bed fell through itself in one step and came to rest 46 % of a
     /// radius deep without tripping the overlap check, so steps this long are refused outright.
     pub max_omega_dt_substep: f64,

@@ -19,7 +19,7 @@
 //!
 //! What the identity does not cover: inside a dense, fast pour rapier's sequential impulses
 //! dissipate differently from a DEM dashpot, and demcal's rolling resistance is not LIGGGHTS'
-//! `cdt` (README, "Known limits", with the numbers of `validation/`). One difference is in
+//! `cdt` (docs/limits.md, "Known limits", with the numbers of `validation/`). One difference is in
 //! rapier's rule itself (`geometry::is_bouncy_simd`): restitution acts only in the first step
 //! a pair carries an impulse; a contact that carried one in the step before is resting (unless
 //! `e >= 1`), so a grain pressed on by others does not bounce, where a DEM dashpot gives every

@@ -2,7 +2,7 @@
 //!
 //! rapier is tuned for metre-sized bodies; millimetre grains need its length-dependent tolerances
 //! rescaled and its contacts stiffened. The rules below come from measurements with rapier 0.36
-//! (see `shared/RAPIER-NOTES.md`) and are checked by `tests/sim_core.rs` (a settled column of
+//! (see `docs/rapier-notes.md`) and are checked by `tests/sim_core.rs` (a settled column of
 //! 4000 balls overlaps by less than 5 % of the radius).
 use rapier3d::math::Vector;
 use rapier3d::prelude::{IntegrationParameters, RigidBody, RigidBodyBuilder, SpringCoefficients};
@@ -24,7 +24,7 @@ pub const DESIGN_LAYERS: f64 = 30.0;
 /// held bed: LIGGGHTS' locked spring bed started sliding 2.3 deg early (three seeds), 1.4 with
 /// four; the 4000-ball benchmark bed never slept (a few grains restarted every 0.25-1 s),
 /// with four it sleeps at 1.5 s. Four cost 1.12x the CPU of two on a moving pour and leave
-/// the heaps and the drum within their seed scatter (README, "rapier settings").
+/// the heaps and the drum within their seed scatter (docs/physics.md, "rapier settings").
 pub const PGS_ITERATIONS: usize = 4;
 
 /// Every rapier knob demcal sets, with the reason in the field docs.
@@ -56,7 +56,7 @@ pub struct SimSettings {
     /// 1.6 radii and the narrow phase walked ~66 candidate pairs a ball for ~3 real contacts
     /// (half of every step). Every other length-scaled parameter is set in absolute terms
     /// below, so this choice changes the cost, not the physics (a heap was bit-identical at
-    /// 40 and 4 radii, 3.5x cheaper: shared/RAPIER-NOTES.md).
+    /// 40 and 4 radii, 3.5x cheaper: docs/rapier-notes.md).
     pub length_unit: f32,
     /// rapier's allowed linear error (slop), m: 0.2 smallest radii, the value rapier's default
     /// `0.005 length_unit` gave at 40 radii, kept absolute.

@@ -57,7 +57,7 @@ pub fn packing(spec: &MaterialSpec, seed: u64, tuning: &Tuning) -> Result<Packin
     let half = 0.0375;
     // The contacts are designed as the volume test designs its box's, for its settled depth
     // (LIGGGHTS' surface: 49-54 mm, about 11 d), not for the 24 d cloud the grains start as:
-    // the packing follows their compliance (README, "Validation against LIGGGHTS").
+    // the packing follows their compliance (docs/validation.md, "Validation against LIGGGHTS").
     let bed_layers = 11.0;
     let mut w = world(spec, 2.0, CONTACT_DESIGN_DEPTH * bed_layers, 0.3, tuning);
     let wall = common::grain_surface(spec);
