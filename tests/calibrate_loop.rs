@@ -186,7 +186,7 @@ fn recovers_parameters_that_produced_the_targets() {
 }
 
 #[test]
-fn shipped_materials_need_at_most_four_simulations_per_iterative_stage() {
+fn shipped_materials_need_at_most_four_points_per_slide_and_two_preset_points_per_heap() {
     for (name, spec) in fixtures() {
         let dir = temp_dir(&format!("budget-{name}"));
         let ev = Counting::new();
@@ -195,8 +195,22 @@ fn shipped_materials_need_at_most_four_simulations_per_iterative_stage() {
         for (stage, n) in &calls {
             // Measurement points: extra seeds at a point count once.
             let points = cal.iterations[stage];
-            if stage != "volume" {
+            if stage.starts_with("slide") {
                 assert!(points <= 4, "{name} {stage}: {points} points ({calls:?})");
+            }
+            if stage == "repose" {
+                // Small heaps steer, at most two preset points confirm.
+                let preset = cal
+                    .stages
+                    .iter()
+                    .filter(|s| s.stage == "repose")
+                    .flat_map(|s| &s.steps)
+                    .filter(|p| p.size == 1.0)
+                    .count();
+                assert!(
+                    points <= 6 && preset <= 2,
+                    "{name}: {points} points, {preset} preset"
+                );
             }
             // Every simulation belongs to a point: its seeds, or a stage-loop re-check.
             let seeds: usize = cal

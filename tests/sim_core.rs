@@ -226,7 +226,7 @@ fn a_settled_column_of_4000_balls_overlaps_less_than_5_percent_of_the_radius() {
     let r = 0.0025f32;
     // The lattice falls by a tenth of a radius a layer: slow contacts. This checks the contact
     // stiffness design, so the grains roll freely: with rolling joints (0.1 to 1) a few grains
-    // of the 4000 keep rattling at 1-20 cm/s for seconds (README, Known limits).
+    // of the 4000 keep rattling at 1-20 cm/s for seconds (docs/limits.md).
     let mut w = World::new(
         Grain {
             rolling_friction: 0.0,

@@ -8,7 +8,7 @@
 //! usable one, an impact too fast for the prediction distance) must stop with the stability
 //! guard's [`Error::Unstable`], naming the time and step and saying what to change.
 //!
-//! `envelope_table` (ignored) prints the stable envelope in radius and time step that README.md
+//! `envelope_table` (ignored) prints the stable envelope in radius and time step that docs/physics.md
 //! quotes: `cargo test --test stability envelope_table -- --ignored --nocapture`.
 use demcal::fixture::{shapes, FixtureBuilder, Surface};
 use demcal::material::RollingModel;
@@ -629,10 +629,10 @@ fn envelope_row(r: f32, step: Step, label: &str) -> String {
     )
 }
 
-/// The stable envelope in radius and time step (README.md, "Stable envelope"):
+/// The stable envelope in radius and time step (docs/physics.md, "Stable envelope"):
 /// `cargo test --test stability envelope_table -- --ignored --nocapture`.
 #[test]
-#[ignore = "prints the README's envelope table; takes a few minutes"]
+#[ignore = "prints the envelope table of docs/physics.md; takes a few minutes"]
 fn envelope_table() {
     println!(
         "| radius (mm) | step | dt (s) | dt / chosen | dt / dt_R | dt / dt_H | omega dt_sub | \

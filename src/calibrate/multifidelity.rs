@@ -38,6 +38,13 @@ pub const SMALL_HEAP_SIZE: f64 = 0.75;
 /// Most preset points (each several seeds) the stage pours to confirm the search.
 pub const MAX_CONFIRMATIONS: usize = 3;
 
+/// The small heaps' search stops once a point's band (|residual| + 2 SE) is within this many
+/// tolerances: it only picks where the preset's heaps confirm. Shipped pellets' small heaps
+/// read 30.5 +- 0.6 deg (3 seeds) at particle friction 0.189 against 30: a band of 1.3 deg,
+/// and the search held by the stage's own 1 deg spent four more small points (about 1000 s of
+/// CPU) around it, where the preset's heap there read 30.27 +- 0.14, the target met.
+pub const SMALL_SEARCH_TOLERANCES: f64 = 1.5;
+
 /// Most seeds a small heap's point takes: enough to tell its side of the target and to weigh
 /// it in the local fit; the preset's heaps give the certainty.
 pub const SMALL_MAX_SEEDS: usize = MIN_SEEDS_FOR_ERROR;
@@ -195,6 +202,9 @@ fn confirmations(
             parameter.short()
         ));
         let known = small.len();
+        // The small heaps steer; the preset's heaps certify. A point whose band is within
+        // this wider tolerance is close enough to confirm.
+        let steer = SMALL_SEARCH_TOLERANCES * tolerance;
         let steps = Mutex::new(small.clone());
         let problem = StageProblem::new(
             session,
@@ -224,12 +234,12 @@ fn confirmations(
                 slope: REPOSE_SLOPE_DEG,
             },
         )
-        .tolerance(tolerance)
+        .tolerance(steer)
         .with_points(&seeded);
         let observer = ConvergenceObserver::new(goal);
         let max_iters = o.max_evaluations_per_stage.saturating_sub(1) as u64;
         let result = Executor::new(problem, solver)
-            .configure(|s| s.param(start).max_iters(max_iters).target_cost(tolerance))
+            .configure(|s| s.param(start).max_iters(max_iters).target_cost(steer))
             .add_observer(observer, ObserverMode::Always)
             .run()
             .map(|res| res.state().get_termination_reason().cloned());
