@@ -334,7 +334,7 @@ fn summary_rows(cal: &Calibration) -> Vec<[String; 5]> {
                 let step = s
                     .steps
                     .iter()
-                    .find(|p| p.parameter == s.result)
+                    .find(|p| p.parameter == s.result && p.size == 1.0)
                     .or(s.steps.last())?;
                 Some(uncertainty(s.test, step))
             });
@@ -788,7 +788,10 @@ fn final_pictures(cal: &Calibration) -> Vec<(String, Vec<std::path::PathBuf>)> {
                 .filter_map(|s| {
                     // The point chosen; the volume stage's scaled density was never simulated,
                     // so its picture is of the fills it scaled from.
-                    let chosen = s.steps.iter().find(|p| p.parameter == s.result);
+                    let chosen = s
+                        .steps
+                        .iter()
+                        .find(|p| p.parameter == s.result && p.size == 1.0);
                     chosen.or(s.steps.last()).map(|p| p.plots.clone())
                 })
                 .find(|p| !p.is_empty())?;
