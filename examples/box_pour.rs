@@ -1,7 +1,7 @@
 //! The benchmark's box pour (`demcal bench`: glass beads on a loose lattice, rolling
 //! resistance and the guard on) stepped for a given simulated time, then its kinetic energy:
 //! one whole-process workload for timing two builds against each other, e.g. with and without
-//! `--features parallel` (README, "Benchmark"); equal energies say the builds agree.
+//! `--features parallel` (docs/performance.md, "Benchmark"); equal energies say the builds agree.
 //!
 //! ```sh
 //! cargo run --release [--features parallel] --example box_pour [GRAINS] [SECONDS]

@@ -231,14 +231,16 @@ pub fn convergence_charts(cal: &Calibration) -> Vec<Chart> {
                 }
                 k += 1;
             }
+            let sized = by_size.len() > 1;
             for (i, (small, pts, errs, params)) in by_size.into_iter().enumerate() {
                 let mut label = if rounds.len() > 1 {
                     format!("round {round}")
                 } else {
                     "measured".into()
                 };
-                if small {
-                    label = format!("{label}, small heaps");
+                if sized {
+                    let heaps = if small { "small heaps" } else { "preset heaps" };
+                    label = format!("{label}, {heaps}");
                 }
                 let color = j + i * rounds.len();
                 measured = measured.series(
