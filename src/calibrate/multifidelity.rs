@@ -22,7 +22,8 @@ use argmin::core::observers::ObserverMode;
 use argmin::core::{Executor, State, TerminationReason};
 
 use super::observer::{ConvergenceObserver, IterationPoint};
-use super::problem::{seeds_near_target, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
+use super::pipeline::best_step;
+use super::problem::{seed_error, seeds_near_target, Parameter, StageProblem, MIN_SEEDS_FOR_ERROR};
 use super::session::Session;
 use super::solver::{IllinoisSecant, StepModel, REPOSE_SLOPE_DEG, UNREACHABLE};
 use super::{CalibrateOptions, Step};
@@ -159,13 +160,16 @@ pub fn search(
         .filter(|s| s.size == 1.0)
         .cloned()
         .collect();
-    out.chosen = closest(&preset, target).cloned();
+    out.chosen = best_step(&preset, target).cloned();
+    // The small searches number their points among themselves: number them in measured order.
+    for (i, s) in out.steps.iter_mut().enumerate() {
+        s.iteration = i;
+    }
     out.trace = out
         .steps
         .iter()
-        .enumerate()
-        .map(|(i, s)| IterationPoint {
-            iteration: i as u64,
+        .map(|s| IterationPoint {
+            iteration: s.iteration as u64,
             parameter: s.parameter,
             measured: s.value,
         })
@@ -221,10 +225,11 @@ fn confirmations(
         let seeded: Vec<(f64, f64, f64)> = small
             .iter()
             .map(|s| {
-                let se = s
-                    .standard_error()
-                    .filter(|_| s.seeds.len() >= MIN_SEEDS_FOR_ERROR);
-                (s.parameter, s.value - goal, se.unwrap_or(f64::NAN))
+                (
+                    s.parameter,
+                    s.value - goal,
+                    seed_error(s).unwrap_or(f64::NAN),
+                )
             })
             .collect();
         let solver = IllinoisSecant::new(
@@ -256,7 +261,7 @@ fn confirmations(
         };
         out.unreachable =
             matches!(&reason, Some(TerminationReason::SolverExit(why)) if why == UNREACHABLE);
-        let Some(best) = closest(&small, goal).cloned() else {
+        let Some(best) = best_step(&small, goal).cloned() else {
             return Err(Error::Setup(format!("{stage}: no small heap finished")));
         };
         if crate::interrupt::requested() {
@@ -264,7 +269,7 @@ fn confirmations(
         }
         session.check_budget()?;
 
-        // 2. The preset's heap at the best small-heap point, and small heaps on its seeds.
+        // 2. The preset's heap at the best small-heap point; the offset from the two there.
         let x = best.parameter;
         let mut spec = base.clone();
         parameter.apply(&mut spec, x);
@@ -273,7 +278,7 @@ fn confirmations(
             parameter.short()
         ));
         let cap = o.seed_cap();
-        let mut preset = session.measure_until(
+        let preset = session.measure_until(
             kind,
             stage,
             &spec,
@@ -283,7 +288,6 @@ fn confirmations(
             1.0,
             |step| seeds_near_target(step, target, tolerance, session.seed_scatter(stage), cap),
         )?;
-        preset.iteration = out.steps.len();
         out.offset = offset_at(&preset, &best, session.seed_scatter(&small_stage));
         out.steps.push(preset.clone());
         let met = (preset.value - target).abs() <= tolerance;
@@ -307,15 +311,6 @@ fn confirmations(
         session.check_budget()?;
     }
     Ok(())
-}
-
-/// The step closest to `target`.
-fn closest(steps: &[Step], target: f64) -> Option<&Step> {
-    steps.iter().filter(|s| s.value.is_finite()).min_by(|a, b| {
-        (a.value - target)
-            .abs()
-            .total_cmp(&(b.value - target).abs())
-    })
 }
 
 #[cfg(test)]

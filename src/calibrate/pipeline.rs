@@ -1023,7 +1023,7 @@ fn iterate(
 }
 
 /// The step closest to the target.
-fn best_step(steps: &[Step], target: f64) -> Option<&Step> {
+pub(super) fn best_step(steps: &[Step], target: f64) -> Option<&Step> {
     steps.iter().filter(|s| s.value.is_finite()).min_by(|a, b| {
         (a.value - target)
             .abs()

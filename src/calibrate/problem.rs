@@ -317,7 +317,7 @@ pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> us
 
 /// A step's seed error, once it has enough seeds to trust one: two that happen to agree say
 /// little, so it takes [`MIN_SEEDS_FOR_ERROR`].
-fn seed_error(step: &Step) -> Option<f64> {
+pub(super) fn seed_error(step: &Step) -> Option<f64> {
     step.standard_error()
         .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
 }
