@@ -30,6 +30,7 @@ pub mod report;
 pub mod sim;
 pub mod timestep;
 pub mod tradeoff;
+pub mod transfer;
 pub mod validation;
 
 pub use error::{Error, Result};

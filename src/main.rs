@@ -62,6 +62,8 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Measure speed against accuracy: each test over a grid of fidelity knobs and seeds.
     Tradeoff(cli::tradeoff::TradeoffArgs),
+    /// Rerun a calibrated material's targets at other engines (steps, solvers) and print the shift.
+    Transfer(cli::transfer::TransferArgs),
     /// Run the LIGGGHTS validation scenes in demcal and print both codes' results side by side.
     Validate(cli::validate::ValidateArgs),
 }
@@ -71,6 +73,9 @@ enum Command {
 struct CheckArgs {
     /// Material spec (TOML).
     file: PathBuf,
+    /// The preset whose tests' engine settings are shown and checked.
+    #[arg(long, value_enum, default_value_t = cli::run::FidelityArg::Quick)]
+    fidelity: cli::run::FidelityArg,
     /// Override a spec value, e.g. `--set particle.friction=0.4` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -181,6 +186,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => cli::calibrate::calibrate_cmd(&args),
         Command::Tradeoff(args) => cli::tradeoff::tradeoff_cmd(&args),
         Command::Validate(args) => cli::validate::validate_cmd(&args),
+        Command::Transfer(args) => cli::transfer::transfer_cmd(&args),
     };
     // A study that records failed runs and goes on (tradeoff, validate) ends normally after a
     // stop request, with the runs it finished: still an interrupted command.
@@ -339,7 +345,76 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
             outln!("  rig.repose        {}: {rest}", r.method.name())?;
         }
     }
-    Ok(())
+    print_engine(&spec, args.fidelity.into())
+}
+
+/// `demcal check`: the engine each test runs at, and whether its grains hold; refuses an
+/// engine they cannot hold at (exit 2), naming each key and what would hold.
+fn print_engine(spec: &MaterialSpec, fidelity: demcal::procedures::Fidelity) -> anyhow::Result<()> {
+    let engine = spec.engine();
+    let what = match &spec.engine {
+        None => "(none: derived, demcal's rules, each test its own)".to_string(),
+        Some(e) => e.label(),
+    };
+    outln!("  engine            {what}")?;
+    outln!(
+        "  {:<17} {:<7} {:>9} {:>8} {:>4} {:>9} {:>12} {:>11} {:>8} {:>9}  holds",
+        format!("at {}", fidelity.name()),
+        "test",
+        "dt (s)",
+        "substeps",
+        "PGS",
+        "contact",
+        "travel/step",
+        "prediction",
+        "overlap",
+        "w dt_sub"
+    )?;
+    let plans = demcal::procedures::engine_plan(spec, fidelity);
+    let mut problems = Vec::new();
+    for p in &plans {
+        let (s, a) = (&p.settings, &p.assessment);
+        outln!(
+            "  {:<17} {:<7} {:>9.3e} {:>8} {:>4} {:>6.0} Hz {:>6.2} radii {:>5.2} radii {:>6.1} % {:>9.2}  {}",
+            "",
+            p.test.name(),
+            s.dt,
+            s.substeps,
+            s.pgs_iterations,
+            s.contact_hz,
+            a.travel_radii,
+            a.prediction_radii,
+            100.0 * a.overlap_fraction,
+            a.omega_dt_substep,
+            if a.holds() { "yes" } else { "NO" },
+        )?;
+        for e in &a.problems {
+            problems.push(format!("{} test: {e}", p.test.name()));
+        }
+    }
+    if engine.profile != demcal::sim::engine::Profile::Derived || spec.engine.is_some() {
+        let r_min = spec.particle.radius_range().0;
+        let scene = engine.scene_settings(r_min);
+        outln!(
+            "  a user's scene    dt {:.3e} s, {} substeps, {} PGS iterations, contacts {:.0} Hz \
+             (damping {}), prediction {:.4} m, length_unit {} m: `MaterialSpec::scene_settings`",
+            scene.dt,
+            scene.substeps,
+            scene.pgs_iterations,
+            scene.contact_hz,
+            scene.contact_damping,
+            scene.prediction_distance,
+            scene.length_unit
+        )?;
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    let least = demcal::sim::engine::least_change(plans.iter().map(|p| &p.assessment));
+    Err(invalid_input(anyhow::anyhow!(
+        "the grains cannot hold at this engine:\n  {}\nevery test holds with [engine] {least}",
+        problems.join("\n  ")
+    )))
 }
 
 /// `demcal check`: the rapier values the DEM parameters map to.

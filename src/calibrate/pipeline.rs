@@ -114,6 +114,8 @@ fn open_store(
 ) -> Result<EvaluationStore> {
     check_options(options)?;
     spec.validate()?;
+    // Hours of simulation at an engine the grains cannot hold at would end on the guard.
+    crate::procedures::check_engine(spec, options.fidelity)?;
     let dir = &options.out_dir;
     std::fs::create_dir_all(dir).map_err(|source| Error::Io {
         path: dir.clone(),

@@ -191,6 +191,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         bounds::decimal("--budget-cpu", m, BUDGET_RANGE_MIN, " CPU minutes")?;
     }
     let spec = crate::load_spec(&args.file, &args.set)?;
+    demcal::procedures::check_engine(&spec, args.fidelity.into()).map_err(crate::invalid_input)?;
     bounds::out_dir("--out", &args.out)?;
     // Held to the end: the outputs are written under it too.
     let _lock = calibrate::store::OutLock::acquire(&args.out).map_err(|e| match e {

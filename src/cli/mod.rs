@@ -5,4 +5,5 @@ pub mod bounds;
 pub mod calibrate;
 pub mod run;
 pub mod tradeoff;
+pub mod transfer;
 pub mod validate;

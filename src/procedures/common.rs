@@ -3,7 +3,8 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::Surface;
 use crate::material::MaterialSpec;
-use crate::sim::{mapping, Grain, Injector, Region, Stop, World};
+use crate::sim::engine::Design;
+use crate::sim::{mapping, Grain, Injector, Region, SimSettings, Stop, World};
 use std::time::Instant;
 
 /// One row of a test's stage table: a named interval of simulated time, s.
@@ -65,6 +66,16 @@ impl Sizes {
     pub fn mean_mass(&self, density: f64) -> f64 {
         density * 4.0 / 3.0 * std::f64::consts::PI * self.r_mean.powi(3)
     }
+}
+
+/// The rapier settings of a run designed for `design`: the spec's engine
+/// ([`MaterialSpec::sim_settings`]), then the run's knobs.
+pub fn settings(spec: &MaterialSpec, opts: &RunOptions, design: Design) -> SimSettings {
+    opts.tuning.sim(
+        spec.sim_settings(design),
+        Sizes::of(spec).r_min,
+        design.v_max,
+    )
 }
 
 /// The grain of a spec.

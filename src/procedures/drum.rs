@@ -49,7 +49,8 @@ use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Region, SimSettings, Vector, World};
+use crate::sim::engine::Design;
+use crate::sim::{GuardSettings, Region, Vector, World};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -256,6 +257,16 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     )
 }
 
+/// What a drum's contacts are designed for: grains released a few diameters above the rising
+/// bed (see `fill_region`), under a bed 0.6 drum diameters deep.
+pub fn design(spec: &MaterialSpec, cfg: &DrumConfig) -> Design {
+    let d = Sizes::of(spec).d;
+    Design {
+        v_max: (2.0 * 9.81 * FILL_DROP_DIAMETERS * d).sqrt() + 0.3,
+        layers: (0.6 * cfg.diameter).max(4.0),
+    }
+}
+
 /// Runs the drum test with a given drum; returns the dynamic angle of repose, deg.
 pub fn run_with(spec: &MaterialSpec, opts: &RunOptions, cfg: &DrumConfig) -> Result<Measurement> {
     cfg.validate()?;
@@ -267,13 +278,7 @@ pub fn run_with(spec: &MaterialSpec, opts: &RunOptions, cfg: &DrumConfig) -> Res
     let mut warnings = Vec::new();
     common::check_opening(&mut warnings, "drum diameter", 2.0 * radius, d);
 
-    // Particles are released a few diameters above the rising bed (see `fill_region`).
-    let v_max = (2.0 * 9.81 * FILL_DROP_DIAMETERS * d).sqrt() + 0.3;
-    let settings = opts.tuning.sim(
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, (0.6 * cfg.diameter).max(4.0)),
-        sz.r_min,
-        v_max,
-    );
+    let settings = common::settings(spec, opts, design(spec, cfg));
     let mut world = World::new(common::grain(spec), settings);
     let g = world.settings().gravity as f64;
     let omega = rate_for_froude(cfg.froude, radius, g);

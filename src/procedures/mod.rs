@@ -13,6 +13,8 @@ pub mod volume;
 
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
+use crate::sim::engine::{assess, least_change, Assessment, Design};
+use crate::sim::SimSettings;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -298,4 +300,75 @@ pub fn surface_name(spec: &MaterialSpec, opts: &RunOptions) -> Result<String> {
                 allowed: "this test needs a surface: add a [surfaces.<name>] table".into(),
             }),
     }
+}
+
+/// The rapier settings a test runs at for a spec, and whether its grains are expected to hold.
+#[derive(Debug)]
+pub struct EnginePlan {
+    /// Which test.
+    pub test: TestKind,
+    /// What its contacts are designed for.
+    pub design: Design,
+    /// The settings it runs at (the spec's engine; no knobs).
+    pub settings: SimSettings,
+    /// Whether the grains hold, with the figures.
+    pub assessment: Assessment,
+}
+
+/// The settings every calibration test (and the drum) runs at for `spec` at `fidelity`, each
+/// with its assessment: what `demcal check` prints and a calibration refuses to start without.
+pub fn engine_plan(spec: &MaterialSpec, fidelity: Fidelity) -> Vec<EnginePlan> {
+    let opts = RunOptions {
+        fidelity,
+        ..RunOptions::default()
+    };
+    let rig = repose::resolve_rig(spec, &opts);
+    let r_min = spec.particle.radius_range().0;
+    [
+        (TestKind::Volume, volume::design(spec, &opts)),
+        (TestKind::Slide, slide::design(spec, &opts)),
+        (TestKind::Repose, repose::design(spec, &opts, &rig)),
+        (
+            TestKind::Drum,
+            drum::design(spec, &drum::DrumConfig::preset(fidelity)),
+        ),
+    ]
+    .into_iter()
+    .map(|(test, design)| {
+        let settings = common::settings(spec, &opts, design);
+        let assessment = assess(&settings, r_min, design);
+        EnginePlan {
+            test,
+            design,
+            settings,
+            assessment,
+        }
+    })
+    .collect()
+}
+
+/// Refuses an `[engine]` the grains cannot hold at in any test at `fidelity`, naming the first
+/// test, key and value, and the least change that holds every test.
+pub fn check_engine(spec: &MaterialSpec, fidelity: Fidelity) -> Result<()> {
+    let plans = engine_plan(spec, fidelity);
+    let least = least_change(plans.iter().map(|p| &p.assessment));
+    for plan in plans {
+        if let Some(Error::Invalid {
+            field,
+            value,
+            allowed,
+        }) = plan.assessment.problems.into_iter().next()
+        {
+            return Err(Error::Invalid {
+                field,
+                value,
+                allowed: format!(
+                    "{allowed} (the {} test; every test holds with [engine] {least}; \
+                     `demcal check` shows each)",
+                    plan.test.name()
+                ),
+            });
+        }
+    }
+    Ok(())
 }

@@ -52,7 +52,8 @@ use crate::fixture::{shapes, BaseShape, Curve, FixtureBuilder, Motion, ReposeRig
 use crate::material::{
     MaterialSpec, ReposeMethod, ReposeReading, ReposeRigSpec, MIN_BASE_RADIUS_D,
 };
-use crate::sim::{GuardSettings, Injector, Pose, Region, SimSettings, Stop, Vector, World};
+use crate::sim::engine::Design;
+use crate::sim::{GuardSettings, Injector, Pose, Region, Stop, Vector, World};
 use serde_json::json;
 use std::time::Instant;
 
@@ -335,6 +336,35 @@ fn base_surface(
     }
 }
 
+/// What a heap's contacts are designed for, on `rig`. The funnel: a grain falling down the
+/// funnel, under the pile's height. A pour: a grain that fell from the pour region (riding the
+/// heap: the gap), under a 35 deg heap on the base or a full cylinder.
+pub fn design(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Design {
+    let d = Sizes::of(spec).d;
+    if rig.method == ReposeMethod::LiftedFunnel {
+        let funnel_h = rig.wall_height.unwrap_or(FUNNEL.2 * d);
+        return Design {
+            v_max: (2.0 * 9.81 * (funnel_h + 2.0 * d)).sqrt() + 0.3,
+            // As the run sizes the pile, to the last bit.
+            layers: pile_height(opts.fidelity) * opts.tuning.size * d / d,
+        };
+    }
+    let pour_speed = rig.pour_speed.unwrap_or(0.0);
+    let drop = rig
+        .pour_gap
+        .map_or(rig.pour_height, |g| g + 2.0 * d)
+        .min(rig.pour_height);
+    let column = if rig.method == ReposeMethod::LiftedCylinder {
+        rig.pour_height
+    } else {
+        0.0
+    };
+    Design {
+        v_max: (pour_speed * pour_speed + 2.0 * 9.81 * (drop + d)).sqrt() + 0.3,
+        layers: (rig.base_radius * 35f64.to_radians().tan()).max(column) / d,
+    }
+}
+
 /// The paper's rig: a funnel rising from the plate as the pile grows.
 fn run_funnel(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result<Measurement> {
     let started = Instant::now();
@@ -354,14 +384,9 @@ fn run_funnel(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     let plate_r = rig.base_radius;
 
     let z_open = rig.pour_height;
-    let v_max = (2.0 * 9.81 * (funnel_h + 2.0 * d)).sqrt() + 0.3;
     let mut world = World::new(
         common::grain(spec),
-        opts.tuning.sim(
-            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, h_pile / d),
-            sz.r_min,
-            v_max,
-        ),
+        common::settings(spec, opts, design(spec, opts, rig)),
     );
     // Grains rolling off the plate are removed every 0.05 s once below it; the bounds leave them
     // room to fall meanwhile.
@@ -477,21 +502,9 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
     }
 
-    // The fastest grain is one that fell from the pour region (riding the heap: the gap).
-    let drop = rig
-        .pour_gap
-        .map_or(rig.pour_height, |g| g + 2.0 * d)
-        .min(rig.pour_height);
-    let v_max = (pour_speed * pour_speed + 2.0 * 9.81 * (drop + d)).sqrt() + 0.3;
-    let column = if cylinder { rig.pour_height } else { 0.0 };
-    let layers = (rig.base_radius * 35f64.to_radians().tan()).max(column) / d;
     let mut world = World::new(
         common::grain(spec),
-        opts.tuning.sim(
-            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, layers),
-            sz.r_min,
-            v_max,
-        ),
+        common::settings(spec, opts, design(spec, opts, rig)),
     );
     let reach =
         (2.0 * rig.base_radius + rig.pour_height + lift + rig.wall_height.unwrap_or(0.0)) as f32;
@@ -1039,7 +1052,7 @@ rolling_friction = 0.1
         let spec = spec_with(None);
         let mut world = World::new(
             common::grain(&spec),
-            SimSettings::for_scene(0.5 * d, 0.5 * d, 1.0, 4.0),
+            crate::sim::SimSettings::for_scene(0.5 * d, 0.5 * d, 1.0, 4.0),
         );
         let region = Region {
             center: Vector::new(0.0, 0.0, 0.1),
@@ -1061,7 +1074,7 @@ rolling_friction = 0.1
         // Nothing on the base yet: the region sits the gap above the base.
         let empty = World::new(
             common::grain(&spec),
-            SimSettings::for_scene(r as f64, r as f64, 1.0, 4.0),
+            crate::sim::SimSettings::for_scene(r as f64, r as f64, 1.0, 4.0),
         );
         assert!((ride_apex(&empty, &region, 2.0 * d, d) - 3.0 * d as f32).abs() < 1e-6);
     }

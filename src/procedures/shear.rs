@@ -67,7 +67,8 @@ use super::{Cost, Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Part};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
+use crate::sim::engine::Design;
+use crate::sim::{GuardSettings, Pose, Region, Vector, World};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -498,11 +499,7 @@ pub fn shear_one(
     let layers = max_load.max(load) / layer + cfg.cell.base_height + cfg.cell.ring_height;
     let drop = z_top + 3.0 * d;
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
-    let settings = opts.tuning.sim(
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, layers),
-        sz.r_min,
-        v_max,
-    );
+    let settings = common::settings(spec, opts, Design { v_max, layers });
     let mut world = World::new(common::grain(spec), settings);
     let reach = (r_cell + wall + 10.0 * d) as f32;
     world.set_guard(GuardSettings {

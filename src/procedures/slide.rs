@@ -21,7 +21,8 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, ParticleId, Pose, Region, SimSettings, Vector, World};
+use crate::sim::engine::Design;
+use crate::sim::{GuardSettings, ParticleId, Pose, Region, Vector, World};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -73,6 +74,17 @@ pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     )
 }
 
+/// What the chute's contacts are designed for: a grain dropped two diameters onto the bed,
+/// under the bed's depth.
+pub fn design(spec: &MaterialSpec, opts: &RunOptions) -> Design {
+    let d = Sizes::of(spec).d;
+    let hn = chute_size(opts.fidelity).3;
+    Design {
+        v_max: (2.0 * 9.81 * (hn * d + 2.0 * d)).sqrt() + 0.3,
+        layers: hn + 1.0,
+    }
+}
+
 /// Runs the surface friction test on the spec's chosen surface; returns the onset angle, deg.
 pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let started = Instant::now();
@@ -90,14 +102,9 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     common::check_opening(&mut warnings, "chute width", width, d);
 
     let drop = layer + 2.0 * d;
-    let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
     let mut world = World::new(
         common::grain(spec),
-        opts.tuning.sim(
-            SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn + 1.0),
-            sz.r_min,
-            v_max,
-        ),
+        common::settings(spec, opts, design(spec, opts)),
     );
     let reach = (2.0 * len) as f32;
     world.set_guard(GuardSettings {

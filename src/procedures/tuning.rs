@@ -73,10 +73,25 @@ impl Tuning {
             let stable = (std::f64::consts::TAU * contact_hz * dt / 2.0).ceil() as usize;
             substeps = substeps.max(stable);
         }
-        let mut s = SimSettings::with_dt(r_min, v_max * self.speed, dt, substeps, contact_hz);
-        s.pgs_iterations = self.iterations.max(1);
-        s.contact_damping = base.contact_damping * self.damping as f32;
-        s
+        // The knobs turn the base's step, counts and contacts; the rest of the base (an
+        // engine's length unit, gravity, tolerances) stays.
+        let fresh = SimSettings::with_dt(r_min, v_max * self.speed, dt, substeps, contact_hz);
+        SimSettings {
+            dt,
+            substeps,
+            // The default count is the preset's own: an engine's count stays.
+            pgs_iterations: if self.iterations == PGS_ITERATIONS {
+                base.pgs_iterations
+            } else {
+                self.iterations.max(1)
+            },
+            contact_hz: fresh.contact_hz,
+            contact_damping: base.contact_damping * self.damping as f32,
+            static_contact_hz: (base.static_contact_hz as f64 * self.stiffness) as f32,
+            prediction_distance: fresh.prediction_distance,
+            max_velocity: fresh.max_velocity,
+            ..base
+        }
     }
 
     /// These knobs with one more turned, from `NAME=VALUE` as `demcal run --knob` takes it:

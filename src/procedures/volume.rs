@@ -18,7 +18,8 @@ use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
-use crate::sim::{GuardSettings, Pose, Region, SimSettings, Vector, World};
+use crate::sim::engine::Design;
+use crate::sim::{GuardSettings, Pose, Region, Vector, World};
 use std::time::Instant;
 
 /// The stage table of a preset (times in s).
@@ -61,6 +62,17 @@ pub const CONTACT_DESIGN_DEPTH: f64 = 1.3;
 /// `A omega^2 = 0.3 g` for 5 mm grains: gentle, below lift-off).
 const VIBRATION: (f64, f64) = (0.05, 25.0);
 
+/// What the box's contacts are designed for: a grain dropped from above the filled box, under
+/// the box's depth (times [`CONTACT_DESIGN_DEPTH`]).
+pub fn design(spec: &MaterialSpec, opts: &RunOptions) -> Design {
+    let d = Sizes::of(spec).d;
+    let hn = box_size(opts.fidelity).1 * opts.tuning.size;
+    Design {
+        v_max: (2.0 * 9.81 * (hn * d + 3.0 * d)).sqrt() + 0.3,
+        layers: hn * CONTACT_DESIGN_DEPTH,
+    }
+}
+
 /// Runs the volume test and returns the bulk density, kg/m^3.
 pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let started = Instant::now();
@@ -73,12 +85,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     common::check_opening(&mut warnings, "box width", w, d);
 
     let drop = h + 3.0 * d;
-    let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
-    let settings = opts.tuning.sim(
-        SimSettings::for_scene(sz.r_min, sz.r_max, v_max, hn * CONTACT_DESIGN_DEPTH),
-        sz.r_min,
-        v_max,
-    );
+    let settings = common::settings(spec, opts, design(spec, opts));
     let mut world = World::new(common::grain(spec), settings);
     world.set_guard(GuardSettings {
         bounds: Some((

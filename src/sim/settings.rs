@@ -51,6 +51,9 @@ pub struct SimSettings {
     pub contact_hz: f32,
     /// Contact damping ratio (rapier's default 10: heavily damped, piles settle).
     pub contact_damping: f32,
+    /// Natural frequency of contacts with fixed bodies, Hz: demcal's rule is `contact_hz`, so
+    /// walls and grains agree (rapier's own default is twice its 30 Hz).
+    pub static_contact_hz: f32,
     /// rapier's `length_unit`, m: 4 smallest radii (0.01 for 2.5 mm balls). rapier fattens
     /// every broad-phase leaf by a hard-coded `0.04 length_unit`; at 40 radii that skin was
     /// 1.6 radii and the narrow phase walked ~66 candidate pairs a ball for ~3 real contacts
@@ -123,6 +126,7 @@ impl SimSettings {
             pgs_iterations: PGS_ITERATIONS,
             contact_hz: contact_hz as f32,
             contact_damping: 10.0,
+            static_contact_hz: contact_hz as f32,
             length_unit,
             allowed_linear_error: (0.2 * r_min) as f32,
             max_corrective_velocity: (120.0 * r_min) as f32,
@@ -163,10 +167,10 @@ impl SimSettings {
         p.num_solver_iterations = self.substeps;
         p.num_internal_pgs_iterations = self.pgs_iterations;
         p.length_unit = self.length_unit;
-        let soft = SpringCoefficients::new(self.contact_hz, self.contact_damping);
-        p.contact_softness = soft;
-        // Fixtures are kinematic, but keep the static rule identical so walls and grains agree.
-        p.static_contact_softness = soft;
+        p.contact_softness = SpringCoefficients::new(self.contact_hz, self.contact_damping);
+        // Fixtures are kinematic; a user's scene may have fixed walls.
+        p.static_contact_softness =
+            SpringCoefficients::new(self.static_contact_hz, self.contact_damping);
         p.normalized_allowed_linear_error = self.allowed_linear_error / self.length_unit;
         p.normalized_max_corrective_velocity = self.max_corrective_velocity / self.length_unit;
         p.normalized_prediction_distance = self.prediction_distance / self.length_unit;

@@ -154,6 +154,16 @@ impl World {
         &self.settings
     }
 
+    /// rapier's integration parameters this world steps with.
+    pub fn integration_parameters(&self) -> &rapier3d::prelude::IntegrationParameters {
+        &self.physics.integration_parameters
+    }
+
+    /// The gravity this world steps with, m/s^2.
+    pub fn gravity(&self) -> Vector {
+        self.physics.gravity
+    }
+
     /// The grain properties.
     pub fn grain(&self) -> &Grain {
         &self.grain
