@@ -8,7 +8,8 @@
 //!
 //! What demcal contributes is three calls: `apply_to_collider` / `surface_collider` (exact
 //! grain-grain and grain-surface friction and restitution), `SimSettings::apply` (rapier
-//! settings for millimetre grains) and `RollingResistance::before_step` once per step.
+//! settings: the spec's `[engine]`, from `MaterialSpec::scene_settings`, or settings for
+//! millimetre grains designed for the heap) and `RollingResistance::before_step` once per step.
 use demcal::calibrate::apply::{apply_to_collider, rolling_resistance, surface_collider};
 use demcal::procedures::repose::{fit_pile, PileFit};
 use demcal::sim::SimSettings;
@@ -44,13 +45,18 @@ pub fn pour_heap(spec: &MaterialSpec, heap: &Heap, seed: u64) -> demcal::Result<
     let r = spec.particle.mean_radius() as f32;
     let surface = spec.surfaces.keys().next().cloned().unwrap_or_default();
 
-    // rapier settings for millimetre grains, from demcal.
-    let v_max = (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64;
-    let layers = (heap.base_radius / (2.0 * r)) as f64;
-    let settings = SimSettings::for_scene(r as f64, r as f64, v_max, layers);
+    // rapier settings from demcal: the engine the material was calibrated at (a game's step,
+    // say), or without one, settings for millimetre grains designed for this heap.
+    let settings = if spec.engine.is_some() {
+        spec.scene_settings()
+    } else {
+        let v_max = (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64;
+        let layers = (heap.base_radius / (2.0 * r)) as f64;
+        SimSettings::for_scene(r as f64, r as f64, v_max, layers)
+    };
     let mut params = IntegrationParameters::default();
     settings.apply(&mut params);
-    let gravity = Vector::new(0.0, 0.0, -9.81);
+    let gravity = Vector::new(0.0, 0.0, -settings.gravity);
 
     let mut pipeline = PhysicsPipeline::new();
     let mut islands = IslandManager::new();

@@ -107,28 +107,47 @@ fn an_engine_the_grains_cannot_hold_at_is_refused_and_the_least_change_holds() {
 
 #[test]
 fn the_guard_agrees_with_the_refusal() {
-    // The slide bed is 2.5 layers: the cheapest test to step at a game's 1/60 s.
     let opts = RunOptions {
         fidelity: Fidelity::Quick,
         seed: 1,
         ..RunOptions::default()
     };
-    let refused = coarse_sand(&["engine.profile=\"rapier-default\""]);
-    let plan = engine_plan(&refused, Fidelity::Quick);
-    let slide = plan
-        .iter()
-        .find(|p| p.test == TestKind::Slide)
-        .expect("slide");
-    assert!(!slide.assessment.holds());
-    match procedures::run(TestKind::Slide, &refused, &opts) {
-        Err(Error::Unstable { what, .. }) => eprintln!("rapier-default: the guard stopped: {what}"),
-        other => panic!("rapier's default engine held 5 mm grains: {other:?}"),
-    }
+    let halts = |spec: &MaterialSpec, test: TestKind| {
+        let plan = engine_plan(spec, Fidelity::Quick);
+        let p = plan.iter().find(|p| p.test == test).expect("planned");
+        assert!(!p.assessment.holds(), "{} expected to hold", test.name());
+        match procedures::run(test, spec, &opts) {
+            Err(Error::Unstable { what, .. }) => {
+                eprintln!("{}: the guard stopped: {what}", test.name())
+            }
+            other => panic!("{} held: {other:?}", test.name()),
+        }
+    };
+    // A game's 1/60 s: the heap's pour travels 5.4 radii a step and halts (at its 4th step).
     let game = coarse_sand(&["engine.profile=\"game\""]);
-    let m = procedures::run(TestKind::Slide, &game, &opts).expect("the game profile holds");
-    // It ran at the game's step: 1/60 s a step.
-    let dt = m.sim_s / m.cost.steps as f64;
-    assert!((dt - 1.0 / 60.0).abs() < 1e-3, "step {dt}");
+    halts(&game, TestKind::Repose);
+    // rapier's defaults: 30 Hz contacts cannot carry the slide's bed (2.5 layers).
+    halts(
+        &coarse_sand(&["engine.profile=\"rapier-default\""]),
+        TestKind::Slide,
+    );
+    // The step check names holds the bed, and the test runs at it.
+    let e = procedures::check_engine(&game, Fidelity::Quick).expect_err("refused");
+    let dt: f64 = e
+        .to_string()
+        .split("[engine] dt = ")
+        .nth(1)
+        .and_then(|t| t.split([';', ',']).next())
+        .and_then(|t| t.trim().parse().ok())
+        .expect("the step that holds");
+    let held = coarse_sand(&["engine.profile=\"game\"", &format!("engine.dt={dt}")]);
+    procedures::check_engine(&held, Fidelity::Quick).expect("the named step holds");
+    let m = procedures::run(TestKind::Slide, &held, &opts).expect("holds");
+    let step = m.sim_s / m.cost.steps as f64;
+    assert!(
+        (step - dt).abs() < 1e-3 * dt,
+        "stepped at {step} s, not {dt}"
+    );
     assert!(m.value > 5.0 && m.value < 60.0, "onset {} deg", m.value);
 }
 
@@ -203,7 +222,11 @@ fn a_user_scene_gets_the_rapier_parameters_every_test_ran_at() {
 
 #[test]
 fn calibrated_toml_round_trips_its_engine() {
-    let spec = coarse_sand(&["engine.profile=\"game\"", "engine.substeps=6"]);
+    let spec = coarse_sand(&[
+        "engine.profile=\"game\"",
+        "engine.dt=0.008",
+        "engine.substeps=6",
+    ]);
     let out = std::env::temp_dir().join(format!("demcal-engine-{}", std::process::id()));
     let options = CalibrateOptions {
         out_dir: out.clone(),
@@ -220,6 +243,7 @@ fn calibrated_toml_round_trips_its_engine() {
     assert_eq!(
         back.engine,
         Some(EngineSpec {
+            dt: Some(0.008),
             substeps: Some(6),
             ..EngineSpec::of(Profile::Game)
         })

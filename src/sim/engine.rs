@@ -44,6 +44,14 @@ pub const HOLD_OVERLAP_FRACTION: f64 = 0.25;
 /// sinking 77 % of a radius at a game's 1/240 s substep, 4 leaves 19 %.
 pub const FIXED_COUNT_OMEGA_DT: f64 = 4.0;
 
+/// Longest travel per step, in smallest radii, at which a test's pour holds. Measured on dry
+/// sand coarse-grained to 5-7.5 mm at a 1/60 s step (`docs/engine.md`): the quick box fill
+/// at 5.95 radii a step halted on the overlap guard with 1 PGS iteration, and held at 3.97
+/// (1/90 s) and 2.65 (1/120 s); the quick heap's pour at 5.37 radii halted at its fourth
+/// step whatever the substeps (4-16), PGS iterations (1-4) or contacts (153-600 Hz). demcal's
+/// derived step is 1 radius.
+pub const MAX_TRAVEL_RADII: f64 = 4.0;
+
 /// The game profile's step, s: a game's fixed update.
 pub const GAME_DT: f64 = 1.0 / 60.0;
 /// The robot profile's step, s: a controller loop of 1 kHz.
@@ -62,7 +70,9 @@ pub enum Profile {
     /// grains do not hold at it: `demcal check` says what would.
     RapierDefault,
     /// A game's step with rapier's default solver counts (1/60 s, 4 substeps, 1 PGS
-    /// iteration), and demcal's contact design within them: contacts as stiff as the substep
+    /// iteration), and demcal's contact design within them (grains smaller than about 8 mm in
+    /// radius travel more than [`MAX_TRAVEL_RADII`] a step at 1/60 s: `demcal check` names
+    /// the step that holds them): contacts as stiff as the substep
     /// keeps stable ([`FIXED_COUNT_OMEGA_DT`]), the prediction covering a step's travel, tolerances scaled to the grain.
     Game,
     /// A robot simulation's step (1/1000 s) with rapier's default solver counts, and demcal's
@@ -462,6 +472,21 @@ pub fn assess(s: &SimSettings, r_min: f64, test: Design) -> Assessment {
             ),
         ));
     }
+    if travel > MAX_TRAVEL_RADII * r_min * (1.0 + 1e-9) {
+        let dt = MAX_TRAVEL_RADII * r_min / test.v_max;
+        needs.push(("dt", dt));
+        problems.push(problem(
+            "dt",
+            format!("{:.3e} s", s.dt),
+            format!(
+                "a grain travels {:.1} smallest radii a step at {:.2} m/s, and pours halted \
+                 beyond {MAX_TRAVEL_RADII}: at most {dt:.3e} s (1/{:.0} s)",
+                travel / r_min,
+                test.v_max,
+                (1.0 / dt).ceil()
+            ),
+        ));
+    }
     if overlap > HOLD_OVERLAP_FRACTION * r_min {
         let omega_needed =
             (3.0 * test.layers.max(1.0) * g / (HOLD_OVERLAP_FRACTION * r_min)).sqrt();
@@ -515,6 +540,8 @@ pub fn least_change<'a>(assessments: impl IntoIterator<Item = &'a Assessment>) -
         .flat_map(|a| a.needs.iter().copied())
     {
         match keys.iter_mut().find(|(key, _)| *key == k) {
+            // The shortest step any test needs; the largest of every other key.
+            Some(entry) if k == "dt" => entry.1 = entry.1.min(v),
             Some(entry) => entry.1 = entry.1.max(v),
             None => keys.push((k, v)),
         }
@@ -522,6 +549,8 @@ pub fn least_change<'a>(assessments: impl IntoIterator<Item = &'a Assessment>) -
     keys.iter()
         .map(|(k, v)| match *k {
             "prediction_distance" => format!("{k} = {:.4}", (v * 1e4).ceil() / 1e4),
+            // A whole number of steps a second, rounded down to the microsecond.
+            "dt" => format!("{k} = {}", (1e6 / (1.0 / v).ceil()).floor() / 1e6),
             _ => format!("{k} = {}", v.ceil()),
         })
         .collect::<Vec<_>>()
@@ -688,9 +717,16 @@ mod tests {
         // The derived design holds by construction.
         let own = SimSettings::for_particles(R, R, settings::DEFAULT_V_MAX);
         assert!(assess(&own, R, Design::SCENE).holds());
-        // And the game profile holds 5 mm grains.
-        let game = EngineSpec::of(Profile::Game).scene_settings(0.005);
-        let a = assess(&game, 0.005, Design::SCENE);
+        // The game profile's 1/60 s carries 5 mm grains 6.7 radii a step at 2 m/s: too far;
+        // two steps a frame hold.
+        let game = EngineSpec::of(Profile::Game);
+        let a = assess(&game.scene_settings(0.005), 0.005, Design::SCENE);
+        assert_eq!(least_change(&[a]), "dt = 0.01");
+        let twice = EngineSpec {
+            dt: Some(1.0 / 120.0),
+            ..game
+        };
+        let a = assess(&twice.scene_settings(0.005), 0.005, Design::SCENE);
         assert!(a.holds(), "{:?}", a.problems);
     }
 }
