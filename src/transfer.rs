@@ -226,37 +226,52 @@ fn measure(
 }
 
 impl Transfer {
-    /// The table as Markdown: a row a target, a column an engine, each cell the value with its
-    /// seed error and the shift from the spec's own engine.
+    /// The table's rows: the target, then a cell an engine (the value with its seed error and
+    /// the shift from the spec's own engine), then the CPU of each engine.
+    pub fn table_rows(&self) -> Vec<Vec<String>> {
+        let mut rows: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .map(|row| {
+                let mut r = vec![format!(
+                    "{} ({}, target {})",
+                    row.target.stage, row.unit, row.target.value
+                )];
+                r.extend(
+                    row.cells
+                        .iter()
+                        .enumerate()
+                        .map(|(i, c)| cell_text(c, i == 0)),
+                );
+                r
+            })
+            .collect();
+        let mut cpu = vec!["CPU".to_string()];
+        cpu.extend((0..self.engines.len()).map(|i| {
+            let c: f64 = self.rows.iter().map(|r| r.cells[i].cpu_s).sum();
+            format!("{c:.0} s")
+        }));
+        rows.push(cpu);
+        rows
+    }
+
+    /// The table as Markdown ([`Transfer::table_rows`]).
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "| target | {} |\n|---|{}\n",
             self.engines.join(" | "),
             "---|".repeat(self.engines.len())
         );
-        for row in &self.rows {
-            let cells: Vec<String> = row
-                .cells
-                .iter()
-                .enumerate()
-                .map(|(i, c)| cell_text(c, i == 0))
-                .collect();
-            s.push_str(&format!(
-                "| {} ({}, target {}) | {} |\n",
-                row.target.stage,
-                row.unit,
-                row.target.value,
-                cells.join(" | ")
-            ));
+        for row in self.table_rows() {
+            s.push_str(&format!("| {} |\n", row.join(" | ")));
         }
-        let cpu: Vec<String> = (0..self.engines.len())
-            .map(|i| {
-                let c: f64 = self.rows.iter().map(|r| r.cells[i].cpu_s).sum();
-                format!("{:.0} s", c)
-            })
-            .collect();
-        s.push_str(&format!("| CPU | {} |\n", cpu.join(" | ")));
         s
+    }
+
+    /// The study a `transfer.json` in `dir` holds, if it is one.
+    pub fn read(dir: &std::path::Path) -> Option<Self> {
+        let text = std::fs::read_to_string(dir.join("transfer.json")).ok()?;
+        serde_json::from_str(&text).ok()
     }
 
     /// Writes `transfer.md`, `transfer.json` and `transfer.png`/`.svg` (the shifts, in % of the
@@ -297,6 +312,28 @@ impl Transfer {
         write(&json_path, json.as_bytes())?;
         written.push(json_path);
         written.extend(self.plot(&dir.join("transfer"))?);
+        written.extend(self.add_to_report(dir)?);
+        Ok(written)
+    }
+
+    /// Adds (or replaces) the transfer section of the calibration report in `dir`, if there is
+    /// one: `report.md` and `report.html`.
+    fn add_to_report(&self, dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+        let mut written = Vec::new();
+        let md_path = dir.join("report.md");
+        if let Ok(md) = std::fs::read_to_string(&md_path) {
+            let heading = "\n## Engine transfer\n";
+            let kept = md.find(heading).map_or(md.as_str(), |i| &md[..i]);
+            let text = format!("{kept}{}", crate::report::report::transfer_markdown(self));
+            write(&md_path, text.as_bytes())?;
+            written.push(md_path);
+        }
+        let html_path = dir.join("report.html");
+        if let Ok(page) = std::fs::read_to_string(&html_path) {
+            let text = crate::report::report::with_transfer_html(&page, dir, self);
+            write(&html_path, text.as_bytes())?;
+            written.push(html_path);
+        }
         Ok(written)
     }
 

@@ -150,7 +150,12 @@ pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec
         written.extend(files);
     }
     let md_path = dir.join("report.md");
-    write_file(&md_path, &markdown(cal, failure, png.is_some()))?;
+    let transfer = crate::transfer::Transfer::read(dir);
+    let mut md = markdown(cal, failure, png.is_some());
+    if let Some(t) = &transfer {
+        md.push_str(&transfer_markdown(t));
+    }
+    write_file(&md_path, &md)?;
     written.push(md_path);
     let png_data = match &png {
         Some(p) => Some(std::fs::read(p).map_err(|source| Error::Io {
@@ -160,9 +165,71 @@ pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec
         None => None,
     };
     let html_path = dir.join("report.html");
-    write_file(&html_path, &html(cal, failure, png_data.as_deref()))?;
+    let mut page = html(cal, failure, png_data.as_deref());
+    if let Some(t) = &transfer {
+        page = with_transfer_html(&page, dir, t);
+    }
+    write_file(&html_path, &page)?;
     written.push(html_path);
     Ok(written)
+}
+
+/// Heads the engine-transfer section of a report (`demcal transfer --out` a calibration's
+/// directory adds it; a later report keeps it while `transfer.json` is there).
+const TRANSFER_HEADING: &str = "Engine transfer";
+
+/// The engine-transfer section of `report.md`.
+pub fn transfer_markdown(t: &crate::transfer::Transfer) -> String {
+    format!(
+        "\n## {TRANSFER_HEADING}\n\nThe calibrated targets rerun at other engines ({} preset, \
+         seeds {:?}): each cell is the mean with its standard error, and the shift from the \
+         calibrated engine (first column). `transfer.json` has every figure.\n\n{}\n\
+         ![shift from the calibrated engine](transfer.png)\n",
+        t.fidelity.name(),
+        t.seeds,
+        t.markdown()
+    )
+}
+
+/// `page` (a report's HTML) with its engine-transfer section replaced by `t`'s, the plot
+/// embedded from `dir/transfer.png` when it is there.
+pub fn with_transfer_html(page: &str, dir: &Path, t: &crate::transfer::Transfer) -> String {
+    let start = format!("<h2>{TRANSFER_HEADING}</h2>");
+    let body_end = page.rfind("</body>").unwrap_or(page.len());
+    let cut = page[..body_end].find(&start).unwrap_or(body_end);
+    let mut o = page[..cut].to_string();
+    let _ = writeln!(
+        o,
+        "{start}\n<p>The calibrated targets rerun at other engines ({} preset, seeds {:?}): \
+         each cell is the mean with its standard error, and the shift from the calibrated \
+         engine (first column).</p>",
+        t.fidelity.name(),
+        t.seeds
+    );
+    let mut header = vec!["target".to_string()];
+    header.extend(t.engines.iter().cloned());
+    o.push_str("<table><tr>");
+    for h in &header {
+        let _ = write!(o, "<th>{}</th>", esc(h));
+    }
+    o.push_str("</tr>\n");
+    for row in t.table_rows() {
+        o.push_str("<tr>");
+        for c in row {
+            let _ = write!(o, "<td>{}</td>", esc(&c));
+        }
+        o.push_str("</tr>\n");
+    }
+    o.push_str("</table>\n");
+    if let Ok(png) = std::fs::read(dir.join("transfer.png")) {
+        let _ = writeln!(
+            o,
+            "<img alt=\"shift from the calibrated engine\" src=\"data:image/png;base64,{}\">",
+            base64(&png)
+        );
+    }
+    o.push_str("</body></html>\n");
+    o
 }
 
 /// Writes `text` to `path` atomically (a temporary file renamed into place).
