@@ -85,6 +85,7 @@ pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Re
             }
         );
     }
+    let _ = writeln!(text, "# Engine: {}.", engine_line(&cal.spec));
     text.push_str("# rapier values these DEM values map to (demcal::sim::mapping):\n");
     for line in crate::sim::mapping::describe(&cal.spec) {
         let _ = writeln!(text, "#   {line}");
@@ -95,6 +96,32 @@ pub fn write_outputs(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Re
     let mut written = vec![toml_path];
     written.extend(write(dir, cal, failure)?);
     Ok(written)
+}
+
+/// The engine a calibration ran at, for a header: the spec's `[engine]` and what a user's scene
+/// gets from it, or demcal's derived settings.
+pub fn engine_line(spec: &crate::MaterialSpec) -> String {
+    match &spec.engine {
+        None => "none given: demcal's derived settings, each test its own (demcal check shows \
+                 them); step a scene as the tests did"
+            .into(),
+        Some(e) => {
+            let s = spec.scene_settings();
+            format!(
+                "{}; a scene steps at dt {:.6} s, {} substeps, {} PGS iterations, contacts {:.1} \
+                 Hz (damping {}), prediction {:.4} m, length_unit {} m \
+                 (MaterialSpec::integration_parameters)",
+                e.label(),
+                s.dt,
+                s.substeps,
+                s.pgs_iterations,
+                s.contact_hz,
+                s.contact_damping,
+                s.prediction_distance,
+                s.length_unit
+            )
+        }
+    }
 }
 
 /// One row per target stage: the stage, "met" or "MISSED", and why it was missed.
@@ -672,6 +699,7 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
         cal.wall_s,
         cal.cpu_s
     );
+    let _ = writeln!(o, "Engine: {}.\n", engine_line(&cal.spec));
     let _ = writeln!(o, "## Order and cost\n");
     for line in order_lines(cal) {
         let _ = writeln!(o, "- {line}");
@@ -780,6 +808,7 @@ pub fn html(cal: &Calibration, failure: Option<&str>, png: Option<&[u8]>) -> Str
         cal.wall_s,
         cal.cpu_s
     );
+    let _ = writeln!(o, "<p>Engine: {}.</p>", esc(&engine_line(&cal.spec)));
     o.push_str("<h2>Order and cost</h2>\n<ul>\n");
     for line in order_lines(cal) {
         let _ = writeln!(o, "<li>{}</li>", esc(&line));
