@@ -16,8 +16,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::sim::engine::{Design, EngineSpec};
-use crate::sim::SimSettings;
+pub mod engine;
+
+pub use engine::EngineSpec;
 
 /// Radii the calibration tests are verified for, m (`demcal run volume` on the shipped beads,
 /// quick preset: solid fraction 0.547-0.560 from 0.5 to 25 mm). Below, at 0.25 mm, the pour
@@ -432,32 +433,6 @@ impl MaterialSpec {
             e.validate()?;
         }
         Ok(())
-    }
-
-    /// The engine the material is calibrated for (the derived profile when the spec has none).
-    pub fn engine(&self) -> EngineSpec {
-        self.engine.clone().unwrap_or_default()
-    }
-
-    /// The rapier settings a test designed for `test` runs at ([`EngineSpec::settings`]).
-    pub fn sim_settings(&self, test: Design) -> SimSettings {
-        self.engine().settings(self.particle.radius_range().0, test)
-    }
-
-    /// The rapier settings for a user's scene of this material: in every `[engine]` profile but
-    /// `derived`, exactly those every calibration test ran at ([`EngineSpec::scene_settings`]).
-    pub fn scene_settings(&self) -> SimSettings {
-        self.sim_settings(Design::SCENE)
-    }
-
-    /// rapier's integration parameters for a user's scene of this material: the settings of
-    /// [`MaterialSpec::scene_settings`], applied to rapier's defaults. Grains also need
-    /// [`SimSettings::grain_body`] (their sleep threshold) and the gravity,
-    /// `scene_settings().gravity` along -z.
-    pub fn integration_parameters(&self) -> rapier3d::prelude::IntegrationParameters {
-        let mut p = rapier3d::prelude::IntegrationParameters::default();
-        self.scene_settings().apply(&mut p);
-        p
     }
 
     /// Serialises the spec as TOML; parsing the result gives an equal spec.

@@ -1,4 +1,4 @@
-//! The sequence of stages, in the order their tests' dependencies give ([`order`]), then the
+//! The sequence of stages, in the order their tests' dependencies give (`order`), then the
 //! stage loop that re-checks every stage whose inputs a later stage changed.
 //!
 //! Each stage starts from the material the stages before it produced. A target a stage cannot

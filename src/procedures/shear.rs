@@ -57,7 +57,7 @@
 //!
 //! Default normal stresses ([`default_loads`]) are the overburden of 5 to 20 particle layers
 //! (quick) or 10 to 40 (standard), so the contact stiffness (designed by
-//! [`SimSettings::for_scene`] for the deepest load) keeps overlaps small at every load.
+//! [`crate::sim::SimSettings::for_scene`] for the deepest load) keeps overlaps small at every load.
 //!
 //! For the plots the trace holds one series per load named `"shear force @ <sigma> Pa"` (shear
 //! displacement in m, shear force in N), a series `"yield locus"` of `(sigma, tau)` points in Pa,
