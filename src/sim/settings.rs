@@ -10,6 +10,11 @@ use rapier3d::prelude::{IntegrationParameters, RigidBody, RigidBodyBuilder, Spri
 /// Expected largest particle speed when nothing else is known, m/s (a fall of about 0.2 m).
 pub const DEFAULT_V_MAX: f64 = 2.0;
 
+/// rapier's speed cap in demcal's settings, m/s: above anything a scene moves (a rifle bullet
+/// is about 1000 m/s), so that it caps nothing. A grain never comes near it: every test's
+/// grains move at a few m/s, and a run that blows up is stopped by the guard.
+pub const MAX_SPEED: f32 = 1.0e4;
+
 /// Overlap demcal designs the contacts for, as a fraction of the smallest radius.
 pub const OVERLAP_TARGET: f64 = 0.025;
 
@@ -85,8 +90,9 @@ pub struct SimSettings {
     /// the deepest overlap rose from under 10 % to 39 %, and to a halt at 67 % with three times
     /// the step.)
     pub prediction_distance: f32,
-    /// Speed cap, m/s (rapier scales its cap with `length_unit`; we set it well above `v_max`
-    /// so falling grains are not clamped).
+    /// rapier's speed cap, m/s, for every body of the world: [`MAX_SPEED`], so that it caps
+    /// nothing a scene moves (rapier's default, `400 length_unit`, would be 1.6 m/s at a
+    /// 4 mm length unit; the 20 m/s demcal set before braked a user's car or projectile).
     pub max_velocity: f32,
     /// Gravity, m/s^2, acting along -z.
     pub gravity: f32,
@@ -132,7 +138,7 @@ impl SimSettings {
             max_corrective_velocity: (120.0 * r_min) as f32,
             sleep_speed: (2.0 * r_min) as f32,
             prediction_distance: (0.4 * r_min).max(1.1 * v_max * dt) as f32,
-            max_velocity: (10.0 * v_max).max(20.0) as f32,
+            max_velocity: MAX_SPEED,
             gravity: 9.81,
             sleeping: true,
             contact_recycle_distance: (0.02 * r_min) as f32,
