@@ -339,6 +339,20 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
             outln!("  rig.repose        {}: {rest}", r.method.name())?;
         }
     }
+    match &spec.rig.slide {
+        None => outln!("  rig.slide         (none: the preset's chute)")?,
+        Some(r) => {
+            let given: Vec<String> = r
+                .given()
+                .iter()
+                .map(|(k, v)| format!("{k} {v} m"))
+                .collect();
+            outln!(
+                "  rig.slide         {}; the rest from the preset",
+                given.join(", ")
+            )?;
+        }
+    }
     Ok(())
 }
 

@@ -52,6 +52,18 @@ pub const MAX_RIG_SPEED: f64 = 50.0;
 /// Most grains a `[rig.repose]` pour may insert per second.
 pub const MAX_POUR_RATE: f64 = 1e6;
 
+/// Narrowest `[rig.slide]` chute, in largest-particle diameters: a bed 4 grains wide arches
+/// between the walls (a run warns below 8 mean diameters, the sizing rule).
+pub const MIN_CHUTE_WIDTH_D: f64 = 4.0;
+/// Shortest `[rig.slide]` gated length (the bed's length behind the gate), in largest-particle
+/// diameters.
+pub const MIN_GATED_LENGTH_D: f64 = 4.0;
+/// Shallowest `[rig.slide]` bed, in largest-particle diameters: one grain deep.
+pub const MIN_BED_DEPTH_D: f64 = 1.0;
+/// How much longer than the gated length a `[rig.slide]` chute must be, in largest-particle
+/// diameters: room for the bed to spread once the gate lifts.
+pub const MIN_CHUTE_RUNOUT_D: f64 = 2.0;
+
 /// Longest material name, characters.
 pub const MAX_NAME_CHARS: usize = 200;
 
@@ -72,18 +84,43 @@ pub struct MaterialSpec {
     /// Measured bulk properties used by calibration; every field optional.
     #[serde(default)]
     pub targets: Targets,
-    /// The user's lab rigs (`[rig.repose]`); absent: each preset picks its own geometry.
+    /// The user's lab rigs (`[rig.repose]`, `[rig.slide]`); absent: each preset picks its own
+    /// geometry.
     #[serde(default, skip_serializing_if = "RigSpec::is_empty")]
     pub rig: RigSpec,
 }
 
-/// The lab rigs a spec may describe, one table per test (`[rig.repose]`).
+/// The lab rigs a spec may describe, one table per test (`[rig.repose]`, `[rig.slide]`).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigSpec {
     /// The internal friction test's rig: how the heap is poured and on what.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub repose: Option<ReposeRigSpec>,
+    /// The surface friction test's chute. Absent (or a table with no key), the preset's
+    /// chute, and the spec serialises exactly as one without the table: stores keyed by the
+    /// spec (`calibrate::store::material_fingerprint`) stay valid.
+    #[serde(default, skip_serializing_if = "SlideRigSpec::is_unset")]
+    pub slide: Option<SlideRigSpec>,
+}
+
+/// The user's surface friction chute, SI units; a key left out is the preset's
+/// (`procedures::slide::chute_size`, in diameters of the mean grain).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlideRigSpec {
+    /// Length of the chute's floor, from its closed end to the open end it tips about, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
+    /// Width between the side walls, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<f64>,
+    /// Distance from the closed end to the gate, m: the length of the bed poured behind it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gated_length: Option<f64>,
+    /// Depth of the bed poured behind the gate (its grains' mass at a solid fraction of 0.6), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<f64>,
 }
 
 /// Which reading of a fixed-base heap is the measured angle.
@@ -345,7 +382,7 @@ impl MaterialSpec {
             origin: origin.to_string(),
             message: e.to_string().trim_end().to_string(),
         };
-        let spec: MaterialSpec = if overrides.is_empty() {
+        let mut spec: MaterialSpec = if overrides.is_empty() {
             toml::from_str(text).map_err(|e| parse_err(origin, e))?
         } else {
             let base: toml::Table = toml::from_str(text).map_err(|e| parse_err(origin, e))?;
@@ -386,6 +423,10 @@ impl MaterialSpec {
                 }
             }
         };
+        // A `[rig.slide]` table with no key is the preset's chute: the same spec as none.
+        if SlideRigSpec::is_unset(&spec.rig.slide) {
+            spec.rig.slide = None;
+        }
         spec.validate()?;
         Ok(spec)
     }
@@ -420,6 +461,9 @@ impl MaterialSpec {
         }
         self.targets.validate(&self.surfaces)?;
         if let Some(r) = &self.rig.repose {
+            r.validate(2.0 * self.particle.max_radius())?;
+        }
+        if let Some(r) = &self.rig.slide {
             r.validate(2.0 * self.particle.max_radius())?;
         }
         Ok(())
@@ -603,7 +647,78 @@ impl Targets {
 impl RigSpec {
     /// Whether no rig is described (then it is left out of the TOML).
     pub fn is_empty(&self) -> bool {
-        self.repose.is_none()
+        self.repose.is_none() && SlideRigSpec::is_unset(&self.slide)
+    }
+}
+
+impl SlideRigSpec {
+    /// The values given, as `(key, value)` in metres, for messages and `demcal check`.
+    pub fn given(&self) -> Vec<(&'static str, f64)> {
+        [
+            ("length", self.length),
+            ("width", self.width),
+            ("gated_length", self.gated_length),
+            ("depth", self.depth),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k, v)))
+        .collect()
+    }
+
+    /// Whether `rig` describes nothing (absent, or a table with no key): the preset's chute.
+    pub fn is_unset(rig: &Option<SlideRigSpec>) -> bool {
+        rig.as_ref().is_none_or(|r| r.given().is_empty())
+    }
+
+    /// Range and sizing checks; `d` is the largest particle diameter, m. A length checked
+    /// against another key the spec leaves out is checked when the run resolves the preset's
+    /// (`procedures::slide::resolve_chute`).
+    fn validate(&self, d: f64) -> Result<()> {
+        let f = |k: &str| format!("rig.slide.{k}");
+        let at_least_d = |key: &str, v: f64, n: f64, why: &str| -> Result<()> {
+            positive(&f(key), v)?;
+            within(&f(key), v, (0.0, MAX_RIG_LENGTH), "m")?;
+            if v < n * d {
+                return Err(invalid(
+                    &f(key),
+                    &fmt(v),
+                    &format!(
+                        "at least {n} particle diameters ({} m for d = {} m): {why}",
+                        fmt(n * d),
+                        fmt(d)
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        if let Some(w) = self.width {
+            at_least_d("width", w, MIN_CHUTE_WIDTH_D, "a narrower bed arches")?;
+        }
+        if let Some(g) = self.gated_length {
+            at_least_d("gated_length", g, MIN_GATED_LENGTH_D, "a bed, not a row")?;
+        }
+        if let Some(h) = self.depth {
+            at_least_d("depth", h, MIN_BED_DEPTH_D, "one grain deep")?;
+        }
+        if let Some(l) = self.length {
+            let g = self.gated_length.unwrap_or(0.0);
+            let n = if self.gated_length.is_some() {
+                g / d + MIN_CHUTE_RUNOUT_D
+            } else {
+                MIN_GATED_LENGTH_D + MIN_CHUTE_RUNOUT_D
+            };
+            at_least_d(
+                "length",
+                l,
+                n,
+                &format!(
+                    "the gated length ({} m) and {MIN_CHUTE_RUNOUT_D} diameters for the bed to \
+                     spread into",
+                    fmt(self.gated_length.unwrap_or(MIN_GATED_LENGTH_D * d))
+                ),
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -1108,6 +1223,65 @@ slide_angle = { steel = 20.0 }
         ));
         assert!(matches!(
             parse(&["rig.repose.radius=0.1"]),
+            Err(Error::Parse { .. })
+        ));
+    }
+
+    #[test]
+    fn slide_rig_parses_and_validates() {
+        let chute = [
+            "rig.slide.length=0.2",
+            "rig.slide.width=0.06",
+            "rig.slide.gated_length=0.08",
+            "rig.slide.depth=0.01",
+        ];
+        let s = parse(&chute).expect("valid chute");
+        let r = s.rig.slide.as_ref().expect("rig");
+        assert_eq!((r.length, r.depth), (Some(0.2), Some(0.01)));
+        assert_eq!(r.given().len(), 4);
+        let back = MaterialSpec::from_toml_str(&s.to_toml_string().expect("ser"), "<rt>", &[])
+            .expect("round trip");
+        assert_eq!(s, back);
+        // A key alone is fine; the rest is the preset's.
+        let one = parse(&["rig.slide.width=0.04"]).expect("width alone");
+        assert_eq!(one.rig.slide.expect("rig").given(), vec![("width", 0.04)]);
+        // Absent or empty, the spec is the one without the table, and serialises as before.
+        let plain = parse(&[]).expect("valid");
+        assert!(plain.rig.slide.is_none() && plain.rig.is_empty());
+        let text = plain.to_toml_string().expect("ser");
+        assert!(!text.contains("rig"), "{text}");
+        let empty = MaterialSpec::from_toml_str(&format!("{GLASS}\n[rig.slide]\n"), "<e>", &[])
+            .expect("empty table");
+        assert_eq!(empty, plain);
+        assert_eq!(empty.to_toml_string().expect("ser"), text);
+        // (overrides, field): d = 5 mm, so width >= 0.02, gated_length >= 0.02, depth >= 0.005.
+        let cases: &[(&[&str], &str)] = &[
+            (&["rig.slide.width=0.01"], "rig.slide.width"),
+            (&["rig.slide.width=-1"], "rig.slide.width"),
+            (&["rig.slide.width=1e308"], "rig.slide.width"),
+            (&["rig.slide.width=nan"], "rig.slide.width"),
+            (&["rig.slide.gated_length=0.01"], "rig.slide.gated_length"),
+            (&["rig.slide.gated_length=6"], "rig.slide.gated_length"),
+            (&["rig.slide.depth=0.004"], "rig.slide.depth"),
+            (&["rig.slide.depth=0"], "rig.slide.depth"),
+            (&["rig.slide.length=0.02"], "rig.slide.length"),
+            (
+                &["rig.slide.length=0.1", "rig.slide.gated_length=0.1"],
+                "rig.slide.length",
+            ),
+        ];
+        for (ovs, field) in cases {
+            assert_eq!(field_of(parse(ovs).expect_err(field)), *field, "{ovs:?}");
+        }
+        let e = parse(&["rig.slide.depth=0.004"]).expect_err("shallow");
+        let text = e.to_string();
+        assert!(text.contains("0.004") && text.contains("0.005"), "{text}");
+        assert!(matches!(
+            parse(&["rig.slide.height=0.1"]),
+            Err(Error::Parse { .. })
+        ));
+        assert!(matches!(
+            parse(&["rig.slide.width=\"wide\""]),
             Err(Error::Parse { .. })
         ));
     }

@@ -84,6 +84,11 @@ fn with_rig(lines: &[&str]) -> String {
     format!("{GOOD}\n[rig.repose]\n{}\n", lines.join("\n"))
 }
 
+/// GOOD with a `[rig.slide]` table of `lines`.
+fn with_slide(lines: &[&str]) -> String {
+    format!("{GOOD}\n[rig.slide]\n{}\n", lines.join("\n"))
+}
+
 /// Spec files that must be rejected, each with the dotted field its message names.
 fn spec_cases() -> Vec<(String, String, String)> {
     let mut cases = Vec::new();
@@ -209,6 +214,31 @@ fn spec_cases() -> Vec<(String, String, String)> {
         };
         add(&field, with_rig(&["method = \"fixed_base\"", line]), "");
     }
+    // The slide chute (d = 5 mm: width and gated length >= 0.02 m, depth >= 0.005 m).
+    let slide: &[(&str, &[&str])] = &[
+        (
+            "width",
+            &["width = 1e308", "width = -1", "width = nan", "width = 0.01"],
+        ),
+        ("length", &["length = 1e308", "length = 0.001"]),
+        (
+            "gated_length",
+            &["gated_length = 0", "gated_length = 1e308"],
+        ),
+        ("depth", &["depth = 0.001", "depth = inf"]),
+    ];
+    for (key, lines) in slide {
+        for line in *lines {
+            add(&format!("rig.slide.{key}"), with_slide(&[line]), "");
+        }
+    }
+    add(
+        "rig.slide.length",
+        with_slide(&["length = 0.1", "gated_length = 0.1"]),
+        "",
+    );
+    add("height", with_slide(&["height = 0.1"]), "");
+    add("width", with_slide(&["width = \"wide\""]), "");
     for line in ["lift_speed = 1e308", "cylinder_height = 1e308"] {
         let key = line.split(' ').next().unwrap_or_default();
         add(
@@ -256,7 +286,14 @@ fn cases(good: &str) -> Vec<Case> {
                 &needles,
             ));
         }
-        if field.starts_with("rig.") || field.starts_with("particle.friction") {
+        if field.starts_with("rig.slide") {
+            all.push(case(
+                &label,
+                spec.clone(),
+                &["run", "slide", "--material", "{spec}", "--out", "{out}"],
+                &needles,
+            ));
+        } else if field.starts_with("rig.") || field.starts_with("particle.friction") {
             all.push(case(
                 &label,
                 spec.clone(),
@@ -380,6 +417,39 @@ fn cases(good: &str) -> Vec<Case> {
         line("run --knob", run(&["--knob", knob]), &["--knob"]);
     }
     line("run --surface", run(&["--surface", "nope"]), &["nope"]);
+    // A chute the spec's check passes but the preset's other lengths do not fit: the run
+    // rejects it before it builds anything (d = 5 mm; the quick gated length is 0.06 m).
+    let big = &[
+        "rig.slide.length=5",
+        "rig.slide.gated_length=4",
+        "rig.slide.width=4",
+        "rig.slide.depth=1",
+    ];
+    let chutes: &[(&[&str], &[&str])] = &[
+        (
+            &["rig.slide.length=0.04"],
+            &["rig.slide.length", "diameters"],
+        ),
+        (
+            &["rig.slide.gated_length=0.2"],
+            &["rig.slide.gated_length", "diameters"],
+        ),
+        (big, &["rig.slide", "2000000 grains"]),
+    ];
+    for (sets, needles) in chutes {
+        let mut args: Vec<String> = ["run", "slide", "--material", good, "--out", "{out}"]
+            .map(str::to_string)
+            .into();
+        for set in *sets {
+            args.extend(["--set".to_string(), set.to_string()]);
+        }
+        line("run slide --set rig.slide", args, needles);
+        let mut args = cal(&[]);
+        for set in *sets {
+            args.extend(["--set".to_string(), set.to_string()]);
+        }
+        line("calibrate --set rig.slide", args, needles);
+    }
     line("run --dump file", run(&["--dump", good]), &["--dump"]);
     line(
         "run --out file",

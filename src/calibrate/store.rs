@@ -728,6 +728,37 @@ pub fn now_unix() -> u64 {
 mod tests {
     use super::*;
 
+    /// The shipped stores are keyed by their specs' fingerprints: a change to what a spec
+    /// serialises (a new optional table, a renamed key) must leave a spec without it as it was.
+    #[test]
+    fn shipped_stores_match_their_specs() {
+        let shipped = [
+            (
+                include_str!("../../fixtures/calibrated/dry_sand.toml"),
+                include_str!("../../fixtures/calibrated/dry_sand.evaluations.jsonl"),
+            ),
+            (
+                include_str!("../../fixtures/calibrated/wheat.toml"),
+                include_str!("../../fixtures/calibrated/wheat.evaluations.jsonl"),
+            ),
+            (
+                include_str!("../../fixtures/calibrated/plastic_pellets.toml"),
+                include_str!("../../fixtures/calibrated/plastic_pellets.evaluations.jsonl"),
+            ),
+        ];
+        for (toml, store) in shipped {
+            let spec = MaterialSpec::from_toml_str(toml, "<shipped>", &[]).expect("spec");
+            let first = store.lines().next().expect("a record");
+            let record: EvaluationRecord = serde_json::from_str(first).expect("record");
+            assert_eq!(
+                material_fingerprint(&spec),
+                record.material,
+                "{}",
+                spec.name
+            );
+        }
+    }
+
     fn halt(seed: u64) -> HaltRecord {
         HaltRecord {
             test: TestKind::Volume,

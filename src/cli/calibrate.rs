@@ -191,6 +191,14 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         bounds::decimal("--budget-cpu", m, BUDGET_RANGE_MIN, " CPU minutes")?;
     }
     let spec = crate::load_spec(&args.file, &args.set)?;
+    if !spec.targets.slide_angle.is_empty() {
+        // A `[rig.slide]` length that does not fit the preset's others, before any output.
+        let probe = RunOptions {
+            fidelity: args.fidelity.into(),
+            ..Default::default()
+        };
+        demcal::procedures::slide::resolve_chute(&spec, &probe).map_err(crate::invalid_input)?;
+    }
     bounds::out_dir("--out", &args.out)?;
     // Held to the end: the outputs are written under it too.
     let _lock = calibrate::store::OutLock::acquire(&args.out).map_err(|e| match e {

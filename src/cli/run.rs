@@ -95,6 +95,15 @@ pub fn run_cmd(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(name) = &args.surface {
         spec.surface(name).map_err(crate::invalid_input)?;
     }
+    if kind == TestKind::Slide {
+        // A `[rig.slide]` length that does not fit the preset's others, before any output.
+        let probe = RunOptions {
+            fidelity: args.fidelity.into(),
+            tuning,
+            ..RunOptions::default()
+        };
+        procedures::slide::resolve_chute(&spec, &probe).map_err(crate::invalid_input)?;
+    }
     // Both paths checked before either directory is created.
     let dirs: Vec<(&str, &std::path::Path)> = std::iter::once(("--out", args.out.as_path()))
         .chain(args.dump.as_deref().map(|d| ("--dump", d)))

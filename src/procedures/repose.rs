@@ -938,7 +938,10 @@ rolling_friction = 0.1
 
     fn spec_with(rig: Option<ReposeRigSpec>) -> MaterialSpec {
         let mut s = MaterialSpec::from_toml_str(BEADS, "<beads>", &[]).expect("valid");
-        s.rig = RigSpec { repose: rig };
+        s.rig = RigSpec {
+            repose: rig,
+            ..RigSpec::default()
+        };
         s
     }
 

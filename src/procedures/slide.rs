@@ -20,7 +20,7 @@ use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
-use crate::material::MaterialSpec;
+use crate::material::{MaterialSpec, MAX_POUR_COUNT, MIN_CHUTE_RUNOUT_D};
 use crate::sim::{GuardSettings, ParticleId, Pose, Region, SimSettings, Vector, World};
 use std::collections::HashMap;
 use std::time::Instant;
@@ -73,17 +73,84 @@ pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     )
 }
 
+/// The chute a run builds, m.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Chute {
+    /// Floor length, closed end to open end.
+    pub length: f64,
+    /// Width between the side walls.
+    pub width: f64,
+    /// Closed end to gate: the length of the bed poured behind it.
+    pub gated_length: f64,
+    /// Depth of the bed poured behind the gate.
+    pub depth: f64,
+}
+
+/// The chute a run builds: the spec's `[rig.slide]`, every key it leaves out the preset's
+/// ([`chute_size`] times the mean diameter). The size knob (`--knob size=F`) scales the preset's
+/// plan (length, width, gated length), not the bed's depth, nor a length the spec gives.
+pub fn resolve_chute(spec: &MaterialSpec, opts: &RunOptions) -> Result<Chute> {
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let (ln, wn, gn, hn) = chute_size(opts.fidelity);
+    let k = opts.tuning.size;
+    let given = spec.rig.slide.clone().unwrap_or_default();
+    let chute = Chute {
+        length: given.length.unwrap_or(ln * k * d),
+        width: given.width.unwrap_or(wn * k * d),
+        gated_length: given.gated_length.unwrap_or(gn * k * d),
+        depth: given.depth.unwrap_or(hn * d),
+    };
+    // The spec's own validation checks a length against a gated length it also gives; here
+    // one of the two may be the preset's.
+    let d_max = 2.0 * sz.r_max;
+    let shortest = chute.gated_length + MIN_CHUTE_RUNOUT_D * d_max;
+    if chute.length < shortest {
+        let (field, value) = match given.length {
+            Some(l) => ("rig.slide.length", l),
+            None => ("rig.slide.gated_length", chute.gated_length),
+        };
+        return Err(Error::Invalid {
+            field: field.into(),
+            value: format!("{value}"),
+            allowed: format!(
+                "the chute ({} m long) must exceed the gated length ({} m) by at least \
+                 {MIN_CHUTE_RUNOUT_D} particle diameters ({} m): room for the bed to spread",
+                chute.length,
+                chute.gated_length,
+                MIN_CHUTE_RUNOUT_D * d_max
+            ),
+        });
+    }
+    let grains = 0.6 * chute.gated_length * chute.width * chute.depth
+        / (std::f64::consts::PI / 6.0 * d.powi(3));
+    if grains > MAX_POUR_COUNT as f64 {
+        return Err(Error::Invalid {
+            field: "rig.slide".into(),
+            value: format!(
+                "a bed of {} x {} x {} m (gated length x width x depth)",
+                chute.gated_length, chute.width, chute.depth
+            ),
+            allowed: format!("at most {MAX_POUR_COUNT} grains (this bed holds about {grains:.0})"),
+        });
+    }
+    Ok(chute)
+}
+
 /// Runs the surface friction test on the spec's chosen surface; returns the onset angle, deg.
 pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let started = Instant::now();
     let table = stages(opts.fidelity);
     let sz = Sizes::of(spec);
     let d = sz.d;
-    let (ln, wn, gn, hn) = chute_size(opts.fidelity);
-    // The size knob scales the chute's plan (more grains), not the bed's depth.
-    let k = opts.tuning.size;
-    let (ln, wn, gn) = (ln * k, wn * k, gn * k);
-    let (len, width, gate_x, layer) = (ln * d, wn * d, gn * d, hn * d);
+    let chute_dims = resolve_chute(spec, opts)?;
+    let Chute {
+        length: len,
+        width,
+        gated_length: gate_x,
+        depth: layer,
+    } = chute_dims;
+    let (ln, hn) = (len / d, layer / d);
     let surface_name = super::surface_name(spec, opts)?;
     let surface = common::surface(spec, &surface_name)?;
     let mut warnings = Vec::new();
@@ -323,6 +390,8 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         warnings,
         trace,
     );
+    m.extra
+        .insert("chute".into(), serde_json::json!(chute_dims));
     m.extra
         .insert("failure_mode".into(), serde_json::json!(mode.kind));
     m.extra
