@@ -61,7 +61,28 @@ pub fn tipping_rate_deg(f: Fidelity) -> f64 {
     common::pick(f, (6.0, 3.0, 1.5))
 }
 
-/// Chute geometry of a preset in diameters: (length, width, gated length, layer depth).
+/// Chute geometry of a preset in mean diameters: (length, width, gated length, layer depth); a
+/// spec's `[rig.slide]` replaces any of them ([`resolve_chute`]).
+///
+/// The rule the chute is chosen by: a slide point needs a standard error of its onset (the
+/// calibration asks a third of the tolerance), so what a bed costs is its CPU times the seeds
+/// that standard error takes, `cpu_per_bed * (SD / SE)^2`, SD the onset's scatter between
+/// seeds; the quietest bed is not the cheapest one. Measured at the quick preset
+/// (docs/slide-bed.md, `validation/slide_bed.sh`; calibrated dry sand on steel and wheat on
+/// plywood, 8-16 seeds a bed):
+/// - the plan (length, width, gated length) is no lever in the range measured (6-16 d wide,
+///   18-48 d long): 1.6x the grains in a wider or longer bed cost 1.8-2x the CPU and scattered
+///   0.55-0.62 of the preset's SD; 0.6x the width or length halved the CPU and scattered
+///   1.25-1.35x. Every such cost was 0.6-0.95 of the preset's, inside what 8-10 seeds resolve
+///   (a 95 % interval of about x/ 3). The quick plan, 30 x 10 d gated at 12 d, is kept;
+///   narrower than 8 d breaks the sizing rule.
+/// - the depth is: a 1.5 d bed costs 0.37-0.44 of the 2.5 d bed's CPU (fewer grains, softer
+///   contacts) and scattered no more (dry sand SD 1.25 against 1.49 deg, wheat 0.72 against
+///   1.05, 16 seeds each): 0.29 and 0.18 of the preset's cost (95 %: 0.11-0.81, 0.06-0.48); a
+///   4 d bed cost 1.8x. So the quick bed should be 1.5 d deep: 2.3-2.7x cheaper from the CPU
+///   alone, 3.4x and 5.7x as measured. It is not changed here: the shallower bed slides 1.2-2.2 deg
+///   later (more of it slides on the surface as a block), so every shipped calibration would
+///   have to be rerun with it.
 pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     common::pick(
         f,
