@@ -324,16 +324,20 @@ pub fn engine_plan(spec: &MaterialSpec, fidelity: Fidelity) -> Vec<EnginePlan> {
     };
     let rig = repose::resolve_rig(spec, &opts);
     let r_min = spec.particle.radius_range().0;
+    // A chute that does not fit is the slide's own error, reported when it runs.
+    let chute = slide::resolve_chute(spec, &opts).ok();
+    let slide = chute.map(|c| (TestKind::Slide, slide::design(spec, &c)));
     [
-        (TestKind::Volume, volume::design(spec, &opts)),
-        (TestKind::Slide, slide::design(spec, &opts)),
-        (TestKind::Repose, repose::design(spec, &opts, &rig)),
-        (
+        Some((TestKind::Volume, volume::design(spec, &opts))),
+        slide,
+        Some((TestKind::Repose, repose::design(spec, &opts, &rig))),
+        Some((
             TestKind::Drum,
             drum::design(spec, &drum::DrumConfig::preset(fidelity)),
-        ),
+        )),
     ]
     .into_iter()
+    .flatten()
     .map(|(test, design)| {
         let settings = common::settings(spec, &opts, design);
         let assessment = assess(&settings, r_min, design);

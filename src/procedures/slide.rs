@@ -20,7 +20,7 @@ use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
-use crate::material::MaterialSpec;
+use crate::material::{MaterialSpec, MAX_POUR_COUNT, MIN_CHUTE_RUNOUT_D};
 use crate::sim::engine::Design;
 use crate::sim::{GuardSettings, ParticleId, Pose, Region, Vector, World};
 use std::collections::HashMap;
@@ -62,7 +62,28 @@ pub fn tipping_rate_deg(f: Fidelity) -> f64 {
     common::pick(f, (6.0, 3.0, 1.5))
 }
 
-/// Chute geometry of a preset in diameters: (length, width, gated length, layer depth).
+/// Chute geometry of a preset in mean diameters: (length, width, gated length, layer depth); a
+/// spec's `[rig.slide]` replaces any of them ([`resolve_chute`]).
+///
+/// The rule the chute is chosen by: a slide point needs a standard error of its onset (the
+/// calibration asks a third of the tolerance), so what a bed costs is its CPU times the seeds
+/// that standard error takes, `cpu_per_bed * (SD / SE)^2`, SD the onset's scatter between
+/// seeds; the quietest bed is not the cheapest one. Measured at the quick preset
+/// (docs/slide-bed.md, `validation/slide_bed.sh`; calibrated dry sand on steel and wheat on
+/// plywood, 8-16 seeds a bed):
+/// - the plan (length, width, gated length) is no lever in the range measured (6-16 d wide,
+///   18-48 d long): 1.6x the grains in a wider or longer bed cost 1.8-2x the CPU and scattered
+///   0.55-0.62 of the preset's SD; 0.6x the width or length halved the CPU and scattered
+///   1.25-1.35x. Every such cost was 0.6-0.95 of the preset's, inside what 8-10 seeds resolve
+///   (a 95 % interval of about x/ 3). The quick plan, 30 x 10 d gated at 12 d, is kept;
+///   narrower than 8 d breaks the sizing rule.
+/// - the depth is: a 1.5 d bed costs 0.37-0.44 of the 2.5 d bed's CPU (fewer grains, softer
+///   contacts) and scattered no more (dry sand SD 1.25 against 1.49 deg, wheat 0.72 against
+///   1.05, 16 seeds each): 0.29 and 0.18 of the preset's cost (95 %: 0.11-0.81, 0.06-0.48); a
+///   4 d bed cost 1.8x. So the quick bed should be 1.5 d deep: 2.3-2.7x cheaper from the CPU
+///   alone, 3.4x and 5.7x as measured. It is not changed here: the shallower bed slides 1.2-2.2 deg
+///   later (more of it slides on the surface as a block), so every shipped calibration would
+///   have to be rerun with it.
 pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     common::pick(
         f,
@@ -74,14 +95,77 @@ pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     )
 }
 
+/// The chute a run builds, m.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Chute {
+    /// Floor length, closed end to open end.
+    pub length: f64,
+    /// Width between the side walls.
+    pub width: f64,
+    /// Closed end to gate: the length of the bed poured behind it.
+    pub gated_length: f64,
+    /// Depth of the bed poured behind the gate.
+    pub depth: f64,
+}
+
+/// The chute a run builds: the spec's `[rig.slide]`, every key it leaves out the preset's
+/// ([`chute_size`] times the mean diameter). The size knob (`--knob size=F`) scales the preset's
+/// plan (length, width, gated length), not the bed's depth, nor a length the spec gives.
+pub fn resolve_chute(spec: &MaterialSpec, opts: &RunOptions) -> Result<Chute> {
+    let sz = Sizes::of(spec);
+    let d = sz.d;
+    let (ln, wn, gn, hn) = chute_size(opts.fidelity);
+    let k = opts.tuning.size;
+    let given = spec.rig.slide.clone().unwrap_or_default();
+    let chute = Chute {
+        length: given.length.unwrap_or(ln * k * d),
+        width: given.width.unwrap_or(wn * k * d),
+        gated_length: given.gated_length.unwrap_or(gn * k * d),
+        depth: given.depth.unwrap_or(hn * d),
+    };
+    // The spec's own validation checks a length against a gated length it also gives; here
+    // one of the two may be the preset's.
+    let d_max = 2.0 * sz.r_max;
+    let shortest = chute.gated_length + MIN_CHUTE_RUNOUT_D * d_max;
+    if chute.length < shortest {
+        let (field, value) = match given.length {
+            Some(l) => ("rig.slide.length", l),
+            None => ("rig.slide.gated_length", chute.gated_length),
+        };
+        return Err(Error::Invalid {
+            field: field.into(),
+            value: format!("{value}"),
+            allowed: format!(
+                "the chute ({} m long) must exceed the gated length ({} m) by at least \
+                 {MIN_CHUTE_RUNOUT_D} particle diameters ({} m): room for the bed to spread",
+                chute.length,
+                chute.gated_length,
+                MIN_CHUTE_RUNOUT_D * d_max
+            ),
+        });
+    }
+    let grains = 0.6 * chute.gated_length * chute.width * chute.depth
+        / (std::f64::consts::PI / 6.0 * d.powi(3));
+    if grains > MAX_POUR_COUNT as f64 {
+        return Err(Error::Invalid {
+            field: "rig.slide".into(),
+            value: format!(
+                "a bed of {} x {} x {} m (gated length x width x depth)",
+                chute.gated_length, chute.width, chute.depth
+            ),
+            allowed: format!("at most {MAX_POUR_COUNT} grains (this bed holds about {grains:.0})"),
+        });
+    }
+    Ok(chute)
+}
+
 /// What the chute's contacts are designed for: a grain dropped two diameters onto the bed,
 /// under the bed's depth.
-pub fn design(spec: &MaterialSpec, opts: &RunOptions) -> Design {
+pub fn design(spec: &MaterialSpec, chute: &Chute) -> Design {
     let d = Sizes::of(spec).d;
-    let hn = chute_size(opts.fidelity).3;
     Design {
-        v_max: (2.0 * 9.81 * (hn * d + 2.0 * d)).sqrt() + 0.3,
-        layers: hn + 1.0,
+        v_max: (2.0 * 9.81 * (chute.depth + 2.0 * d)).sqrt() + 0.3,
+        layers: chute.depth / d + 1.0,
     }
 }
 
@@ -91,11 +175,14 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let table = stages(opts.fidelity);
     let sz = Sizes::of(spec);
     let d = sz.d;
-    let (ln, wn, gn, hn) = chute_size(opts.fidelity);
-    // The size knob scales the chute's plan (more grains), not the bed's depth.
-    let k = opts.tuning.size;
-    let (ln, wn, gn) = (ln * k, wn * k, gn * k);
-    let (len, width, gate_x, layer) = (ln * d, wn * d, gn * d, hn * d);
+    let chute_dims = resolve_chute(spec, opts)?;
+    let Chute {
+        length: len,
+        width,
+        gated_length: gate_x,
+        depth: layer,
+    } = chute_dims;
+    let ln = len / d;
     let surface_name = super::surface_name(spec, opts)?;
     let surface = common::surface(spec, &surface_name)?;
     let mut warnings = Vec::new();
@@ -104,7 +191,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let drop = layer + 2.0 * d;
     let mut world = World::new(
         common::grain(spec),
-        common::settings(spec, opts, design(spec, opts)),
+        common::settings(spec, opts, design(spec, &chute_dims)),
     );
     let reach = (2.0 * len) as f32;
     world.set_guard(GuardSettings {
@@ -330,6 +417,8 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         warnings,
         trace,
     );
+    m.extra
+        .insert("chute".into(), serde_json::json!(chute_dims));
     m.extra
         .insert("failure_mode".into(), serde_json::json!(mode.kind));
     m.extra
