@@ -34,9 +34,9 @@ pub const FIXED_COUNT_OMEGA_DT: f64 = 4.0;
 /// Longest travel per step, in smallest radii, at which a test's pour holds. Measured on dry
 /// sand coarse-grained to 5-7.5 mm at a 1/60 s step (`docs/engine.md`): the quick box fill
 /// at 5.95 radii a step halted on the overlap guard with 1 PGS iteration, and held at 3.97
-/// (1/90 s) and 2.65 (1/120 s); the quick heap's pour at 5.37 radii halted at its fourth
-/// step whatever the substeps (4-16), PGS iterations (1-4) or contacts (153-600 Hz). demcal's
-/// derived step is 1 radius.
+/// (1/90 s) and 2.98 (1/120 s); the quick heap's pour at 5.37 radii halted at its fourth
+/// step whatever the substeps (4-16), PGS iterations (1-4) or contacts (153-600 Hz), and
+/// held at 4.0 (1/80 s). demcal's derived step is 1 radius.
 pub const MAX_TRAVEL_RADII: f64 = 4.0;
 
 /// What a test's contacts are designed for: its fastest grain and the depth of its bulk.
