@@ -387,7 +387,7 @@ fn cell_text(c: &Cell, own: bool) -> String {
         {
             "does not hold".into()
         } else {
-            format!("halted ({} of {})", c.halted, c.halted)
+            format!("halted ({} of {} seeds)", c.halted, c.halted + c.seeds)
         };
     };
     let halted = if c.halted > 0 {

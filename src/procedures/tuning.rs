@@ -89,7 +89,6 @@ impl Tuning {
             contact_damping: base.contact_damping * self.damping as f32,
             static_contact_hz: (base.static_contact_hz as f64 * self.stiffness) as f32,
             prediction_distance: fresh.prediction_distance,
-            max_velocity: fresh.max_velocity,
             ..base
         }
     }
