@@ -406,7 +406,7 @@ fn print_engine(spec: &MaterialSpec, fidelity: demcal::procedures::Fidelity) -> 
             problems.push(format!("{} test: {e}", p.test.name()));
         }
     }
-    if engine.profile != demcal::sim::engine::Profile::Derived || spec.engine.is_some() {
+    if spec.engine.is_some() {
         let r_min = spec.particle.radius_range().0;
         let scene = engine.scene_settings(r_min);
         outln!(

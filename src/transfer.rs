@@ -8,6 +8,7 @@
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::{self, Fidelity, RunOptions, TestKind};
+use crate::report::report::write_file;
 use crate::sim::engine::EngineSpec;
 use serde::{Deserialize, Serialize};
 
@@ -205,14 +206,9 @@ fn measure(
         }
     }
     let n = values.len();
-    let mean = (n > 0).then(|| values.iter().sum::<f64>() / n as f64);
-    let se = match (mean, n) {
-        (Some(m), n) if n > 1 => {
-            let var = values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-            (var / n as f64).sqrt()
-        }
-        _ => 0.0,
-    };
+    let (mean, sd) = crate::calibrate::mean_sd(&values);
+    let mean = (n > 0).then_some(mean);
+    let se = sd / (n.max(1) as f64).sqrt();
     Ok(Cell {
         value: mean,
         se,
@@ -301,7 +297,7 @@ impl Transfer {
         );
         let mut written = Vec::new();
         let md_path = dir.join("transfer.md");
-        write(&md_path, md.as_bytes())?;
+        write_file(&md_path, &md)?;
         written.push(md_path);
         let json_path = dir.join("transfer.json");
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid {
@@ -309,7 +305,7 @@ impl Transfer {
             value: "(serialising)".into(),
             allowed: e.to_string(),
         })?;
-        write(&json_path, json.as_bytes())?;
+        write_file(&json_path, &json)?;
         written.push(json_path);
         written.extend(self.plot(&dir.join("transfer"))?);
         written.extend(self.add_to_report(dir)?);
@@ -322,16 +318,14 @@ impl Transfer {
         let mut written = Vec::new();
         let md_path = dir.join("report.md");
         if let Ok(md) = std::fs::read_to_string(&md_path) {
-            let heading = "\n## Engine transfer\n";
-            let kept = md.find(heading).map_or(md.as_str(), |i| &md[..i]);
-            let text = format!("{kept}{}", crate::report::report::transfer_markdown(self));
-            write(&md_path, text.as_bytes())?;
+            let text = crate::report::report::with_transfer_markdown(&md, self);
+            write_file(&md_path, &text)?;
             written.push(md_path);
         }
         let html_path = dir.join("report.html");
         if let Ok(page) = std::fs::read_to_string(&html_path) {
             let text = crate::report::report::with_transfer_html(&page, dir, self);
-            write(&html_path, text.as_bytes())?;
+            write_file(&html_path, &text)?;
             written.push(html_path);
         }
         Ok(written)
@@ -369,13 +363,6 @@ impl Transfer {
             .x_range(-0.5, self.engines.len() as f64 - 0.5)
             .save(stem)
     }
-}
-
-fn write(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    crate::calibrate::store::write_atomic(path, bytes).map_err(|source| Error::Io {
-        path: path.into(),
-        source,
-    })
 }
 
 fn cell_text(c: &Cell, own: bool) -> String {

@@ -218,6 +218,13 @@ pub fn transfer_markdown(t: &crate::transfer::Transfer) -> String {
     )
 }
 
+/// `md` (a report's Markdown) with its engine-transfer section replaced by `t`'s.
+pub fn with_transfer_markdown(md: &str, t: &crate::transfer::Transfer) -> String {
+    let heading = format!("\n## {TRANSFER_HEADING}\n");
+    let kept = md.find(&heading).map_or(md, |i| &md[..i]);
+    format!("{kept}{}", transfer_markdown(t))
+}
+
 /// `page` (a report's HTML) with its engine-transfer section replaced by `t`'s, the plot
 /// embedded from `dir/transfer.png` when it is there.
 pub fn with_transfer_html(page: &str, dir: &Path, t: &crate::transfer::Transfer) -> String {
@@ -260,7 +267,7 @@ pub fn with_transfer_html(page: &str, dir: &Path, t: &crate::transfer::Transfer)
 }
 
 /// Writes `text` to `path` atomically (a temporary file renamed into place).
-fn write_file(path: &Path, text: &str) -> Result<()> {
+pub(crate) fn write_file(path: &Path, text: &str) -> Result<()> {
     crate::calibrate::store::write_atomic(path, text.as_bytes()).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
