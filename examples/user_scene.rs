@@ -1,19 +1,18 @@
 //! A plain rapier scene, built the way a game or robotics user builds one (their own
-//! `PhysicsPipeline` and sets, no demcal `World`), that pours a heap of calibrated glass beads
-//! onto a rimmed disc with demcal's rolling resistance, then prints the heap's angle.
+//! `PhysicsPipeline` and sets, no demcal `World`), that pours a heap of a calibrated material
+//! onto a rimmed disc with demcal's rolling resistance, then prints the heap's angle next to the
+//! material's target.
 //!
 //! ```sh
-//! cargo run --release --example user_scene [MATERIAL.toml] [GRAINS] [SEED] [key=value ...]
+//! cargo run --release --example user_scene [CALIBRATED.toml] [GRAINS] [SEED]
 //! ```
 //!
-//! What demcal contributes is three calls: `apply_to_collider` / `surface_collider` (exact
-//! grain-grain and grain-surface friction and restitution), `SimSettings::apply` (rapier
-//! settings: the spec's `[engine]`, from `MaterialSpec::scene_settings`, or settings for
-//! millimetre grains designed for the heap) and `RollingResistance::before_step` once per step.
-use demcal::calibrate::apply::{apply_to_collider, rolling_resistance, surface_collider};
-use demcal::procedures::repose::{fit_pile, PileFit};
-use demcal::sim::SimSettings;
-use demcal::MaterialSpec;
+//! What demcal contributes is [`demcal::scene`]: a [`Material`] (the engine settings, grain
+//! bodies and colliders), and [`Grains`], which gives grain pairs their calibrated friction and
+//! restitution as the step's contact hook and carries the rolling resistance (`before_step`
+//! once a step).
+use demcal::measure::{fit_pile, PileFit};
+use demcal::scene::{Design, Grains, Material};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
@@ -39,24 +38,21 @@ pub struct Heap {
     pub settle: f32,
 }
 
-/// Pours `heap` with grains of `spec` (monodisperse, its mean radius); returns the pile fit
-/// and the number of grains left on the disc.
-pub fn pour_heap(spec: &MaterialSpec, heap: &Heap, seed: u64) -> demcal::Result<(PileFit, usize)> {
-    let r = spec.particle.mean_radius() as f32;
-    let surface = spec.surfaces.keys().next().cloned().unwrap_or_default();
+/// Pours `heap` with grains of `material` (sizes drawn from its distribution); returns the
+/// pile fit and the number of grains left on the disc.
+pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<(PileFit, usize)> {
+    let r_max = material.radius_range().1;
+    let surface = material.surfaces().next().unwrap_or_default().to_string();
 
     // rapier settings from demcal: the engine the material was calibrated at (a game's step,
-    // say), or without one, settings for millimetre grains designed for this heap.
-    let settings = if spec.engine.is_some() {
-        spec.scene_settings()
-    } else {
-        let v_max = (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64;
-        let layers = (heap.base_radius / (2.0 * r)) as f64;
-        SimSettings::for_scene(r as f64, r as f64, v_max, layers)
+    // say); with demcal's derived engine, settings designed for this heap's fall and depth.
+    let design = Design {
+        v_max: (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64,
+        layers: (heap.base_radius / (2.0 * r_max)) as f64,
     };
-    let mut params = IntegrationParameters::default();
-    settings.apply(&mut params);
-    let gravity = Vector::new(0.0, 0.0, -settings.gravity);
+    let material = material.clone().designed_for(design);
+    let params = material.integration_parameters();
+    let gravity = material.gravity();
 
     let mut pipeline = PhysicsPipeline::new();
     let mut islands = IslandManager::new();
@@ -68,7 +64,7 @@ pub fn pour_heap(spec: &MaterialSpec, heap: &Heap, seed: u64) -> demcal::Result<
     let mut multibody_joints = MultibodyJointSet::new();
     let mut soft_bodies = SoftBodySet::new();
     let mut ccd = CCDSolver::new();
-    let mut rolling = rolling_resistance(spec);
+    let mut grains = Grains::new(&material);
 
     // The disc and its rim: one fixed body, colliders made of the named surface.
     let base = bodies.insert(RigidBodyBuilder::fixed().build());
@@ -94,46 +90,46 @@ pub fn pour_heap(spec: &MaterialSpec, heap: &Heap, seed: u64) -> demcal::Result<
         );
     }
     for part in parts {
-        let collider = surface_collider(part, spec, &surface)?.build();
+        let collider = material.surface_collider(part).build();
         let h = colliders.insert_with_parent(collider, base, &mut bodies);
-        rolling.add_surface(h, spec.surface(&surface)?.rolling_friction as f32);
+        grains.add_surface(&colliders, h, &surface)?;
     }
 
     // Pour: grains appear at random spots of the pour region, never on top of one another.
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut grains: Vec<RigidBodyHandle> = Vec::new();
+    let mut poured: Vec<(RigidBodyHandle, f32)> = Vec::new();
     let steps_pour = (heap.count as f32 / heap.rate / params.dt).ceil() as usize;
     let steps_settle = (heap.settle / params.dt).ceil() as usize;
     for step in 0..steps_pour + steps_settle {
         let due = ((step + 1) as f32 * params.dt * heap.rate).min(heap.count as f32) as usize;
         // Grains still near the region (the last ones poured) block a spot.
-        let mut recent: Vec<Vector> = grains
+        let mut recent: Vec<Vector> = poured
             .iter()
             .rev()
             .take(64)
-            .filter_map(|h| bodies.get(*h).map(|b| b.translation()))
-            .filter(|p| p.z > heap.pour_height - 4.0 * r)
+            .filter_map(|(h, _)| bodies.get(*h).map(|b| b.translation()))
+            .filter(|p| p.z > heap.pour_height - 4.0 * r_max)
             .collect();
-        while grains.len() < due {
+        while poured.len() < due {
             let placed = (0..20).find_map(|_| {
                 let (a, q) = (rng.gen::<f32>() * std::f32::consts::TAU, rng.gen::<f32>());
-                let rr = (heap.pour_radius - r) * q.sqrt();
+                let rr = (heap.pour_radius - r_max) * q.sqrt();
                 let p = Vector::new(rr * a.cos(), rr * a.sin(), heap.pour_height);
                 recent
                     .iter()
-                    .all(|o| (*o - p).length() > 2.05 * r)
+                    .all(|o| (*o - p).length() > 2.05 * r_max)
                     .then_some(p)
             });
             let Some(p) = placed else { break };
-            let h = bodies.insert(settings.grain_body(p, Vector::new(0.0, 0.0, -heap.speed)));
-            let collider = apply_to_collider(ColliderBuilder::ball(r), spec).build();
-            let c = colliders.insert_with_parent(collider, h, &mut bodies);
-            rolling.add_grain(c, r, spec.particle.rolling_friction as f32);
-            grains.push(h);
+            let r = material.radius_at(rng.gen());
+            let h = bodies.insert(material.grain_body(p, Vector::new(0.0, 0.0, -heap.speed)));
+            let c = colliders.insert_with_parent(material.grain_collider(r), h, &mut bodies);
+            grains.add_grain(&colliders, c)?;
+            poured.push((h, r));
             recent.push(p);
         }
 
-        rolling.before_step(
+        grains.before_step(
             &params,
             &bodies,
             &colliders,
@@ -152,53 +148,69 @@ pub fn pour_heap(spec: &MaterialSpec, heap: &Heap, seed: u64) -> demcal::Result<
             &mut multibody_joints,
             &mut soft_bodies,
             &mut ccd,
-            &(),
+            &grains,
             &(),
         );
     }
 
     // The heap: every grain still above the disc.
-    let tops: Vec<(f64, f64, f64)> = grains
+    let tops: Vec<(f64, f64, f64)> = poured
         .iter()
-        .filter_map(|h| bodies.get(*h))
-        .map(|b| b.translation())
-        .filter(|p| p.z > -r && p.truncate().length() < heap.base_radius + r)
-        .map(|p| (p.x as f64, p.y as f64, (p.z + r) as f64))
+        .filter_map(|(h, r)| bodies.get(*h).map(|b| (b.translation(), *r)))
+        .filter(|(p, r)| p.z > -r && p.truncate().length() < heap.base_radius + r)
+        .map(|(p, r)| (p.x as f64, p.y as f64, (p.z + r) as f64))
         .collect();
-    let fit = fit_pile(&tops, 2.0 * r as f64)?;
+    let d = material.radius_at(0.5) as f64 * 2.0;
+    let fit = fit_pile(&tops, d)?;
     Ok((fit, tops.len()))
 }
 
-/// The heap `main` pours: a 20-diameter disc of calibrated 5 mm glass beads.
-pub const HEAP: Heap = Heap {
-    base_radius: 0.1,
-    rim_height: 0.005,
-    pour_radius: 0.015,
-    pour_height: 0.12,
-    rate: 1000.0,
-    count: 5000,
-    speed: 0.3,
-    settle: 1.5,
-};
+impl Heap {
+    /// The heap `main` pours, for grains of diameter `d`: a disc 20 diameters in radius with a
+    /// rim of one, 5000 grains poured at 1000 a second from 24 diameters up.
+    pub fn for_diameter(d: f32) -> Heap {
+        Heap {
+            base_radius: 20.0 * d,
+            rim_height: d,
+            pour_radius: 3.0 * d,
+            pour_height: 24.0 * d,
+            rate: 1000.0,
+            count: 5000,
+            speed: 0.3,
+            settle: 1.5,
+        }
+    }
+}
 
 #[allow(dead_code)] // the tests include this file for `pour_heap` alone
 fn main() -> demcal::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let path = args
         .get(1)
-        .map_or("fixtures/materials/glass_beads.toml", String::as_str);
-    let spec = MaterialSpec::from_path(path.as_ref(), args.get(4..).unwrap_or_default())?;
-    let mut heap = HEAP;
+        .map_or("fixtures/calibrated/wheat.toml", String::as_str);
+    let material = Material::load(path)?;
+    let mut heap = Heap::for_diameter(2.0 * material.radius_at(0.5));
     if let Some(n) = args.get(2) {
         heap.count = n
             .parse()
             .map_err(|_| demcal::Error::Setup(format!("GRAINS must be a count, got '{n}'")))?;
     }
-    let seed = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let (fit, on_disc) = pour_heap(&spec, &heap, seed)?;
+    let seed = match args.get(3) {
+        Some(s) => s
+            .parse()
+            .map_err(|_| demcal::Error::Setup(format!("SEED must be a whole number, got '{s}'")))?,
+        None => 1,
+    };
+    let (fit, on_disc) = pour_heap(&material, &heap, seed)?;
+    let target = material
+        .spec()
+        .targets
+        .angle_of_repose
+        .map_or("no target".to_string(), |t| format!("target {t:.1} deg"));
     println!(
-        "{}: {} of {} grains on the disc, heap {:.1} mm high, angle of repose {:.1} deg (sector scatter {:.1})",
-        spec.name,
+        "{}: {} of {} grains on the disc, heap {:.1} mm high, angle of repose {:.1} deg \
+         (sector scatter {:.1}; {target}, measured by demcal on its own rig)",
+        material.name(),
         on_disc,
         heap.count,
         fit.height * 1e3,

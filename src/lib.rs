@@ -1,8 +1,11 @@
 //! demcal: calibrate granular materials (DEM parameters) for the rapier3d physics engine.
 //!
+//! To use a calibrated material in your own rapier scene, start at [`scene`].
+//!
 //! Data flows one way (lower layers never import higher ones):
 //!
 //! ```text
+//! scene        a calibrated material in a user's rapier scene: builders, exact pairs, rolling
 //! validation   the LIGGGHTS reference scenes in demcal, side by side with the reference
 //! report/      plots, markdown/HTML reports, calibrated-material output
 //! calibrate/   argmin problems and the sequential pipeline (Jensen, Fraser & Laird 2014)
@@ -17,7 +20,9 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+#[cfg(feature = "cli")]
 pub mod bench;
+#[cfg(feature = "cli")]
 pub mod calibrate;
 pub mod cpu;
 pub mod error;
@@ -25,14 +30,19 @@ pub mod fixture;
 pub mod interrupt;
 pub mod material;
 pub mod measure;
+#[cfg(feature = "cli")]
 pub mod procedures;
+#[cfg(feature = "cli")]
 pub mod report;
+pub mod scene;
 pub mod sim;
 pub mod timestep;
+#[cfg(feature = "cli")]
 pub mod tradeoff;
+#[cfg(feature = "cli")]
 pub mod transfer;
+#[cfg(feature = "cli")]
 pub mod validation;
 
 pub use error::{Error, Result};
 pub use material::MaterialSpec;
-pub use sim::rolling::RollingResistance;

@@ -1,4 +1,4 @@
-//! examples/user_scene.rs as a test: a plain rapier pipeline with demcal's `RollingResistance`
+//! examples/user_scene.rs as a test: a plain rapier pipeline with `demcal::scene`
 //! (no demcal `World`) reads the same heap angle as demcal's own fixed-base repose test on the
 //! same rig, within the seed scatter of two single heaps.
 #[path = "../examples/user_scene.rs"]
@@ -8,6 +8,7 @@ mod user_scene;
 mod common;
 
 use demcal::procedures::{self, repose::SECTORS, Fidelity, RunOptions, TestKind};
+use demcal::scene::Material;
 use user_scene::{pour_heap, Heap};
 
 /// Seed-to-seed standard deviation of this rig's heap angle (four seeds of demcal's world).
@@ -28,7 +29,8 @@ fn a_user_scene_piles_calibrated_beads_like_demcals_world() {
         settle: 1.0,
     };
     let (user, world) = std::thread::scope(|s| {
-        let user = s.spawn(|| pour_heap(&spec, &heap, 1).expect("the user's heap"));
+        let material = Material::from_spec(spec.clone());
+        let user = s.spawn(move || pour_heap(&material, &heap, 1).expect("the user's heap"));
         let opts = RunOptions {
             fidelity: Fidelity::Quick,
             seed: 1,

@@ -20,7 +20,6 @@
 //!
 //! Outputs in [`CalibrateOptions::out_dir`]: `calibrated.toml`, `evaluations.jsonl`,
 //! `report.md`, `report.html`, `convergence.png` and `.svg`.
-pub mod apply;
 pub mod evaluator;
 pub mod multifidelity;
 pub mod observer;
@@ -35,7 +34,6 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-pub use apply::{apply_to_collider, surface_collider};
 pub use evaluator::{AnalyticEvaluator, Evaluator, SimEvaluator};
 pub use multifidelity::SMALL_HEAP_SIZE;
 pub use observer::{ConvergenceObserver, IterationPoint, Progress};

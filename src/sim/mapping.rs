@@ -2,7 +2,7 @@
 //!
 //! A spec stays in DEM terms, the numbers a user has from LS-DYNA, EDEM, LIGGGHTS or a paper.
 //! Everything that builds a collider, demcal's own world ([`crate::sim::World`]) and a user's
-//! scene ([`crate::calibrate::apply_to_collider`], [`crate::calibrate::surface_collider`]),
+//! scene ([`crate::scene`]),
 //! takes its values from here. Each mapping is the one measured to reproduce the DEM meaning:
 //!
 //! | DEM parameter | rapier / demcal | mapping | checked by |
