@@ -182,8 +182,28 @@ impl Heap {
     }
 }
 
-#[allow(dead_code)] // the tests include this file for `pour_heap` alone
-fn main() -> demcal::Result<()> {
+impl Heap {
+    /// The heap of a spec's fixed-base `[rig.repose]` (the pour count given), settling `settle`
+    /// s after the last grain; `None` names the first dimension the rig leaves out.
+    pub fn of_rig(
+        rig: &demcal::material::ReposeRigSpec,
+        settle: f32,
+    ) -> Result<Heap, &'static str> {
+        Ok(Heap {
+            base_radius: rig.base_radius.ok_or("base_radius")? as f32,
+            rim_height: rig.rim_height.ok_or("rim_height")? as f32,
+            pour_radius: rig.pour_radius.ok_or("pour_radius")? as f32,
+            pour_height: rig.pour_height.ok_or("pour_height")? as f32,
+            rate: rig.pour_rate.ok_or("pour_rate")? as f32,
+            count: rig.pour_count.ok_or("pour_count")? as usize,
+            speed: rig.pour_speed.ok_or("pour_speed")? as f32,
+            settle,
+        })
+    }
+}
+
+/// The command line of both examples: `[CALIBRATED.toml] [GRAINS] [SEED]`.
+pub fn args() -> demcal::Result<(Material, Heap, u64)> {
     let args: Vec<String> = std::env::args().collect();
     let path = args
         .get(1)
@@ -201,13 +221,17 @@ fn main() -> demcal::Result<()> {
             .map_err(|_| demcal::Error::Setup(format!("SEED must be a whole number, got '{s}'")))?,
         None => 1,
     };
-    let (fit, on_disc) = pour_heap(&material, &heap, seed)?;
+    Ok((material, heap, seed))
+}
+
+/// One line on the heap, its angle next to the material's target.
+pub fn describe(material: &Material, heap: &Heap, fit: &PileFit, on_disc: usize) -> String {
     let target = material
         .spec()
         .targets
         .angle_of_repose
         .map_or("no target".to_string(), |t| format!("target {t:.1} deg"));
-    println!(
+    format!(
         "{}: {} of {} grains on the disc, heap {:.1} mm high, angle of repose {:.1} deg \
          (sector scatter {:.1}; {target}, measured by demcal on its own rig)",
         material.name(),
@@ -216,6 +240,13 @@ fn main() -> demcal::Result<()> {
         fit.height * 1e3,
         fit.angle_deg,
         fit.scatter_deg
-    );
+    )
+}
+
+#[allow(dead_code)] // the tests include this file for `pour_heap` alone
+fn main() -> demcal::Result<()> {
+    let (material, heap, seed) = args()?;
+    let (fit, on_disc) = pour_heap(&material, &heap, seed)?;
+    println!("{}", describe(&material, &heap, &fit, on_disc));
     Ok(())
 }

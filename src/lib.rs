@@ -6,15 +6,19 @@
 //!
 //! ```text
 //! scene        a calibrated material in a user's rapier scene: builders, exact pairs, rolling
+//!              resistance (imports sim and material only; all a game needs)
+//! bench, tradeoff, transfer
+//!              studies: benchmarks, the speed-accuracy trade, the shift at other engines
 //! validation   the LIGGGHTS reference scenes in demcal, side by side with the reference
-//! report/      plots, markdown/HTML reports, calibrated-material output
+//! report/      plots, markdown/HTML reports, calibrated-material output, a transfer's table
 //! calibrate/   argmin problems and the sequential pipeline (Jensen, Fraser & Laird 2014)
 //! procedures/  one file a test: volume, slide, repose (fixture + stage table + measurement)
 //! measure/     pile-angle fit, flat-top check, heap completeness (slide onset, bulk density
 //!              and the drum's angle are still measured inside their procedures)
-//! fixture/     kinematic fixtures (container, chute, cone, scraper), the spec's rigs
-//!              (`[rig.repose]`) and motion curves
-//! sim/         the rapier world: contact properties, rolling resistance, injection, guard
+//! sim/         the rapier world: contact properties, rolling resistance, injection, guard,
+//!              the engine's settings
+//! fixture/     kinematic fixtures (container, chute, cone, scraper) as descriptions sim
+//!              builds, the spec's rigs (`[rig.repose]`) and motion curves
 //! material, timestep, error
 //! ```
 #![deny(missing_docs)]

@@ -173,6 +173,12 @@ impl Material {
         self.settings.grain_body(position, velocity)
     }
 
+    /// Gives a grain's body made elsewhere (by bevy_rapier, say) the rules of
+    /// [`Material::grain_body`].
+    pub fn configure_grain_body(&self, body: &mut RigidBody) {
+        self.settings.configure_grain_body(body);
+    }
+
     /// A grain's ball collider of `radius` m, with the spec's density and the grain-grain
     /// friction and restitution (rule `Average`, so two grains get exactly those values).
     pub fn grain_collider(&self, radius: f32) -> ColliderBuilder {

@@ -496,6 +496,16 @@ fn first_line(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    use crate::procedures::tuning::Tuning;
+
+    #[test]
+    fn every_knob_of_the_study_turns_by_its_name() {
+        for k in super::KNOBS {
+            let t = Tuning::from_knobs(&[format!("{k}=3")]).unwrap();
+            assert_ne!(t, Tuning::default(), "{k}");
+        }
+    }
+
     #[test]
     fn the_presets_grid_compares_quick_with_standard_as_the_reference() {
         let g = super::presets_grid();

@@ -154,6 +154,9 @@ pub struct Achieved {
     pub internal_friction_angle: Option<f64>,
 }
 
+/// Fewest seeds whose scatter is taken as the step's error.
+pub const MIN_SEEDS_FOR_ERROR: usize = 3;
+
 /// One step of a stage: a parameter value and what it measured (mean over seeds).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Step {
@@ -196,6 +199,28 @@ fn is_zero(n: &usize) -> bool {
 }
 
 impl Step {
+    /// One step from the seeds of two at the same parameter: the mean, and the scatter over all
+    /// seeds.
+    pub(crate) fn merge(a: Step, b: Step) -> Step {
+        let values: Vec<f64> = a.values.iter().chain(&b.values).copied().collect();
+        let (mean, sd) = mean_sd(&values);
+        Step {
+            iteration: a.iteration,
+            parameter: a.parameter,
+            value: mean,
+            scatter: sd,
+            wall_s: a.wall_s + b.wall_s,
+            cpu_s: a.cpu_s + b.cpu_s,
+            seeds: a.seeds.iter().chain(&b.seeds).copied().collect(),
+            values,
+            resumed: a.resumed + b.resumed,
+            particles: a.particles.max(b.particles),
+            failed_inside: a.failed_inside + b.failed_inside,
+            plots: if a.plots.is_empty() { b.plots } else { a.plots },
+            size: a.size,
+        }
+    }
+
     /// Whether most of the step's seeds failed inside the bulk (the slide test): the angle
     /// is then the bulk's internal failure, which surface friction cannot raise.
     pub fn fails_inside(&self) -> bool {

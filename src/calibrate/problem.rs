@@ -143,8 +143,7 @@ pub const FLAT_FRACTION: f64 = 0.25;
 /// response through the seed scatter (`StageProblem::bulk_fails_first`).
 pub const FLAT_SPAN_TOLERANCES: f64 = 3.0;
 
-/// Fewest seeds whose scatter is taken as the step's error.
-pub const MIN_SEEDS_FOR_ERROR: usize = 3;
+pub use super::MIN_SEEDS_FOR_ERROR;
 
 impl<'s, 'a> StageProblem<'s, 'a> {
     /// A problem measuring `kind` for stage `stage`; every step is pushed onto `steps`.
@@ -320,28 +319,6 @@ pub(super) fn more_seeds(n: usize, se: Option<f64>, goal: f64, cap: usize) -> us
 pub(super) fn seed_error(step: &Step) -> Option<f64> {
     step.standard_error()
         .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
-}
-
-/// One step from the seeds of two at the same parameter: the mean, and the scatter over all
-/// seeds.
-pub(super) fn merge(a: Step, b: Step) -> Step {
-    let values: Vec<f64> = a.values.iter().chain(&b.values).copied().collect();
-    let (mean, sd) = super::mean_sd(&values);
-    Step {
-        iteration: a.iteration,
-        parameter: a.parameter,
-        value: mean,
-        scatter: sd,
-        wall_s: a.wall_s + b.wall_s,
-        cpu_s: a.cpu_s + b.cpu_s,
-        seeds: a.seeds.iter().chain(&b.seeds).copied().collect(),
-        values,
-        resumed: a.resumed + b.resumed,
-        particles: a.particles.max(b.particles),
-        failed_inside: a.failed_inside + b.failed_inside,
-        plots: if a.plots.is_empty() { b.plots } else { a.plots },
-        size: a.size,
-    }
 }
 
 impl super::solver::Uncertain for StageProblem<'_, '_> {

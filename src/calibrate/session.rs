@@ -100,7 +100,7 @@ impl<'a> Session<'a> {
     }
 
     /// The seed scatter (standard deviation, pooled over its points with
-    /// [`super::problem::MIN_SEEDS_FOR_ERROR`] seeds or more, every round so far) of `stage`'s
+    /// [`super::MIN_SEEDS_FOR_ERROR`] seeds or more, every round so far) of `stage`'s
     /// measurements; `None` before it has one.
     pub fn seed_scatter(&self, stage: &str) -> Option<f64> {
         let all = self.scatter.lock().ok()?;
@@ -112,7 +112,7 @@ impl<'a> Session<'a> {
 
     fn record_scatter(&self, stage: &str, step: &Step) {
         let n = step.seeds.len();
-        if n >= super::problem::MIN_SEEDS_FOR_ERROR && step.scatter.is_finite() {
+        if n >= super::MIN_SEEDS_FOR_ERROR && step.scatter.is_finite() {
             if let Ok(mut all) = self.scatter.lock() {
                 all.entry(stage.to_string())
                     .or_default()
@@ -221,7 +221,7 @@ impl<'a> Session<'a> {
                 // stage's next simulation ends the calibration.
                 Err(Error::Interrupted | Error::BudgetSpent { .. }) => return Ok(step),
                 Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
-                r => step = super::problem::merge(step, r?),
+                r => step = Step::merge(step, r?),
             }
         }
     }

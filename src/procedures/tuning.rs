@@ -222,11 +222,6 @@ mod tests {
             let e = Tuning::default().turn(bad).unwrap_err().to_string();
             assert!(e.contains("--knob") && e.contains(bad), "{bad}: {e}");
         }
-        // Every knob of the study turns by its name.
-        for k in crate::tradeoff::KNOBS {
-            let t = Tuning::from_knobs(&[format!("{k}=3")]).unwrap();
-            assert_ne!(t, Tuning::default(), "{k}");
-        }
     }
 
     #[test]

@@ -3,5 +3,6 @@
 pub mod plot;
 pub mod report;
 pub mod run_plots;
+pub mod transfer;
 
 pub use report::{write_outputs, CALIBRATED_FILE};

@@ -13,6 +13,8 @@ use crate::calibrate::{Calibration, StageReport, Step};
 use crate::error::{Error, Result};
 use crate::procedures::TestKind;
 use crate::report::plot::{save_stacked, Chart, Series};
+use crate::report::transfer::Transfer;
+pub use crate::report::transfer::{transfer_markdown, with_transfer_html, with_transfer_markdown};
 
 /// File stem of the convergence plot inside the output directory.
 pub const CONVERGENCE_STEM: &str = "convergence";
@@ -177,7 +179,7 @@ pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec
         written.extend(files);
     }
     let md_path = dir.join("report.md");
-    let transfer = crate::transfer::Transfer::read(dir);
+    let transfer = Transfer::read(dir);
     let mut md = markdown(cal, failure, png.is_some());
     if let Some(t) = &transfer {
         md.push_str(&transfer_markdown(t));
@@ -199,71 +201,6 @@ pub fn write(dir: &Path, cal: &Calibration, failure: Option<&str>) -> Result<Vec
     write_file(&html_path, &page)?;
     written.push(html_path);
     Ok(written)
-}
-
-/// Heads the engine-transfer section of a report (`demcal transfer --out` a calibration's
-/// directory adds it; a later report keeps it while `transfer.json` is there).
-const TRANSFER_HEADING: &str = "Engine transfer";
-
-/// The engine-transfer section of `report.md`.
-pub fn transfer_markdown(t: &crate::transfer::Transfer) -> String {
-    format!(
-        "\n## {TRANSFER_HEADING}\n\nThe calibrated targets rerun at other engines ({} preset, \
-         seeds {:?}): each cell is the mean with its standard error, and the shift from the \
-         calibrated engine (first column). `transfer.json` has every figure.\n\n{}\n\
-         ![shift from the calibrated engine](transfer.png)\n",
-        t.fidelity.name(),
-        t.seeds,
-        t.markdown()
-    )
-}
-
-/// `md` (a report's Markdown) with its engine-transfer section replaced by `t`'s.
-pub fn with_transfer_markdown(md: &str, t: &crate::transfer::Transfer) -> String {
-    let heading = format!("\n## {TRANSFER_HEADING}\n");
-    let kept = md.find(&heading).map_or(md, |i| &md[..i]);
-    format!("{kept}{}", transfer_markdown(t))
-}
-
-/// `page` (a report's HTML) with its engine-transfer section replaced by `t`'s, the plot
-/// embedded from `dir/transfer.png` when it is there.
-pub fn with_transfer_html(page: &str, dir: &Path, t: &crate::transfer::Transfer) -> String {
-    let start = format!("<h2>{TRANSFER_HEADING}</h2>");
-    let body_end = page.rfind("</body>").unwrap_or(page.len());
-    let cut = page[..body_end].find(&start).unwrap_or(body_end);
-    let mut o = page[..cut].to_string();
-    let _ = writeln!(
-        o,
-        "{start}\n<p>The calibrated targets rerun at other engines ({} preset, seeds {:?}): \
-         each cell is the mean with its standard error, and the shift from the calibrated \
-         engine (first column).</p>",
-        t.fidelity.name(),
-        t.seeds
-    );
-    let mut header = vec!["target".to_string()];
-    header.extend(t.engines.iter().cloned());
-    o.push_str("<table><tr>");
-    for h in &header {
-        let _ = write!(o, "<th>{}</th>", esc(h));
-    }
-    o.push_str("</tr>\n");
-    for row in t.table_rows() {
-        o.push_str("<tr>");
-        for c in row {
-            let _ = write!(o, "<td>{}</td>", esc(&c));
-        }
-        o.push_str("</tr>\n");
-    }
-    o.push_str("</table>\n");
-    if let Ok(png) = std::fs::read(dir.join("transfer.png")) {
-        let _ = writeln!(
-            o,
-            "<img alt=\"shift from the calibrated engine\" src=\"data:image/png;base64,{}\">",
-            base64(&png)
-        );
-    }
-    o.push_str("</body></html>\n");
-    o
 }
 
 /// Writes `text` to `path` atomically (a temporary file renamed into place).
@@ -756,7 +693,7 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
     o
 }
 
-fn esc(s: &str) -> String {
+pub(crate) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

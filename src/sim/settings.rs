@@ -157,14 +157,25 @@ impl SimSettings {
         let mut body = RigidBodyBuilder::dynamic()
             .translation(position)
             .linvel(velocity)
-            .can_sleep(self.sleeping)
-            // rapier caps a body's spin at a quarter turn a step (for CCD of rotating shapes);
-            // a ball is round, and the cap braked balls rolling faster than 0.79 v_max.
-            .allow_fast_rotation(true)
             .build();
-        // rapier's sleep threshold scales with length_unit: keep it absolute.
-        body.activation_mut().normalized_linear_threshold = self.sleep_speed / self.length_unit;
+        self.configure_grain_body(&mut body);
         body
+    }
+
+    /// Gives a grain's dynamic body, made elsewhere (by bevy_rapier, say), the sleep threshold
+    /// and spin rules of [`Self::grain_body`].
+    pub fn configure_grain_body(&self, body: &mut RigidBody) {
+        // rapier caps a body's spin at a quarter turn a step (for CCD of rotating shapes); a
+        // ball is round, and the cap braked balls rolling faster than 0.79 v_max.
+        body.set_allow_fast_rotation(true);
+        let activation = body.activation_mut();
+        if self.sleeping {
+            // rapier's sleep threshold scales with length_unit: keep it absolute.
+            activation.normalized_linear_threshold = self.sleep_speed / self.length_unit;
+        } else {
+            activation.normalized_linear_threshold = -1.0;
+            activation.angular_threshold = -1.0;
+        }
     }
 
     /// Writes these settings into rapier's integration parameters.

@@ -58,3 +58,48 @@ pub const SMALL_HEAP: [&str; 8] = [
     "rig.repose.pour_count=1000",
     "rig.repose.pour_speed=0.3",
 ];
+
+/// Seed-to-seed standard deviation of the [`heap_beads`] rig's heap angle: demcal's world,
+/// seeds 1-4, read 30.5, 32.2, 32.5 and 34.1 deg.
+#[allow(dead_code)] // only the scene tests compare heaps
+pub const HEAP_SEED_SD_DEG: f64 = 1.5;
+
+/// Asserts that a heap poured in a user's scene (`angle` +- its sector `scatter`, deg) and
+/// demcal's own heap of the same rig and seed (`world`) agree within three standard deviations
+/// of a difference of two single heaps. Each scatters from seed to seed by more than its sectors
+/// say (sd / sqrt(SECTORS), about 0.8 deg here), so the seed scatter sets the band.
+#[allow(dead_code)] // only the scene tests compare heaps
+pub fn assert_same_heap(
+    scene: &str,
+    angle: f64,
+    scatter: f64,
+    world: &demcal::procedures::Measurement,
+) {
+    let sectors = (scatter.powi(2) + world.scatter.powi(2)).sqrt()
+        / (demcal::procedures::repose::SECTORS as f64).sqrt();
+    let sigma = sectors.max(std::f64::consts::SQRT_2 * HEAP_SEED_SD_DEG);
+    eprintln!(
+        "{scene}: {angle:.2} +- {scatter:.2} deg, demcal's world {:.2} +- {:.2} deg, band {:.2}",
+        world.value,
+        world.scatter,
+        3.0 * sigma
+    );
+    assert!(
+        (angle - world.value).abs() <= 3.0 * sigma,
+        "{scene} {angle:.1} +- {scatter:.1} deg, demcal's world {:.1} +- {:.1} deg",
+        world.value,
+        world.scatter
+    );
+}
+
+/// demcal's own quick heap of `spec`, seed 1 (what the scene tests pour beside it).
+#[allow(dead_code)] // only the scene tests compare heaps
+pub fn world_heap(spec: &MaterialSpec) -> demcal::procedures::Measurement {
+    use demcal::procedures::{self, Fidelity, RunOptions, TestKind};
+    let opts = RunOptions {
+        fidelity: Fidelity::Quick,
+        seed: 1,
+        ..RunOptions::default()
+    };
+    procedures::run(TestKind::Repose, spec, &opts).expect("demcal's heap")
+}
