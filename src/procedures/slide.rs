@@ -19,10 +19,10 @@
 use super::common::{self, stage, Sizes, Stage};
 use super::{Fidelity, Measurement, RunOptions, TestKind, Trace};
 use crate::error::{Error, Result};
-use crate::fixture::{shapes, Curve, FixtureBuilder, Motion};
+use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Part, Surface};
 use crate::material::{MaterialSpec, MAX_POUR_COUNT, MIN_CHUTE_RUNOUT_D};
 use crate::sim::engine::Design;
-use crate::sim::{GuardSettings, ParticleId, Pose, Region, Vector, World};
+use crate::sim::{FixtureId, GuardSettings, ParticleId, Pose, Region, Vector, World};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -174,35 +174,103 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let started = Instant::now();
     let table = stages(opts.fidelity);
     let sz = Sizes::of(spec);
-    let d = sz.d;
     let chute_dims = resolve_chute(spec, opts)?;
-    let Chute {
-        length: len,
-        width,
-        gated_length: gate_x,
-        depth: layer,
-    } = chute_dims;
-    let ln = len / d;
     let surface_name = super::surface_name(spec, opts)?;
     let surface = common::surface(spec, &surface_name)?;
     let mut warnings = Vec::new();
-    common::check_opening(&mut warnings, "chute width", width, d);
+    common::check_opening(&mut warnings, "chute width", chute_dims.width, sz.d);
 
-    let drop = layer + 2.0 * d;
-    let mut world = World::new(
-        common::grain(spec),
-        common::settings(spec, opts, design(spec, &chute_dims)),
+    let mut rig = Rig::build(spec, opts, &table, &sz, &chute_dims, surface)?;
+    let tilt = rig.fill_and_settle(opts, &table, &mut warnings)?;
+    let tipped = rig.tip(&tilt, &surface_name)?;
+    common::dump(&rig.world, opts, TestKind::Slide, "onset")?;
+    let mode = failure_mode(
+        &tipped.x0,
+        &along(&rig.world, rig.chute),
+        &tipped.base,
+        rig.d,
+        tipped.fell_off,
     );
-    let reach = (2.0 * len) as f32;
-    world.set_guard(GuardSettings {
-        bounds: Some(([-reach; 3], [reach; 3])),
-        ..GuardSettings::default()
-    });
+    onset_warnings(&mut warnings, &rig.world, &tilt, &mode, tipped.fell_off);
+    let (t_on, angle) = tipped
+        .onset
+        .unwrap_or((rig.world.time(), tilt.angle_at(rig.world.time())));
+    let trace = rig.trace(tipped, t_on);
+    // Scatter: the angle resolution of one sampling interval.
+    let scatter = (tilt.rate * 0.02).to_degrees();
+    let mut m = common::measurement(
+        TestKind::Slide,
+        angle,
+        scatter,
+        &rig.world,
+        started,
+        opts,
+        warnings,
+        trace,
+    );
+    m.extra
+        .insert("chute".into(), serde_json::json!(chute_dims));
+    m.extra
+        .insert("failure_mode".into(), serde_json::json!(mode.kind));
+    m.extra
+        .insert("base_displacement_d".into(), serde_json::json!(mode.base_d));
+    m.extra
+        .insert("bulk_displacement_d".into(), serde_json::json!(mode.bulk_d));
+    Ok(m)
+}
 
-    // Chute: floor from x = 0 (closed end) to x = len, side walls, a back wall; open at x = len.
-    let (t, wall_h) = (d as f32, (layer + 3.0 * d) as f32);
-    let (l, hw) = (len as f32, 0.5 * width as f32);
-    let parts = vec![
+/// A built chute and what the later stages need of it: the stages step one world, and the
+/// trace draws the chute from its size.
+struct Rig {
+    world: World,
+    chute: FixtureId,
+    /// The open end the chute tips about.
+    pivot: Vector,
+    /// Tipping rate, rad/s.
+    rate: f64,
+    /// Mean diameter, m.
+    d: f64,
+    /// Floor length in diameters: how far a grain that slid off the end has moved.
+    ln: f64,
+    /// Floor length, m, and side wall height, m (f32 as the fixture's parts are).
+    l: f32,
+    wall_h: f32,
+    /// The gate's stage: the bed is released at its start, the second settling after its end.
+    gate_stage: Stage,
+}
+
+/// The chute's tilt against time: tipping starts once the bulk is at rest.
+struct Tilt {
+    /// Tipping rate, rad/s.
+    rate: f64,
+    /// Start of the tipping, s.
+    t_tip: f64,
+}
+
+impl Tilt {
+    /// The chute's angle at `t`, deg.
+    fn angle_at(&self, t: f64) -> f64 {
+        (self.rate * (t - self.t_tip)).to_degrees()
+    }
+}
+
+/// What the tipping stage saw: the grains' start along the chute, the base layer, the onset
+/// and the displacement series.
+struct Tipped {
+    x0: HashMap<ParticleId, f64>,
+    base: Vec<ParticleId>,
+    /// (time s, angle deg) at which the median first moved [`ONSET_DIAMETERS`].
+    onset: Option<(f64, f64)>,
+    fell_off: usize,
+    angle_s: Vec<(f64, f64)>,
+    median_s: Vec<(f64, f64)>,
+    p95_s: Vec<(f64, f64)>,
+}
+
+/// The chute's parts: floor from x = 0 (closed end) to x = `l`, side walls, a back wall; open
+/// at x = `l`. `t` is the wall thickness, `hw` the half width, m.
+fn chute_parts(l: f32, hw: f32, t: f32, wall_h: f32) -> Vec<Part> {
+    vec![
         shapes::cuboid(
             Vector::new(0.5 * l, 0.0, -0.5 * t),
             Vector::new(0.5 * l, hw + t, 0.5 * t),
@@ -219,152 +287,36 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             Vector::new(-0.5 * t, 0.0, 0.5 * wall_h),
             Vector::new(0.5 * t, hw + t, 0.5 * wall_h),
         ),
-    ];
-    let vib = common::find(&table, "vibration");
-    let tip = common::find(&table, "surface tipping");
-    let rate = tipping_rate_deg(opts.fidelity).to_radians();
-    let pivot = Vector::new(l, 0.0, 0.0);
-    // The paper's vibration: 0.002 m at 10 Hz, a peak of 0.8 g that settles without lifting
-    // the bed; at most 0.4 diameters for fine grains. (Scaled with the grain instead, 1 cm
-    // grains were shaken at 1.6 g and some hopped over the side walls.)
-    let amplitude = VIBRATION_M.min(0.4 * d) as f32;
-    let chute_motion = Motion::fixed()
-        .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
-        .then(Curve::rotate(
-            Vector::Y,
-            pivot,
-            rate as f32,
-            tip.start,
-            f64::INFINITY,
-        ));
-    let chute = world.add_fixture(
-        FixtureBuilder::new("chute", surface)
-            .parts(parts)
-            .motion(chute_motion.clone()),
-    )?;
+    ]
+}
 
-    let gate_stage = common::find(&table, "gate movement");
-    let gate = FixtureBuilder::new("gate", surface)
-        .parts([shapes::cuboid(
-            Vector::new(0.0, 0.0, 0.5 * wall_h),
-            Vector::new(0.5 * t, hw, 0.5 * wall_h),
-        )])
-        .pose(Pose::translation(gate_x as f32 + 0.5 * t, 0.0, 0.0))
-        .motion(
-            Motion::fixed()
-                .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
-                .then(Curve::ramp(
-                    Vector::new(0.0, 0.0, (40.0 * d) as f32),
-                    gate_stage.start,
-                    gate_stage.end,
-                )),
-        );
-    world.add_fixture(gate)?;
+/// The grains in the chute's frame: x along the chute, z up from its floor.
+fn local(world: &World, chute: FixtureId) -> HashMap<ParticleId, Vector> {
+    let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
+    let inv = pose.inverse();
+    world
+        .particles()
+        .map(|p| (p.id, inv * p.position))
+        .collect()
+}
 
-    let inj = common::find(&table, "injection");
-    let mass = 0.6 * gate_x * width * layer * spec.particle.density;
-    let region = Region {
-        center: Vector::new((0.5 * gate_x) as f32, 0.0, drop as f32),
-        half: Vector::new((0.5 * gate_x - sz.r_max) as f32, hw - sz.r_max as f32, 0.0),
-    };
-    world.add_injector(common::injector(spec, &sz, region, inj, mass, opts.seed));
+/// The grains' positions along the chute, m.
+fn along(world: &World, chute: FixtureId) -> HashMap<ParticleId, f64> {
+    local(world, chute)
+        .into_iter()
+        .map(|(id, v)| (id, v.x as f64))
+        .collect()
+}
 
-    common::dump(&world, opts, TestKind::Slide, "start")?;
-    world.run_until(common::find(&table, "settling").end)?;
-    common::dump(&world, opts, TestKind::Slide, "settled")?;
-    // Second settling: after the gate has gone, until at rest.
-    let second = common::find(&table, "second settling");
-    world.run_until(gate_stage.end)?;
-    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
-    while world.time() < second.end && !common::settled(&world, v_rest) {
-        world.run_until(world.time() + 0.05)?;
-    }
-    // Tipping starts now (early if the bulk is at rest): shift the rotation to start here.
-    let t_tip = world.time();
-    if t_tip < tip.start - 1e-9 {
-        warnings.push(format!(
-            "settled early: tipping started at t = {t_tip:.2} s"
-        ));
-    }
-    let motion = Motion::fixed().then(Curve::rotate(
-        Vector::Y,
-        pivot,
-        rate as f32,
-        t_tip,
-        f64::INFINITY,
-    ));
-    world.set_fixture_motion(chute, motion.clone());
-    common::dump(&world, opts, TestKind::Slide, "tipping")?;
-
-    // Chute frame: x along the chute, z up from its floor.
-    let local = |world: &World| -> HashMap<ParticleId, Vector> {
-        let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
-        let inv = pose.inverse();
-        world
-            .particles()
-            .map(|p| (p.id, inv * p.position))
-            .collect()
-    };
-    let along = |world: &World| -> HashMap<ParticleId, f64> {
-        local(world)
-            .into_iter()
-            .map(|(id, v)| (id, v.x as f64))
-            .collect()
-    };
-    let start = local(&world);
-    // The base layer: grains whose centre is within a diameter of the floor.
-    let base: Vec<ParticleId> = start
-        .iter()
-        .filter(|(_, v)| (v.z as f64) < d)
-        .map(|(&id, _)| id)
-        .collect();
-    let x0: HashMap<ParticleId, f64> = start.iter().map(|(&id, v)| (id, v.x as f64)).collect();
-    let mut trace = Trace::default();
-    let (mut angle_s, mut median_s, mut p95_s) = (Vec::new(), Vec::new(), Vec::new());
-    let angle_at = |t: f64| (rate * (t - t_tip)).to_degrees();
-    let mut onset: Option<(f64, f64)> = None;
-    let mut fell_off = 0;
-    loop {
-        world.run_until(world.time() + 0.02)?;
-        // Grains that slid off the open end fall below the pivot (the chute floor is above it
-        // everywhere): remove them before they leave the guard's bounds, and count them as
-        // having moved all the way.
-        fell_off += world.remove_particles_where(|p| (p.position.z as f64) < -3.0 * d);
-        let x = along(&world);
-        let mut disp: Vec<f64> = x0
-            .iter()
-            .filter_map(|(id, x0)| x.get(id).map(|x| (x - x0) / d))
-            .collect();
-        disp.extend(std::iter::repeat_n(ln, fell_off));
-        disp.sort_by(|a, b| a.total_cmp(b));
-        let q = |f: f64| {
-            disp.get(((disp.len() as f64 - 1.0) * f).round() as usize)
-                .copied()
-                .unwrap_or(0.0)
-        };
-        let (median, p95) = (q(0.5), q(0.95));
-        let t = world.time();
-        angle_s.push((t, angle_at(t)));
-        median_s.push((t, median));
-        p95_s.push((t, p95));
-        if onset.is_none() && median >= ONSET_DIAMETERS {
-            onset = Some((t, angle_at(t)));
-        }
-        if median < ONSET_DIAMETERS {
-            onset = None; // a transient creep that came back is not the onset
-        }
-        if median >= CONFIRM_DIAMETERS {
-            break;
-        }
-        if angle_at(t) > MAX_ANGLE_DEG {
-            return Err(Error::Setup(format!(
-                "the bulk did not slide on '{surface_name}' up to {MAX_ANGLE_DEG} deg (median displacement {median:.2} diameters): \
-                 surface friction too high for this test"
-            )));
-        }
-    }
-    common::dump(&world, opts, TestKind::Slide, "onset")?;
-    let mode = failure_mode(&x0, &along(&world), &base, d, fell_off);
+/// The warnings once the bulk slid: a failure inside the bulk, grains lost off the open end,
+/// and where the tipping stopped.
+fn onset_warnings(
+    warnings: &mut Vec<String>,
+    world: &World,
+    tilt: &Tilt,
+    mode: &FailureMode,
+    fell_off: usize,
+) {
     if mode.kind == FailureKind::Internal {
         warnings.push(format!(
             "the bed failed inside the bulk, not on the surface: its base layer moved {:.2} \
@@ -379,53 +331,245 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             "{fell_off} particle(s) slid off the open end before the bulk moved"
         ));
     }
-    let (t_on, angle) = onset.unwrap_or((world.time(), angle_at(world.time())));
     warnings.push(format!(
         "stopped at t = {:.2} s, {:.1} deg, once the bulk slid",
         world.time(),
-        angle_at(world.time())
+        tilt.angle_at(world.time())
     ));
-    trace.event_time = Some(t_on);
-    trace.series = vec![
-        ("chute angle".into(), angle_s),
-        ("median displacement".into(), median_s),
-        ("p95 displacement".into(), p95_s),
-    ];
-    let pose = world.fixture_pose(chute).unwrap_or(Pose::IDENTITY);
-    trace.side_view = common::side_slab(&world, d);
-    let floor: Vec<(f64, f64)> = [
-        Vector::new(0.0, 0.0, wall_h),
-        Vector::ZERO,
-        Vector::new(l, 0.0, 0.0),
-    ]
-    .iter()
-    .map(|&v| {
-        let w = pose * v;
-        (w.x as f64, w.z as f64)
-    })
-    .collect();
-    trace.outlines.push(("chute".into(), floor));
-    // Scatter: the angle resolution of one sampling interval.
-    let scatter = (rate * 0.02).to_degrees();
-    let mut m = common::measurement(
-        TestKind::Slide,
-        angle,
-        scatter,
-        &world,
-        started,
-        opts,
-        warnings,
-        trace,
-    );
-    m.extra
-        .insert("chute".into(), serde_json::json!(chute_dims));
-    m.extra
-        .insert("failure_mode".into(), serde_json::json!(mode.kind));
-    m.extra
-        .insert("base_displacement_d".into(), serde_json::json!(mode.base_d));
-    m.extra
-        .insert("bulk_displacement_d".into(), serde_json::json!(mode.bulk_d));
-    Ok(m)
+}
+
+impl Rig {
+    /// Builds the world: the chute (vibrating, then tipping at the table's time), the gate
+    /// (vibrating, then lifted) and the injector that pours the bed behind the gate.
+    fn build(
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+        table: &[Stage],
+        sz: &Sizes,
+        chute_dims: &Chute,
+        surface: Surface,
+    ) -> Result<Self> {
+        let d = sz.d;
+        let Chute {
+            length: len,
+            width,
+            gated_length: gate_x,
+            depth: layer,
+        } = *chute_dims;
+        let drop = layer + 2.0 * d;
+        let mut world = World::new(
+            common::grain(spec),
+            common::settings(spec, opts, design(spec, chute_dims)),
+        );
+        let reach = (2.0 * len) as f32;
+        world.set_guard(GuardSettings {
+            bounds: Some(([-reach; 3], [reach; 3])),
+            ..GuardSettings::default()
+        });
+
+        let (t, wall_h) = (d as f32, (layer + 3.0 * d) as f32);
+        let (l, hw) = (len as f32, 0.5 * width as f32);
+        let vib = common::find(table, "vibration");
+        let tip = common::find(table, "surface tipping");
+        let rate = tipping_rate_deg(opts.fidelity).to_radians();
+        let pivot = Vector::new(l, 0.0, 0.0);
+        // The paper's vibration: 0.002 m at 10 Hz, a peak of 0.8 g that settles without lifting
+        // the bed; at most 0.4 diameters for fine grains. (Scaled with the grain instead, 1 cm
+        // grains were shaken at 1.6 g and some hopped over the side walls.)
+        let amplitude = VIBRATION_M.min(0.4 * d) as f32;
+        let chute_motion = Motion::fixed()
+            .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
+            .then(Curve::rotate(
+                Vector::Y,
+                pivot,
+                rate as f32,
+                tip.start,
+                f64::INFINITY,
+            ));
+        let chute = world.add_fixture(
+            FixtureBuilder::new("chute", surface)
+                .parts(chute_parts(l, hw, t, wall_h))
+                .motion(chute_motion),
+        )?;
+
+        let gate_stage = common::find(table, "gate movement");
+        let gate = FixtureBuilder::new("gate", surface)
+            .parts([shapes::cuboid(
+                Vector::new(0.0, 0.0, 0.5 * wall_h),
+                Vector::new(0.5 * t, hw, 0.5 * wall_h),
+            )])
+            .pose(Pose::translation(gate_x as f32 + 0.5 * t, 0.0, 0.0))
+            .motion(
+                Motion::fixed()
+                    .then(Curve::sine(Vector::Z, amplitude, 10.0, vib.start, vib.end))
+                    .then(Curve::ramp(
+                        Vector::new(0.0, 0.0, (40.0 * d) as f32),
+                        gate_stage.start,
+                        gate_stage.end,
+                    )),
+            );
+        world.add_fixture(gate)?;
+
+        let inj = common::find(table, "injection");
+        let mass = 0.6 * gate_x * width * layer * spec.particle.density;
+        let region = Region {
+            center: Vector::new((0.5 * gate_x) as f32, 0.0, drop as f32),
+            half: Vector::new((0.5 * gate_x - sz.r_max) as f32, hw - sz.r_max as f32, 0.0),
+        };
+        world.add_injector(common::injector(spec, sz, region, inj, mass, opts.seed));
+        Ok(Self {
+            world,
+            chute,
+            pivot,
+            rate,
+            d,
+            ln: len / d,
+            l,
+            wall_h,
+            gate_stage,
+        })
+    }
+
+    /// Injection, vibration, settling, the gate's lift and the second settling; tipping then
+    /// starts as soon as the bulk is at rest, so the chute's rotation is restarted from there.
+    fn fill_and_settle(
+        &mut self,
+        opts: &RunOptions,
+        table: &[Stage],
+        warnings: &mut Vec<String>,
+    ) -> Result<Tilt> {
+        let world = &mut self.world;
+        let tip = common::find(table, "surface tipping");
+        common::dump(world, opts, TestKind::Slide, "start")?;
+        world.run_until(common::find(table, "settling").end)?;
+        common::dump(world, opts, TestKind::Slide, "settled")?;
+        // Second settling: after the gate has gone, until at rest.
+        let second = common::find(table, "second settling");
+        world.run_until(self.gate_stage.end)?;
+        let v_rest = common::settle_speed(self.d) * opts.tuning.settle as f32;
+        while world.time() < second.end && !common::settled(world, v_rest) {
+            world.run_until(world.time() + 0.05)?;
+        }
+        // Tipping starts now (early if the bulk is at rest): shift the rotation to start here.
+        let t_tip = world.time();
+        if t_tip < tip.start - 1e-9 {
+            warnings.push(format!(
+                "settled early: tipping started at t = {t_tip:.2} s"
+            ));
+        }
+        let motion = Motion::fixed().then(Curve::rotate(
+            Vector::Y,
+            self.pivot,
+            self.rate as f32,
+            t_tip,
+            f64::INFINITY,
+        ));
+        world.set_fixture_motion(self.chute, motion);
+        common::dump(world, opts, TestKind::Slide, "tipping")?;
+        Ok(Tilt {
+            rate: self.rate,
+            t_tip,
+        })
+    }
+
+    /// Tipping: steps in 0.02 s chunks until the median grain has moved [`CONFIRM_DIAMETERS`]
+    /// along the chute; the onset is where it last passed [`ONSET_DIAMETERS`]. An error past
+    /// [`MAX_ANGLE_DEG`].
+    fn tip(&mut self, tilt: &Tilt, surface_name: &str) -> Result<Tipped> {
+        let (world, d) = (&mut self.world, self.d);
+        let ln = self.ln;
+        let start = local(world, self.chute);
+        // The base layer: grains whose centre is within a diameter of the floor.
+        let base: Vec<ParticleId> = start
+            .iter()
+            .filter(|(_, v)| (v.z as f64) < d)
+            .map(|(&id, _)| id)
+            .collect();
+        let x0: HashMap<ParticleId, f64> = start.iter().map(|(&id, v)| (id, v.x as f64)).collect();
+        let (mut angle_s, mut median_s, mut p95_s) = (Vec::new(), Vec::new(), Vec::new());
+        let mut onset: Option<(f64, f64)> = None;
+        let mut fell_off = 0;
+        loop {
+            world.run_until(world.time() + 0.02)?;
+            // Grains that slid off the open end fall below the pivot (the chute floor is above
+            // it everywhere): remove them before they leave the guard's bounds, and count them
+            // as having moved all the way.
+            fell_off += world.remove_particles_where(|p| (p.position.z as f64) < -3.0 * d);
+            let x = along(world, self.chute);
+            let mut disp: Vec<f64> = x0
+                .iter()
+                .filter_map(|(id, x0)| x.get(id).map(|x| (x - x0) / d))
+                .collect();
+            disp.extend(std::iter::repeat_n(ln, fell_off));
+            disp.sort_by(|a, b| a.total_cmp(b));
+            let q = |f: f64| {
+                disp.get(((disp.len() as f64 - 1.0) * f).round() as usize)
+                    .copied()
+                    .unwrap_or(0.0)
+            };
+            let (median, p95) = (q(0.5), q(0.95));
+            let t = world.time();
+            angle_s.push((t, tilt.angle_at(t)));
+            median_s.push((t, median));
+            p95_s.push((t, p95));
+            if onset.is_none() && median >= ONSET_DIAMETERS {
+                onset = Some((t, tilt.angle_at(t)));
+            }
+            if median < ONSET_DIAMETERS {
+                onset = None; // a transient creep that came back is not the onset
+            }
+            if median >= CONFIRM_DIAMETERS {
+                break;
+            }
+            if tilt.angle_at(t) > MAX_ANGLE_DEG {
+                return Err(Error::Setup(format!(
+                    "the bulk did not slide on '{surface_name}' up to {MAX_ANGLE_DEG} deg (median displacement {median:.2} diameters): \
+                     surface friction too high for this test"
+                )));
+            }
+        }
+        Ok(Tipped {
+            x0,
+            base,
+            onset,
+            fell_off,
+            angle_s,
+            median_s,
+            p95_s,
+        })
+    }
+
+    /// The trace: the angle and displacement series, the side view and the tipped chute's
+    /// outline.
+    fn trace(&self, tipped: Tipped, t_on: f64) -> Trace {
+        let mut trace = Trace {
+            event_time: Some(t_on),
+            series: vec![
+                ("chute angle".into(), tipped.angle_s),
+                ("median displacement".into(), tipped.median_s),
+                ("p95 displacement".into(), tipped.p95_s),
+            ],
+            side_view: common::side_slab(&self.world, self.d),
+            ..Trace::default()
+        };
+        let pose = self
+            .world
+            .fixture_pose(self.chute)
+            .unwrap_or(Pose::IDENTITY);
+        let floor: Vec<(f64, f64)> = [
+            Vector::new(0.0, 0.0, self.wall_h),
+            Vector::ZERO,
+            Vector::new(self.l, 0.0, 0.0),
+        ]
+        .iter()
+        .map(|&v| {
+            let w = pose * v;
+            (w.x as f64, w.z as f64)
+        })
+        .collect();
+        trace.outlines.push(("chute".into(), floor));
+        trace
+    }
 }
 
 /// How the bed on the chute gave way.
