@@ -50,7 +50,7 @@ use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
 use crate::sim::engine::Design;
-use crate::sim::{GuardSettings, Region, Vector, World};
+use crate::sim::{FixtureId, GuardSettings, Region, Vector, World};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -272,309 +272,519 @@ pub fn run_with(spec: &MaterialSpec, opts: &RunOptions, cfg: &DrumConfig) -> Res
     cfg.validate()?;
     let started = Instant::now();
     let table = stages(opts.fidelity);
-    let sz = Sizes::of(spec);
-    let d = sz.d;
-    let (radius, length) = (0.5 * cfg.diameter * d, cfg.length * d);
     let mut warnings = Vec::new();
-    common::check_opening(&mut warnings, "drum diameter", 2.0 * radius, d);
+    let mut drum = Drum::build(spec, opts, cfg, &table, &mut warnings)?;
+    let spin = drum.fill_and_settle(opts, &table, &mut warnings)?;
+    let mut steady = drum.reach_steady(opts, &table, &spin)?;
+    // Measurement: sample until the mean is determined or the stage is over.
+    let measure = common::find(&table, "measurement");
+    let t_end = steady.t_steady + (measure.end - measure.start);
+    let target_se = target_se_deg(opts.fidelity);
+    let sampled = drum.sample(opts, t_end, target_se, &mut steady)?;
+    let reading = sampled.read(&steady, &drum, cfg)?;
+    drum.report_warnings(&mut warnings, &spin, &steady, &sampled, &reading, target_se);
+    Ok(drum.into_measurement(cfg, opts, started, warnings, steady, &reading))
+}
 
-    let settings = common::settings(spec, opts, design(spec, cfg));
-    let mut world = World::new(common::grain(spec), settings);
-    let g = world.settings().gravity as f64;
-    let omega = rate_for_froude(cfg.froude, radius, g);
-    let fr = froude(omega, radius, g);
-    let regime = Regime::of(fr);
-    let reach = (radius + 10.0 * d).max(0.5 * length + 10.0 * d) as f32;
-    world.set_guard(GuardSettings {
-        bounds: Some(([-reach; 3], [reach; 3])),
-        ..GuardSettings::default()
-    });
+/// The drum's rotation: the shell and the end walls share it, so it is built in one place.
+fn drum_motion(omega: f64, spin_len: f64, t0: f64) -> Motion {
+    Motion::fixed().then(
+        Curve::rotate(Vector::Y, Vector::ZERO, omega as f32, t0, f64::INFINITY)
+            .with_spin_up(spin_len),
+    )
+}
 
-    let grain_wall = common::grain_surface(spec);
-    let shell_wall = Surface::new(
-        SHELL_FRICTION,
-        grain_wall.rolling_friction,
-        grain_wall.restitution,
-    );
-    let mut parts = shapes::drum(radius as f32, length as f32, d as f32, cfg.staves);
-    let ends = parts.split_off(cfg.staves as usize);
-    let spin = common::find(&table, "spin-up");
-    let spin_len = spin.end - spin.start;
-    let motion_from = |t0: f64| {
-        Motion::fixed().then(
-            Curve::rotate(Vector::Y, Vector::ZERO, omega as f32, t0, f64::INFINITY)
-                .with_spin_up(spin_len),
-        )
-    };
-    let shell = world.add_fixture(
-        FixtureBuilder::new("drum shell", shell_wall)
-            .parts(parts)
-            .motion(motion_from(spin.start)),
-    )?;
-    let end_walls = world.add_fixture(
-        FixtureBuilder::new(
-            "drum end walls",
-            Surface::new(0.0, 0.0, grain_wall.restitution),
-        )
-        .parts(ends)
-        .motion(motion_from(spin.start)),
-    )?;
+/// A built drum and the bookkeeping every chunk of stepping updates (grains lost, kinetic
+/// energy), so the stages can be separate steps over one state.
+struct Drum {
+    world: World,
+    shell: FixtureId,
+    end_walls: FixtureId,
+    injector: usize,
+    /// Mean and largest particle diameter and radius, m.
+    d: f64,
+    r_max: f64,
+    /// Inner radius and length, m.
+    radius: f64,
+    length: f64,
+    /// Bulk density the fill is injected at, kg/m^3.
+    bulk: f64,
+    /// Steady rate, rad/s, its Froude number and the spin-up's length, s.
+    omega: f64,
+    fr: f64,
+    spin_len: f64,
+    lost: usize,
+    ke: Vec<(f64, f64)>,
+}
 
-    let inj = common::find(&table, "injection");
-    let bulk = SOLID_FRACTION * spec.particle.density;
-    let mass = cfg.fill * std::f64::consts::PI * radius * radius * length * bulk;
-    let region_for =
-        |released: f64| fill_region(radius, length, released / (bulk * length), d, sz.r_max);
-    let injector = world.add_injector(common::injector(
-        spec,
-        &sz,
-        region_for(0.0),
-        inj,
-        mass,
-        opts.seed,
-    ));
+/// When the drum spun up: the turn it has made by a time follows from it.
+struct Spin {
+    omega: f64,
+    spin_len: f64,
+    /// Start of the spin-up, s.
+    t_spin: f64,
+    /// How far the spin-up moved from the table's (negative: settled early), s.
+    shift: f64,
+}
 
-    let mut lost = 0;
-    let mut ke = Vec::new();
-    let outside = move |p: &crate::sim::ParticleState| {
-        let (x, y, z) = (
-            p.position.x as f64,
-            p.position.y as f64,
-            p.position.z as f64,
-        );
-        x.hypot(z) > radius + 2.0 * d || y.abs() > 0.5 * length + 2.0 * d
-    };
-    let mut advance = |world: &mut World, t: f64, lost: &mut usize| -> Result<()> {
-        while world.time() + 0.5 * world.dt() < t {
-            if world.injecting() {
-                let released = world
-                    .injectors()
-                    .get(injector)
-                    .map_or(0.0, |i| i.released_mass());
-                world.set_injector_region(injector, region_for(released));
-            }
-            world.run_until((world.time() + SAMPLE_INTERVAL_S).min(t))?;
-            *lost += world.remove_particles_where(outside);
-            ke.push((world.time(), world.kinetic_energy()));
-        }
-        Ok(())
-    };
-
-    common::dump(&world, opts, TestKind::Drum, "start")?;
-    let settle = common::find(&table, "settling");
-    advance(&mut world, settle.start, &mut lost)?;
-    common::dump(&world, opts, TestKind::Drum, "filled")?;
-    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
-    while world.time() < settle.end && !common::settled(&world, v_rest) {
-        let t = world.time() + SAMPLE_INTERVAL_S;
-        advance(&mut world, t, &mut lost)?;
-    }
-    // Spin-up starts now: the later stages move up (or down) with it.
-    let shift = world.time() - spin.start;
-    if shift < -1e-9 {
-        warnings.push(format!(
-            "settled early: spin-up started at t = {:.2} s",
-            world.time()
-        ));
-    } else if !common::settled(&world, v_rest) {
-        warnings.push(format!(
-            "bulk still moving at the end of settling (max speed {:.3} m/s)",
-            world.max_speed()
-        ));
-    }
-    let t_spin = spin.start + shift;
-    world.set_fixture_motion(shell, motion_from(t_spin));
-    world.set_fixture_motion(end_walls, motion_from(t_spin));
-    common::dump(&world, opts, TestKind::Drum, "settled")?;
-    // The drum's rotation since the spin-up began, deg.
-    let turned = |t: f64| {
-        let tau = (t - t_spin).max(0.0);
-        let rad = if tau < spin_len {
-            0.5 * omega * tau * tau / spin_len
+impl Spin {
+    /// The drum's rotation since the spin-up began, deg.
+    fn turned(&self, t: f64) -> f64 {
+        let tau = (t - self.t_spin).max(0.0);
+        let rad = if tau < self.spin_len {
+            0.5 * self.omega * tau * tau / self.spin_len
         } else {
-            omega * (tau - 0.5 * spin_len)
+            self.omega * (tau - 0.5 * self.spin_len)
         };
         rad.to_degrees()
-    };
-
-    // Spin-up and transient: the bed turns with the drum until it avalanches at its static
-    // angle; the flow counts as steady once the table's transient is over and the drum has
-    // turned STEADY_TURN_DEG past the steepest surface seen (the first avalanche).
-    let transient = common::find(&table, "transient");
-    let measure = common::find(&table, "measurement");
-    let target_se = target_se_deg(opts.fidelity);
-    let t_transient = transient.end + shift;
-    // The longest the transient may last: the bed must avalanche by a half turn.
-    let t_give_up = t_spin + spin_len + std::f64::consts::PI / omega;
-    let mut series: Vec<(f64, f64)> = Vec::new();
-    let mut centroid: Vec<(f64, f64)> = Vec::new();
-    let mut steepest = f64::NEG_INFINITY;
-    let mut t_steady = None;
-    while t_steady.is_none() {
-        let t = world.time() + SAMPLE_INTERVAL_S;
-        advance(&mut world, t, &mut lost)?;
-        let now = world.time();
-        let pts = section(&world);
-        if let Some(fit) = fit_surface(&pts, d) {
-            series.push((now, fit.angle_deg));
-            steepest = steepest.max(fit.angle_deg);
-        }
-        if let Some(a) = centroid_angle(&pts) {
-            centroid.push((now, a));
-        }
-        if now >= t_transient - 1e-9
-            && now >= t_spin + spin_len
-            && turned(now) >= steepest + STEADY_TURN_DEG
-        {
-            t_steady = Some(now);
-        } else if now > t_give_up {
-            return Err(Error::Setup(format!(
-                "the bed in the drum did not reach a steady flow in half a turn (steepest \
-                 surface {steepest:.1} deg): friction too high for this drum, or the bulk \
-                 slips on the wall"
-            )));
-        }
     }
-    let t_steady = t_steady.unwrap_or(world.time());
-    common::dump(&world, opts, TestKind::Drum, "steady")?;
+}
 
-    // Measurement: sample until the mean is determined or the stage is over.
-    let t_end = t_steady + (measure.end - measure.start);
-    let first = series.len();
-    let first_centroid = centroid.len();
-    let mut misses = 0usize;
-    let mut last_fit = None;
-    let mut stopped_early = None;
-    while world.time() + 0.5 * world.dt() < t_end {
-        let t = world.time() + SAMPLE_INTERVAL_S;
-        advance(&mut world, t, &mut lost)?;
-        let pts = section(&world);
-        if let Some(a) = centroid_angle(&pts) {
-            centroid.push((world.time(), a));
-        }
-        match fit_surface(&pts, d) {
-            Some(fit) => {
-                series.push((world.time(), fit.angle_deg));
-                last_fit = Some(fit);
+/// The surface and centroid angle series from the spin-up on, and when the flow became steady.
+struct Steady {
+    series: Vec<(f64, f64)>,
+    centroid: Vec<(f64, f64)>,
+    /// The steepest surface seen before the flow was steady (the first avalanche), deg.
+    steepest: f64,
+    t_steady: f64,
+}
+
+/// What the measurement stage sampled: where its samples start in the series, and how it ended.
+struct Sampled {
+    first: usize,
+    first_centroid: usize,
+    misses: usize,
+    last_fit: Option<SurfaceFit>,
+    /// The standard error the measurement stopped at, if it stopped early, deg.
+    stopped_early: Option<f64>,
+}
+
+/// The measurement stage's samples reduced to the value, its scatter and its error.
+struct Reading {
+    angles: Vec<f64>,
+    fit: SurfaceFit,
+    mean: f64,
+    std: f64,
+    centroid_mean: f64,
+    se: f64,
+}
+
+impl Drum {
+    /// Builds the world: the shell and end walls (still until the spin-up), the injector that
+    /// fills the drum, and the guard's bounds.
+    fn build(
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+        cfg: &DrumConfig,
+        table: &[Stage],
+        warnings: &mut Vec<String>,
+    ) -> Result<Self> {
+        let sz = Sizes::of(spec);
+        let d = sz.d;
+        let (radius, length) = (0.5 * cfg.diameter * d, cfg.length * d);
+        common::check_opening(warnings, "drum diameter", 2.0 * radius, d);
+
+        let settings = common::settings(spec, opts, design(spec, cfg));
+        let mut world = World::new(common::grain(spec), settings);
+        let g = world.settings().gravity as f64;
+        let omega = rate_for_froude(cfg.froude, radius, g);
+        let fr = froude(omega, radius, g);
+        let reach = (radius + 10.0 * d).max(0.5 * length + 10.0 * d) as f32;
+        world.set_guard(GuardSettings {
+            bounds: Some(([-reach; 3], [reach; 3])),
+            ..GuardSettings::default()
+        });
+
+        let grain_wall = common::grain_surface(spec);
+        let shell_wall = Surface::new(
+            SHELL_FRICTION,
+            grain_wall.rolling_friction,
+            grain_wall.restitution,
+        );
+        let mut parts = shapes::drum(radius as f32, length as f32, d as f32, cfg.staves);
+        let ends = parts.split_off(cfg.staves as usize);
+        let spin = common::find(table, "spin-up");
+        let spin_len = spin.end - spin.start;
+        let shell = world.add_fixture(
+            FixtureBuilder::new("drum shell", shell_wall)
+                .parts(parts)
+                .motion(drum_motion(omega, spin_len, spin.start)),
+        )?;
+        let end_walls = world.add_fixture(
+            FixtureBuilder::new(
+                "drum end walls",
+                Surface::new(0.0, 0.0, grain_wall.restitution),
+            )
+            .parts(ends)
+            .motion(drum_motion(omega, spin_len, spin.start)),
+        )?;
+
+        let inj = common::find(table, "injection");
+        let bulk = SOLID_FRACTION * spec.particle.density;
+        let mass = cfg.fill * std::f64::consts::PI * radius * radius * length * bulk;
+        // As `region_for(0.0)`: nothing released yet.
+        let region = fill_region(radius, length, 0.0 / (bulk * length), d, sz.r_max);
+        let injector =
+            world.add_injector(common::injector(spec, &sz, region, inj, mass, opts.seed));
+        Ok(Self {
+            world,
+            shell,
+            end_walls,
+            injector,
+            d,
+            r_max: sz.r_max,
+            radius,
+            length,
+            bulk,
+            omega,
+            fr,
+            spin_len,
+            lost: 0,
+            ke: Vec::new(),
+        })
+    }
+
+    /// The injection region once `released` kg are in: it rises with the bed.
+    fn region_for(&self, released: f64) -> Region {
+        fill_region(
+            self.radius,
+            self.length,
+            released / (self.bulk * self.length),
+            self.d,
+            self.r_max,
+        )
+    }
+
+    /// Steps to `t` in sample-interval chunks: moves the injection region up with the bed,
+    /// removes grains that escaped the drum, records the kinetic energy.
+    fn advance(&mut self, t: f64) -> Result<()> {
+        let (radius, length, d) = (self.radius, self.length, self.d);
+        let outside = move |p: &crate::sim::ParticleState| {
+            let (x, y, z) = (
+                p.position.x as f64,
+                p.position.y as f64,
+                p.position.z as f64,
+            );
+            x.hypot(z) > radius + 2.0 * d || y.abs() > 0.5 * length + 2.0 * d
+        };
+        while self.world.time() + 0.5 * self.world.dt() < t {
+            if self.world.injecting() {
+                let released = self
+                    .world
+                    .injectors()
+                    .get(self.injector)
+                    .map_or(0.0, |i| i.released_mass());
+                let region = self.region_for(released);
+                self.world.set_injector_region(self.injector, region);
             }
-            None => misses += 1,
+            self.world
+                .run_until((self.world.time() + SAMPLE_INTERVAL_S).min(t))?;
+            self.lost += self.world.remove_particles_where(outside);
+            self.ke
+                .push((self.world.time(), self.world.kinetic_energy()));
         }
-        let angles: Vec<f64> = series[first..].iter().map(|s| s.1).collect();
-        if angles.len() >= MIN_SAMPLES {
-            if let Some(se) = batch_standard_error(&angles, BATCHES) {
-                if se < target_se {
-                    stopped_early = Some(se);
-                    break;
+        Ok(())
+    }
+
+    /// Injection and settling; the spin-up then starts as soon as the bulk is at rest, so the
+    /// later stages move up (or down) with it.
+    fn fill_and_settle(
+        &mut self,
+        opts: &RunOptions,
+        table: &[Stage],
+        warnings: &mut Vec<String>,
+    ) -> Result<Spin> {
+        common::dump(&self.world, opts, TestKind::Drum, "start")?;
+        let settle = common::find(table, "settling");
+        self.advance(settle.start)?;
+        common::dump(&self.world, opts, TestKind::Drum, "filled")?;
+        let v_rest = common::settle_speed(self.d) * opts.tuning.settle as f32;
+        while self.world.time() < settle.end && !common::settled(&self.world, v_rest) {
+            let t = self.world.time() + SAMPLE_INTERVAL_S;
+            self.advance(t)?;
+        }
+        // Spin-up starts now: the later stages move up (or down) with it.
+        let spin = common::find(table, "spin-up");
+        let shift = self.world.time() - spin.start;
+        if shift < -1e-9 {
+            warnings.push(format!(
+                "settled early: spin-up started at t = {:.2} s",
+                self.world.time()
+            ));
+        } else if !common::settled(&self.world, v_rest) {
+            warnings.push(format!(
+                "bulk still moving at the end of settling (max speed {:.3} m/s)",
+                self.world.max_speed()
+            ));
+        }
+        let t_spin = spin.start + shift;
+        let motion = drum_motion(self.omega, self.spin_len, t_spin);
+        self.world.set_fixture_motion(self.shell, motion.clone());
+        self.world.set_fixture_motion(self.end_walls, motion);
+        common::dump(&self.world, opts, TestKind::Drum, "settled")?;
+        Ok(Spin {
+            omega: self.omega,
+            spin_len: self.spin_len,
+            t_spin,
+            shift,
+        })
+    }
+
+    /// Spin-up and transient: the bed turns with the drum until it avalanches at its static
+    /// angle; the flow counts as steady once the table's transient is over and the drum has
+    /// turned STEADY_TURN_DEG past the steepest surface seen (the first avalanche).
+    fn reach_steady(&mut self, opts: &RunOptions, table: &[Stage], spin: &Spin) -> Result<Steady> {
+        let transient = common::find(table, "transient");
+        let t_transient = transient.end + spin.shift;
+        // The longest the transient may last: the bed must avalanche by a half turn.
+        let t_give_up = spin.t_spin + spin.spin_len + std::f64::consts::PI / spin.omega;
+        let mut series: Vec<(f64, f64)> = Vec::new();
+        let mut centroid: Vec<(f64, f64)> = Vec::new();
+        let mut steepest = f64::NEG_INFINITY;
+        let t_steady = loop {
+            let t = self.world.time() + SAMPLE_INTERVAL_S;
+            self.advance(t)?;
+            let now = self.world.time();
+            let pts = section(&self.world);
+            if let Some(fit) = fit_surface(&pts, self.d) {
+                series.push((now, fit.angle_deg));
+                steepest = steepest.max(fit.angle_deg);
+            }
+            if let Some(a) = centroid_angle(&pts) {
+                centroid.push((now, a));
+            }
+            if now >= t_transient - 1e-9
+                && now >= spin.t_spin + spin.spin_len
+                && spin.turned(now) >= steepest + STEADY_TURN_DEG
+            {
+                break now;
+            } else if now > t_give_up {
+                return Err(Error::Setup(format!(
+                    "the bed in the drum did not reach a steady flow in half a turn (steepest \
+                     surface {steepest:.1} deg): friction too high for this drum, or the bulk \
+                     slips on the wall"
+                )));
+            }
+        };
+        common::dump(&self.world, opts, TestKind::Drum, "steady")?;
+        Ok(Steady {
+            series,
+            centroid,
+            steepest,
+            t_steady,
+        })
+    }
+
+    /// The measurement stage: samples the surface until `t_end`, or stops early once the
+    /// batch-means standard error of the mean is below `target_se`.
+    fn sample(
+        &mut self,
+        opts: &RunOptions,
+        t_end: f64,
+        target_se: f64,
+        steady: &mut Steady,
+    ) -> Result<Sampled> {
+        let first = steady.series.len();
+        let first_centroid = steady.centroid.len();
+        let mut misses = 0usize;
+        let mut last_fit = None;
+        let mut stopped_early = None;
+        while self.world.time() + 0.5 * self.world.dt() < t_end {
+            let t = self.world.time() + SAMPLE_INTERVAL_S;
+            self.advance(t)?;
+            let pts = section(&self.world);
+            if let Some(a) = centroid_angle(&pts) {
+                steady.centroid.push((self.world.time(), a));
+            }
+            match fit_surface(&pts, self.d) {
+                Some(fit) => {
+                    steady.series.push((self.world.time(), fit.angle_deg));
+                    last_fit = Some(fit);
+                }
+                None => misses += 1,
+            }
+            let angles: Vec<f64> = steady.series[first..].iter().map(|s| s.1).collect();
+            if angles.len() >= MIN_SAMPLES {
+                if let Some(se) = batch_standard_error(&angles, BATCHES) {
+                    if se < target_se {
+                        stopped_early = Some(se);
+                        break;
+                    }
                 }
             }
         }
-    }
-    common::dump(&world, opts, TestKind::Drum, "measured")?;
-    let angles: Vec<f64> = series[first..].iter().map(|s| s.1).collect();
-    let Some(fit) = last_fit.filter(|_| angles.len() >= 3) else {
-        return Err(Error::Setup(format!(
-            "no free surface to fit in the drum: {} of {} samples had fewer than 4 surface bins \
-             (drum {:.1} diameters wide, {} particles)",
+        common::dump(&self.world, opts, TestKind::Drum, "measured")?;
+        Ok(Sampled {
+            first,
+            first_centroid,
             misses,
-            misses + angles.len(),
-            cfg.diameter,
-            world.particle_count()
-        )));
-    };
-    let (mean, std) = mean_std(&angles);
-    let centroid_angles: Vec<f64> = centroid[first_centroid..].iter().map(|s| s.1).collect();
-    let (centroid_mean, _) = mean_std(&centroid_angles);
-    let se = batch_standard_error(&angles, BATCHES).unwrap_or(std / (angles.len() as f64).sqrt());
-    warnings.push(format!(
-        "steady flow from t = {t_steady:.2} s (drum turned {:.0} deg, steepest surface {:.1} deg)",
-        turned(t_steady),
-        steepest
-    ));
-    match stopped_early {
-        Some(se) => warnings.push(format!(
-            "angle determined at t = {:.2} s ({} samples, standard error {:.2} deg): \
-             measurement stopped early",
-            world.time(),
-            angles.len(),
-            se
-        )),
-        None => warnings.push(format!(
-            "measurement ran its full stage ({} samples): standard error {:.2} deg, above the \
-             {target_se} deg aimed at",
-            angles.len(),
-            se
-        )),
-    }
-    warnings.push(format!(
-        "Froude number {fr:.2e} (omega {omega:.3} rad/s = {:.2} rpm, R {:.1} mm): {} regime",
-        omega * 60.0 / std::f64::consts::TAU,
-        radius * 1e3,
-        regime.name()
-    ));
-    if regime != Regime::Rolling {
-        warnings.push(format!(
-            "the {} regime has no single flat surface: the dynamic angle of repose is defined \
-             for rolling flow ({:.1e} <= Fr < {:.1e})",
-            regime.name(),
-            REGIME_BOUNDS[0].0,
-            REGIME_BOUNDS[1].0
-        ));
-    }
-    if misses > 0 {
-        warnings.push(format!("{misses} sample(s) had no surface to fit"));
-    }
-    if lost > 0 {
-        warnings.push(format!("{lost} particle(s) left the drum and were removed"));
+            last_fit,
+            stopped_early,
+        })
     }
 
-    let n = 96;
-    let circle: Vec<(f64, f64)> = (0..=n)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / n as f64;
-            (radius * a.cos(), radius * a.sin())
+    /// The run's warnings past the fill: when the flow was steady, how the measurement ended,
+    /// the flow regime, and grains lost or samples without a surface.
+    fn report_warnings(
+        &self,
+        warnings: &mut Vec<String>,
+        spin: &Spin,
+        steady: &Steady,
+        sampled: &Sampled,
+        reading: &Reading,
+        target_se: f64,
+    ) {
+        let (fr, omega, t_steady) = (self.fr, self.omega, steady.t_steady);
+        let regime = Regime::of(fr);
+        warnings.push(format!(
+            "steady flow from t = {t_steady:.2} s (drum turned {:.0} deg, steepest surface {:.1} deg)",
+            spin.turned(t_steady),
+            steady.steepest
+        ));
+        match sampled.stopped_early {
+            Some(se) => warnings.push(format!(
+                "angle determined at t = {:.2} s ({} samples, standard error {:.2} deg): \
+                 measurement stopped early",
+                self.world.time(),
+                reading.angles.len(),
+                se
+            )),
+            None => warnings.push(format!(
+                "measurement ran its full stage ({} samples): standard error {:.2} deg, above the \
+                 {target_se} deg aimed at",
+                reading.angles.len(),
+                reading.se
+            )),
+        }
+        warnings.push(format!(
+            "Froude number {fr:.2e} (omega {omega:.3} rad/s = {:.2} rpm, R {:.1} mm): {} regime",
+            omega * 60.0 / std::f64::consts::TAU,
+            self.radius * 1e3,
+            regime.name()
+        ));
+        if regime != Regime::Rolling {
+            warnings.push(format!(
+                "the {} regime has no single flat surface: the dynamic angle of repose is defined \
+                 for rolling flow ({:.1e} <= Fr < {:.1e})",
+                regime.name(),
+                REGIME_BOUNDS[0].0,
+                REGIME_BOUNDS[1].0
+            ));
+        }
+        if sampled.misses > 0 {
+            warnings.push(format!(
+                "{} sample(s) had no surface to fit",
+                sampled.misses
+            ));
+        }
+        if self.lost > 0 {
+            warnings.push(format!(
+                "{} particle(s) left the drum and were removed",
+                self.lost
+            ));
+        }
+    }
+
+    /// The measurement record: the value and scatter, the trace (series, drum outline, last
+    /// surface fit) and the drum's own JSON fields.
+    fn into_measurement(
+        self,
+        cfg: &DrumConfig,
+        opts: &RunOptions,
+        started: Instant,
+        warnings: Vec<String>,
+        steady: Steady,
+        reading: &Reading,
+    ) -> Measurement {
+        let (radius, fr, omega, t_steady) = (self.radius, self.fr, self.omega, steady.t_steady);
+        let regime = Regime::of(fr);
+        let n = 96;
+        let circle: Vec<(f64, f64)> = (0..=n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                (radius * a.cos(), radius * a.sin())
+            })
+            .collect();
+        let fit = &reading.fit;
+        let trace = Trace {
+            series: vec![
+                ("dynamic angle".into(), steady.series),
+                ("centroid angle".into(), steady.centroid),
+                ("kinetic energy".into(), self.ke),
+            ],
+            event_time: Some(t_steady),
+            side_view: section(&self.world),
+            outlines: vec![("drum".into(), circle)],
+            fit: Some(FitLine {
+                a: fit.a,
+                b: fit.b,
+                label: format!("{:.1} deg (last sample)", fit.angle_deg),
+            }),
+            ..Trace::default()
+        };
+        let mut m = common::measurement(
+            TestKind::Drum,
+            reading.mean,
+            reading.std,
+            &self.world,
+            started,
+            opts,
+            warnings,
+            trace,
+        );
+        let extra = [
+            ("froude", serde_json::json!(fr)),
+            ("regime", serde_json::json!(regime.name())),
+            ("rate_rad_s", serde_json::json!(omega)),
+            ("drum_diameter_m", serde_json::json!(2.0 * radius)),
+            ("drum_length_m", serde_json::json!(self.length)),
+            ("fill", serde_json::json!(cfg.fill)),
+            ("samples", serde_json::json!(reading.angles.len())),
+            ("standard_error_deg", serde_json::json!(reading.se)),
+            ("steady_from_s", serde_json::json!(t_steady)),
+            (
+                "centroid_angle_deg",
+                serde_json::json!(reading.centroid_mean),
+            ),
+        ];
+        m.extra
+            .extend(extra.into_iter().map(|(k, v)| (k.to_string(), v)));
+        m
+    }
+}
+
+impl Sampled {
+    /// The mean angle, its scatter and standard error; an error if too few samples had a
+    /// surface to fit.
+    fn read(&self, steady: &Steady, drum: &Drum, cfg: &DrumConfig) -> Result<Reading> {
+        let angles: Vec<f64> = steady.series[self.first..].iter().map(|s| s.1).collect();
+        let Some(fit) = self.last_fit.clone().filter(|_| angles.len() >= 3) else {
+            return Err(Error::Setup(format!(
+                "no free surface to fit in the drum: {} of {} samples had fewer than 4 surface \
+                 bins (drum {:.1} diameters wide, {} particles)",
+                self.misses,
+                self.misses + angles.len(),
+                cfg.diameter,
+                drum.world.particle_count()
+            )));
+        };
+        let (mean, std) = mean_std(&angles);
+        let centroid_angles: Vec<f64> = steady.centroid[self.first_centroid..]
+            .iter()
+            .map(|s| s.1)
+            .collect();
+        let (centroid_mean, _) = mean_std(&centroid_angles);
+        let se =
+            batch_standard_error(&angles, BATCHES).unwrap_or(std / (angles.len() as f64).sqrt());
+        Ok(Reading {
+            angles,
+            fit,
+            mean,
+            std,
+            centroid_mean,
+            se,
         })
-        .collect();
-    let trace = Trace {
-        series: vec![
-            ("dynamic angle".into(), series),
-            ("centroid angle".into(), centroid),
-            ("kinetic energy".into(), ke),
-        ],
-        event_time: Some(t_steady),
-        side_view: section(&world),
-        outlines: vec![("drum".into(), circle)],
-        fit: Some(FitLine {
-            a: fit.a,
-            b: fit.b,
-            label: format!("{:.1} deg (last sample)", fit.angle_deg),
-        }),
-        ..Trace::default()
-    };
-    let mut m = common::measurement(
-        TestKind::Drum,
-        mean,
-        std,
-        &world,
-        started,
-        opts,
-        warnings,
-        trace,
-    );
-    let extra = [
-        ("froude", serde_json::json!(fr)),
-        ("regime", serde_json::json!(regime.name())),
-        ("rate_rad_s", serde_json::json!(omega)),
-        ("drum_diameter_m", serde_json::json!(2.0 * radius)),
-        ("drum_length_m", serde_json::json!(length)),
-        ("fill", serde_json::json!(cfg.fill)),
-        ("samples", serde_json::json!(angles.len())),
-        ("standard_error_deg", serde_json::json!(se)),
-        ("steady_from_s", serde_json::json!(t_steady)),
-        ("centroid_angle_deg", serde_json::json!(centroid_mean)),
-    ];
-    m.extra
-        .extend(extra.into_iter().map(|(k, v)| (k.to_string(), v)));
-    Ok(m)
+    }
 }
 
 /// Height of the bed drop during filling: particles appear this many diameters above the bed.
