@@ -53,7 +53,7 @@ use crate::material::{
     MaterialSpec, ReposeMethod, ReposeReading, ReposeRigSpec, MIN_BASE_RADIUS_D,
 };
 use crate::sim::engine::Design;
-use crate::sim::{GuardSettings, Injector, Pose, Region, Stop, Vector, World};
+use crate::sim::{FixtureId, GuardSettings, Injector, Pose, Region, Stop, Vector, World};
 use serde_json::json;
 use std::time::Instant;
 
@@ -485,215 +485,59 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     let d = sz.d;
     let mut warnings = Vec::new();
     let surface = base_surface(spec, opts, &mut warnings)?;
-    let cylinder = rig.method == ReposeMethod::LiftedCylinder;
-    let count = rig.pour_count.unwrap_or(0);
-    let rate = rig.pour_rate.unwrap_or(1.0).max(f64::MIN_POSITIVE);
-    let pour_speed = rig.pour_speed.unwrap_or(0.0);
-    let (lift, lift_speed) = (rig.lift.unwrap_or(0.0), rig.lift_speed.unwrap_or(1.0));
-    let pour_s = count as f64 / rate;
+    let plan = PourPlan::of(rig);
     let table = poured_stages(
         opts.fidelity,
-        pour_s,
-        if cylinder { lift / lift_speed } else { 0.0 },
+        plan.pour_s,
+        if plan.cylinder {
+            plan.lift / plan.lift_speed
+        } else {
+            0.0
+        },
     );
-    let what = if cylinder { "cylinder" } else { "pour region" };
-    if cylinder {
+    let what = if plan.cylinder {
+        "cylinder"
+    } else {
+        "pour region"
+    };
+    if plan.cylinder {
         // A pour region has no walls to jam against; a cylinder's fill does.
         common::check_opening(&mut warnings, what, 2.0 * rig.pour_radius, 2.0 * sz.r_max);
     }
 
-    let mut world = World::new(
-        common::grain(spec),
-        common::settings(spec, opts, design(spec, opts, rig)),
-    );
-    let reach =
-        (2.0 * rig.base_radius + rig.pour_height + lift + rig.wall_height.unwrap_or(0.0)) as f32;
-    world.set_guard(GuardSettings {
-        bounds: Some(([-reach; 3], [reach; 3])),
-        ..GuardSettings::default()
-    });
-    world.add_fixture(FixtureBuilder::new("base", surface).parts(rig.base_parts(d)))?;
-    let tube = if cylinder {
-        Some(
-            world.add_fixture(
-                FixtureBuilder::new("cylinder", common::grain_surface(spec))
-                    .parts(rig.cylinder_parts(d)),
-            )?,
-        )
-    } else {
-        None
-    };
-    // Inside the cylinder the grains keep a quarter diameter off its wall.
-    let half = if cylinder {
-        rig.pour_radius - 0.25 * d
-    } else {
-        rig.pour_radius
-    } as f32;
-    let mut region = Region {
-        center: Vector::new(0.0, 0.0, rig.pour_height as f32),
-        half: Vector::new(half, half, d as f32),
-    };
-    if let Some(gap) = rig.pour_gap {
-        region.center.z = region.center.z.min((gap + d) as f32);
-    }
-    let injector = Injector::new(
-        region,
-        rate * sz.mean_mass(spec.particle.density),
-        (sz.r_min as f32, sz.r_max as f32),
-        spec.particle.density as f32,
-        Stop::Count(count),
-        opts.seed,
-    )
-    .round()
-    .velocity(Vector::new(0.0, 0.0, -pour_speed as f32));
-    let injector = world.add_injector(injector);
-
+    let mut heap = PouredHeap::build(spec, opts, rig, &plan, &sz, surface)?;
     let mut pour = Pour::new(rig, d);
     let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     let mut ends = serde_json::Map::new();
-    common::dump(&world, opts, TestKind::Repose, "start")?;
-    // The pour ends once the count is placed; a region that cannot clear fast enough makes it
-    // lag, up to three times the nominal time.
-    let cap = 3.0 * pour_s + 1.0;
-    let released = |w: &World| w.injectors().get(injector).map_or(0, |i| i.released());
-    // (time, placed, lost) after each chunk: a full heap spills what falls on it.
-    let mut history: Vec<(f64, usize, usize)> = Vec::new();
-    let mut full = false;
-    while world.injecting() && world.time() < cap {
-        let t = world.time() + 0.05;
-        if let Some(gap) = rig.pour_gap {
-            let z = ride_apex(&world, &region, gap, d).min(rig.pour_height as f32);
-            if z > region.center.z {
-                region.center.z = z;
-                world.set_injector_region(injector, region);
-            }
-        }
-        pour.advance(&mut world, t, &mut |_, _| {})?;
-        let now = (world.time(), released(&world), pour.lost);
-        let window = history
-            .iter()
-            .rev()
-            .find(|h| h.0 <= now.0 - FULL_WINDOW_S + 1e-9);
-        if let (true, Some(&(_, placed0, lost0))) = (rig.until_full, window) {
-            let (placed, lost) = (now.1 - placed0, now.2 - lost0);
-            if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
-                full = true;
-                break;
-            }
-        }
-        history.push(now);
-    }
-    let placed = released(&world);
-    if full {
-        world.clear_injectors();
-    } else if placed < count {
-        warnings.push(format!(
-            "pour: only {placed} of {count} grains placed in {:.1} s (the pour region was full): \
-             lower pour_rate or raise pour_speed",
-            world.time()
-        ));
-    } else if world.time() > 1.2 * pour_s + 0.1 {
-        warnings.push(format!(
-            "pour: took {:.2} s instead of {pour_s:.2} s (the pour region was often full)",
-            world.time()
-        ));
-    }
-    // The pour's progress every 0.25 s, [time s, grains placed, grains lost]: when the heap
-    // filled up, and how much of what fell on it ran off.
-    let progress: Vec<[f64; 3]> = history
-        .iter()
-        .step_by(5)
-        .map(|&(t, placed, lost)| [t, placed as f64, lost as f64])
-        .collect();
-    ends.insert("pour_progress".into(), json!(progress));
-    ends.insert("pour_end_s".into(), json!(world.time()));
-    ends.insert("pour_ended_full".into(), json!(full));
-    common::dump(&world, opts, TestKind::Repose, "poured")?;
-    let mut t_stage = world.time();
-    if let Some(tube) = tube {
-        let limit = duration(&table, "cylinder settling");
-        if !pour.settle(&mut world, t_stage + limit, v_rest, &mut |_, _| {})? {
-            warnings.push(format!(
-                "the fill was still moving when the cylinder was lifted (max speed {:.3} m/s)",
-                world.max_speed()
-            ));
-        }
-        let t0 = world.time();
-        let t1 = t0 + lift / lift_speed;
-        world.set_fixture_motion(
-            tube,
-            Motion::fixed().then(Curve::ramp(Vector::new(0.0, 0.0, lift as f32), t0, t1)),
-        );
-        ends.insert("lift_start_s".into(), json!(t0));
-        pour.advance(&mut world, t1, &mut |_, _| {})?;
-        common::dump(&world, opts, TestKind::Repose, "lifted")?;
-        t_stage = world.time();
-    }
-    let at_rest = pour.settle(
-        &mut world,
-        t_stage + duration(&table, "settling"),
+    common::dump(&heap.world, opts, TestKind::Repose, "start")?;
+    let placed = heap.pour(&mut pour, rig, &plan, d, &mut warnings, &mut ends)?;
+    common::dump(&heap.world, opts, TestKind::Repose, "poured")?;
+    heap.lift_and_settle(
+        &mut pour,
+        opts,
+        &table,
+        &plan,
         v_rest,
-        &mut |_, _| {},
+        &mut warnings,
+        &mut ends,
     )?;
-    settle_warning(&mut warnings, &world, at_rest);
-    common::dump(&world, opts, TestKind::Repose, "settled")?;
+    let world = &heap.world;
 
-    let tops = tops(&world);
+    let tops = tops(world);
     let fit = fit_pile(&tops, d)?;
-    let mut trace = pile_trace(&world, &fit, rig, d, pour.ke);
-    if cylinder {
-        let (r, z0) = (rig.pour_radius, lift);
-        let h = rig.wall_height.unwrap_or(0.0);
-        for s in [-1.0, 1.0] {
-            trace.outlines.push((
-                if s > 0.0 { "cylinder (lifted)" } else { "" }.into(),
-                vec![(s * r, z0), (s * r, z0 + h)],
-            ));
-        }
-    } else {
-        // Where the region ended (riding the apex, it rose with the heap).
-        let (r, z) = (rig.pour_radius, region.center.z as f64);
-        trace.outlines.push((
-            "pour region".into(),
-            vec![
-                (-r, z - d),
-                (r, z - d),
-                (r, z + d),
-                (-r, z + d),
-                (-r, z - d),
-            ],
-        ));
-    }
+    let mut trace = pile_trace(world, &fit, rig, d, pour.ke);
+    rig_outline(&mut trace, rig, &plan, &heap.region, d);
     pile_warnings(&mut warnings, &fit, rig, d, opts.fidelity, what);
-    if !cylinder && fit.height > rig.pour_height - 2.0 * d {
-        warnings.push(format!(
-            "the heap ({:.3} m) reached the pour region ({:.3} m): pour from higher up",
-            fit.height, rig.pour_height
-        ));
-    }
-    let heap = (!cylinder)
-        .then(|| heap_completeness(&fit, &tops, rig.base_radius, rig.rim_height, d, pour.lost));
-    match &heap {
-        Some(c) if !c.complete => warnings.push(format!(
-            "heap incomplete: it did not grow out to the rim (flank foot at {:.3} m of {:.3} m, \
-             grains at the edge in {} of {SECTORS} sectors, {} spilled): the angle is not the \
-             fixed-base angle of repose; pour more grains",
-            c.foot_radius, rig.base_radius, c.edge_sectors, c.spilled
-        )),
-        _ => {
-            if pour.lost > 0 {
-                warnings.push(format!("{} particle(s) fell off the base", pour.lost));
-            }
-        }
-    }
-    let from_height = heap.map(|_| height_angle(&fit, rig));
-    if let Some((angle, _)) = from_height {
-        // ISO 4324's cone: from the top of the heap to the rim.
-        trace.outlines.push((
-            format!("height reading {angle:.1} deg"),
-            vec![(0.0, fit.height), (rig.base_radius, rig.rim_height)],
-        ));
-    }
+    let (heap_shape, from_height) = heap_reading(
+        &mut warnings,
+        &mut trace,
+        &fit,
+        &tops,
+        rig,
+        &plan,
+        d,
+        pour.lost,
+    );
     let (value, scatter) = match (rig.reading, from_height) {
         (Some(ReposeReading::Height), Some(reading)) => reading,
         _ => (fit.angle_deg, fit.scatter_deg),
@@ -702,7 +546,7 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
         TestKind::Repose,
         value,
         scatter,
-        &world,
+        world,
         started,
         opts,
         warnings,
@@ -718,13 +562,315 @@ fn run_poured(spec: &MaterialSpec, opts: &RunOptions, rig: &ReposeRig) -> Result
     for (k, v) in ends {
         m.extra.insert(k, v);
     }
-    if let (Some(c), Some((angle, _))) = (heap, from_height) {
+    if let (Some(c), Some((angle, _))) = (heap_shape, from_height) {
         m.extra.insert("angle_from_height_deg".into(), json!(angle));
         m.extra.insert("reached_rim".into(), json!(c.complete));
         m.extra.insert("foot_radius_m".into(), json!(c.foot_radius));
         m.extra.insert("edge_sectors".into(), json!(c.edge_sectors));
     }
     Ok(m)
+}
+
+/// The numbers a counted pour runs by, the rig's or their defaults: one place, so the stage
+/// table and the stages agree on them.
+struct PourPlan {
+    cylinder: bool,
+    count: usize,
+    /// Grains per second.
+    rate: f64,
+    /// Speed the grains leave the pour region at, m/s.
+    pour_speed: f64,
+    /// How far, m, and how fast, m/s, the cylinder is lifted.
+    lift: f64,
+    lift_speed: f64,
+    /// Nominal length of the pour, s.
+    pour_s: f64,
+}
+
+impl PourPlan {
+    /// The rig's pour: an unset count is none, an unset rate 1 grain/s.
+    fn of(rig: &ReposeRig) -> Self {
+        let count = rig.pour_count.unwrap_or(0);
+        let rate = rig.pour_rate.unwrap_or(1.0).max(f64::MIN_POSITIVE);
+        Self {
+            cylinder: rig.method == ReposeMethod::LiftedCylinder,
+            count,
+            rate,
+            pour_speed: rig.pour_speed.unwrap_or(0.0),
+            lift: rig.lift.unwrap_or(0.0),
+            lift_speed: rig.lift_speed.unwrap_or(1.0),
+            pour_s: count as f64 / rate,
+        }
+    }
+}
+
+/// A poured rig's world: the base, the cylinder if any, and the counted injector with its
+/// region (which rides up with the heap when the rig has a pour gap).
+struct PouredHeap {
+    world: World,
+    tube: Option<FixtureId>,
+    region: Region,
+    injector: usize,
+}
+
+impl PouredHeap {
+    /// Builds the world: the base, the cylinder standing on it (lifted cylinder), and the
+    /// injector that places the counted grains.
+    fn build(
+        spec: &MaterialSpec,
+        opts: &RunOptions,
+        rig: &ReposeRig,
+        plan: &PourPlan,
+        sz: &Sizes,
+        surface: Surface,
+    ) -> Result<Self> {
+        let d = sz.d;
+        let cylinder = plan.cylinder;
+        let mut world = World::new(
+            common::grain(spec),
+            common::settings(spec, opts, design(spec, opts, rig)),
+        );
+        let reach =
+            (2.0 * rig.base_radius + rig.pour_height + plan.lift + rig.wall_height.unwrap_or(0.0))
+                as f32;
+        world.set_guard(GuardSettings {
+            bounds: Some(([-reach; 3], [reach; 3])),
+            ..GuardSettings::default()
+        });
+        world.add_fixture(FixtureBuilder::new("base", surface).parts(rig.base_parts(d)))?;
+        let tube = if cylinder {
+            Some(
+                world.add_fixture(
+                    FixtureBuilder::new("cylinder", common::grain_surface(spec))
+                        .parts(rig.cylinder_parts(d)),
+                )?,
+            )
+        } else {
+            None
+        };
+        // Inside the cylinder the grains keep a quarter diameter off its wall.
+        let half = if cylinder {
+            rig.pour_radius - 0.25 * d
+        } else {
+            rig.pour_radius
+        } as f32;
+        let mut region = Region {
+            center: Vector::new(0.0, 0.0, rig.pour_height as f32),
+            half: Vector::new(half, half, d as f32),
+        };
+        if let Some(gap) = rig.pour_gap {
+            region.center.z = region.center.z.min((gap + d) as f32);
+        }
+        let injector = Injector::new(
+            region,
+            plan.rate * sz.mean_mass(spec.particle.density),
+            (sz.r_min as f32, sz.r_max as f32),
+            spec.particle.density as f32,
+            Stop::Count(plan.count),
+            opts.seed,
+        )
+        .round()
+        .velocity(Vector::new(0.0, 0.0, -plan.pour_speed as f32));
+        let injector = world.add_injector(injector);
+        Ok(Self {
+            world,
+            tube,
+            region,
+            injector,
+        })
+    }
+
+    /// The pour: steps until the count is placed, the heap is full (an `until_full` rig: most
+    /// of what fell on it over [`FULL_WINDOW_S`] ran off), or three times the nominal time has
+    /// passed. Records the pour's progress in `ends`; returns the grains placed.
+    fn pour(
+        &mut self,
+        pour: &mut Pour,
+        rig: &ReposeRig,
+        plan: &PourPlan,
+        d: f64,
+        warnings: &mut Vec<String>,
+        ends: &mut serde_json::Map<String, serde_json::Value>,
+    ) -> Result<usize> {
+        let (count, pour_s) = (plan.count, plan.pour_s);
+        let (world, region, injector) = (&mut self.world, &mut self.region, self.injector);
+        // The pour ends once the count is placed; a region that cannot clear fast enough makes
+        // it lag, up to three times the nominal time.
+        let cap = 3.0 * pour_s + 1.0;
+        let released = |w: &World| w.injectors().get(injector).map_or(0, |i| i.released());
+        // (time, placed, lost) after each chunk: a full heap spills what falls on it.
+        let mut history: Vec<(f64, usize, usize)> = Vec::new();
+        let mut full = false;
+        while world.injecting() && world.time() < cap {
+            let t = world.time() + 0.05;
+            if let Some(gap) = rig.pour_gap {
+                let z = ride_apex(world, region, gap, d).min(rig.pour_height as f32);
+                if z > region.center.z {
+                    region.center.z = z;
+                    world.set_injector_region(injector, *region);
+                }
+            }
+            pour.advance(world, t, &mut |_, _| {})?;
+            let now = (world.time(), released(world), pour.lost);
+            let window = history
+                .iter()
+                .rev()
+                .find(|h| h.0 <= now.0 - FULL_WINDOW_S + 1e-9);
+            if let (true, Some(&(_, placed0, lost0))) = (rig.until_full, window) {
+                let (placed, lost) = (now.1 - placed0, now.2 - lost0);
+                if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
+                    full = true;
+                    break;
+                }
+            }
+            history.push(now);
+        }
+        let placed = released(world);
+        if full {
+            world.clear_injectors();
+        } else if placed < count {
+            warnings.push(format!(
+                "pour: only {placed} of {count} grains placed in {:.1} s (the pour region was \
+                 full): lower pour_rate or raise pour_speed",
+                world.time()
+            ));
+        } else if world.time() > 1.2 * pour_s + 0.1 {
+            warnings.push(format!(
+                "pour: took {:.2} s instead of {pour_s:.2} s (the pour region was often full)",
+                world.time()
+            ));
+        }
+        // The pour's progress every 0.25 s, [time s, grains placed, grains lost]: when the heap
+        // filled up, and how much of what fell on it ran off.
+        let progress: Vec<[f64; 3]> = history
+            .iter()
+            .step_by(5)
+            .map(|&(t, placed, lost)| [t, placed as f64, lost as f64])
+            .collect();
+        ends.insert("pour_progress".into(), json!(progress));
+        ends.insert("pour_end_s".into(), json!(world.time()));
+        ends.insert("pour_ended_full".into(), json!(full));
+        Ok(placed)
+    }
+
+    /// The lifted cylinder's fill settles and the cylinder is lifted; then the heap settles
+    /// until it is at rest (each settling stage its table length at most).
+    #[allow(clippy::too_many_arguments)]
+    fn lift_and_settle(
+        &mut self,
+        pour: &mut Pour,
+        opts: &RunOptions,
+        table: &[Stage],
+        plan: &PourPlan,
+        v_rest: f32,
+        warnings: &mut Vec<String>,
+        ends: &mut serde_json::Map<String, serde_json::Value>,
+    ) -> Result<()> {
+        let world = &mut self.world;
+        let mut t_stage = world.time();
+        if let Some(tube) = self.tube {
+            let limit = duration(table, "cylinder settling");
+            if !pour.settle(world, t_stage + limit, v_rest, &mut |_, _| {})? {
+                warnings.push(format!(
+                    "the fill was still moving when the cylinder was lifted (max speed {:.3} m/s)",
+                    world.max_speed()
+                ));
+            }
+            let t0 = world.time();
+            let t1 = t0 + plan.lift / plan.lift_speed;
+            world.set_fixture_motion(
+                tube,
+                Motion::fixed().then(Curve::ramp(Vector::new(0.0, 0.0, plan.lift as f32), t0, t1)),
+            );
+            ends.insert("lift_start_s".into(), json!(t0));
+            pour.advance(world, t1, &mut |_, _| {})?;
+            common::dump(world, opts, TestKind::Repose, "lifted")?;
+            t_stage = world.time();
+        }
+        let at_rest = pour.settle(
+            world,
+            t_stage + duration(table, "settling"),
+            v_rest,
+            &mut |_, _| {},
+        )?;
+        settle_warning(warnings, world, at_rest);
+        common::dump(world, opts, TestKind::Repose, "settled")?;
+        Ok(())
+    }
+}
+
+/// Draws what the grains came from: the lifted cylinder where it ended, or the pour region
+/// where it ended (riding the apex, it rose with the heap).
+fn rig_outline(trace: &mut Trace, rig: &ReposeRig, plan: &PourPlan, region: &Region, d: f64) {
+    if plan.cylinder {
+        let (r, z0) = (rig.pour_radius, plan.lift);
+        let h = rig.wall_height.unwrap_or(0.0);
+        for s in [-1.0, 1.0] {
+            trace.outlines.push((
+                if s > 0.0 { "cylinder (lifted)" } else { "" }.into(),
+                vec![(s * r, z0), (s * r, z0 + h)],
+            ));
+        }
+    } else {
+        let (r, z) = (rig.pour_radius, region.center.z as f64);
+        trace.outlines.push((
+            "pour region".into(),
+            vec![
+                (-r, z - d),
+                (r, z - d),
+                (r, z + d),
+                (-r, z + d),
+                (-r, z - d),
+            ],
+        ));
+    }
+}
+
+/// A fixed-base heap's own reading: whether it grew out to the rim (warned if not: it is then
+/// not the fixed-base angle) and ISO 4324's angle from its height, drawn in the trace. `None`
+/// for the lifted cylinder, whose heap has no rim to reach.
+#[allow(clippy::too_many_arguments)]
+fn heap_reading(
+    warnings: &mut Vec<String>,
+    trace: &mut Trace,
+    fit: &PileFit,
+    tops: &[(f64, f64, f64)],
+    rig: &ReposeRig,
+    plan: &PourPlan,
+    d: f64,
+    lost: usize,
+) -> (Option<HeapCompleteness>, Option<(f64, f64)>) {
+    let cylinder = plan.cylinder;
+    if !cylinder && fit.height > rig.pour_height - 2.0 * d {
+        warnings.push(format!(
+            "the heap ({:.3} m) reached the pour region ({:.3} m): pour from higher up",
+            fit.height, rig.pour_height
+        ));
+    }
+    let heap =
+        (!cylinder).then(|| heap_completeness(fit, tops, rig.base_radius, rig.rim_height, d, lost));
+    match &heap {
+        Some(c) if !c.complete => warnings.push(format!(
+            "heap incomplete: it did not grow out to the rim (flank foot at {:.3} m of {:.3} m, \
+             grains at the edge in {} of {SECTORS} sectors, {} spilled): the angle is not the \
+             fixed-base angle of repose; pour more grains",
+            c.foot_radius, rig.base_radius, c.edge_sectors, c.spilled
+        )),
+        _ => {
+            if lost > 0 {
+                warnings.push(format!("{lost} particle(s) fell off the base"));
+            }
+        }
+    }
+    let from_height = heap.as_ref().map(|_| height_angle(fit, rig));
+    if let Some((angle, _)) = from_height {
+        // ISO 4324's cone: from the top of the heap to the rim.
+        trace.outlines.push((
+            format!("height reading {angle:.1} deg"),
+            vec![(0.0, fit.height), (rig.base_radius, rig.rim_height)],
+        ));
+    }
+    (heap, from_height)
 }
 
 /// ISO 4324's reading of a heap on a full disc, deg: `atan((height - rim) / base_radius)` from
