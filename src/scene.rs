@@ -75,12 +75,12 @@ use rapier3d::prelude::{
 };
 use rustc_hash::FxHashMap;
 
+pub use crate::sim::engine::Design;
 pub use crate::sim::mapping::ContactMapping;
 pub use crate::sim::rolling::{RollingResistance, ROLLING_JOINT_TAG};
 
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
-pub use crate::sim::engine::Design;
 use crate::sim::mapping;
 use crate::sim::SimSettings;
 
@@ -343,14 +343,6 @@ impl Grains {
     /// The rolling resistance (its joint count and changes).
     pub fn rolling(&self) -> &RollingResistance {
         &self.rolling
-    }
-
-    /// Number of registered grains.
-    pub fn grain_count(&self) -> usize {
-        self.members
-            .values()
-            .filter(|m| matches!(m, Member::Grain))
-            .count()
     }
 }
 
