@@ -32,7 +32,7 @@ use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 use demcal::measure::{fit_pile, PileFit};
-use demcal::scene::{Design, Grains, Material};
+use demcal::scene::{Grains, Material};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -116,13 +116,9 @@ impl BevyPhysicsHooks for SandHooks<'_> {
 /// The app: a headless Bevy app (no window or renderer), bevy_rapier at the material's engine,
 /// the pour and the rolling resistance. `app.update()` is one rapier step.
 pub fn sand_app(material: &Material, heap: Heap, seed: u64) -> App {
-    let r_max = material.radius_range().1;
     // With demcal's derived engine, settings designed for this heap's fall and depth (as in
     // examples/user_scene.rs); with any other `[engine]`, exactly the calibrated one.
-    let design = Design {
-        v_max: (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64,
-        layers: (heap.base_radius / (2.0 * r_max)) as f64,
-    };
+    let design = heap.design(material.radius_range().1);
     let material = material.clone().designed_for(design);
     let dt = material.integration_parameters().dt;
     let surface = material.surfaces().next().unwrap_or_default().to_string();

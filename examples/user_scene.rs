@@ -46,10 +46,7 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
 
     // rapier settings from demcal: the engine the material was calibrated at (a game's step,
     // say); with demcal's derived engine, settings designed for this heap's fall and depth.
-    let design = Design {
-        v_max: (2.0 * 9.81 * heap.pour_height as f64).sqrt() + heap.speed as f64,
-        layers: (heap.base_radius / (2.0 * r_max)) as f64,
-    };
+    let design = heap.design(r_max);
     let material = material.clone().designed_for(design);
     let params = material.integration_parameters();
     let gravity = material.gravity();
@@ -166,6 +163,15 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
 }
 
 impl Heap {
+    /// What the heap's contacts are designed for with demcal's derived engine: a grain's speed
+    /// after the fall, and the depth of a heap filling the disc.
+    pub fn design(&self, r_max: f32) -> Design {
+        Design {
+            v_max: (2.0 * 9.81 * self.pour_height as f64).sqrt() + self.speed as f64,
+            layers: (self.base_radius / (2.0 * r_max)) as f64,
+        }
+    }
+
     /// The heap `main` pours, for grains of diameter `d`: a disc 20 diameters in radius with a
     /// rim of one, 5000 grains poured at 1000 a second from 24 diameters up.
     pub fn for_diameter(d: f32) -> Heap {
