@@ -25,7 +25,7 @@
 //! `e >= 1`), so a grain pressed on by others does not bounce, where a DEM dashpot gives every
 //! compression the same `e`.
 use crate::material::{MaterialSpec, ParticleSpec, RollingModel, SurfaceSpec};
-use crate::sim::settings::{self, SimSettings};
+use crate::sim::settings;
 use crate::timestep;
 use rapier3d::prelude::{CoefficientCombineRule, Real};
 
@@ -99,27 +99,38 @@ pub fn describe(spec: &MaterialSpec) -> Vec<String> {
         let c = surface_pair(p, s);
         let (fr, _) = surface_encoding(c.friction, grain.friction);
         let (re, _) = surface_encoding(c.restitution, grain.restitution);
+        // The collider values are the encoding of demcal's own worlds (`Multiply`); a user's
+        // scene gives the pair these values through `demcal::scene` and sets none of them.
         lines.push(format!(
-            "grain-{name:<9} friction {} (collider {fr}), restitution {} (collider {re}), {}",
+            "grain-{name:<9} friction {} (demcal's worlds: collider {fr}), restitution {} \
+             (collider {re}), {}",
             c.friction,
             c.restitution,
             lever(&c)
         ));
     }
-    let (lo, hi) = p.radius_range();
-    let s = SimSettings::for_particles(lo, hi, settings::DEFAULT_V_MAX);
+    // A scene's contacts: the engine's, or demcal's design for one (the same as the tests'
+    // design for a bulk of DESIGN_LAYERS).
+    let s = spec.scene_settings();
+    let design = if spec.engine().profile == crate::material::engine::Profile::Derived {
+        format!(
+            "designed for a {:.1} % overlap under {} layers",
+            100.0 * settings::OVERLAP_TARGET,
+            settings::DESIGN_LAYERS
+        )
+    } else {
+        "the engine's".to_string()
+    };
     let inputs = timestep::TimestepInputs::from_material(
         spec,
         timestep::DEFAULT_V_MAX,
         timestep::DEFAULT_NORMK,
     );
     lines.push(format!(
-        "contacts        {:.0} Hz, damping ratio {} (designed for a {:.1} % overlap under {} \
-         layers); youngs_modulus enters only the DEM time steps (Hertz contact {:.2e} s at {} m/s)",
+        "contacts        {:.0} Hz, damping ratio {} ({design}); youngs_modulus enters only the \
+         DEM time steps (Hertz contact {:.2e} s at {} m/s)",
         s.contact_hz,
         s.contact_damping,
-        100.0 * settings::OVERLAP_TARGET,
-        settings::DESIGN_LAYERS,
         timestep::critical_timesteps(&inputs).hertz_s,
         timestep::DEFAULT_V_MAX
     ));
