@@ -120,7 +120,7 @@ pub fn sand_app(material: &Material, heap: Heap, seed: u64) -> App {
     // examples/user_scene.rs); with any other `[engine]`, exactly the calibrated one.
     let design = heap.design(material.radius_range().1);
     let material = material.clone().designed_for(design);
-    let dt = material.integration_parameters().dt;
+    let dt = material.settings().dt as f32;
     let surface = material.surfaces().next().unwrap_or_default().to_string();
     let sand = Sand {
         grains: Grains::new(&material),

@@ -69,7 +69,7 @@
 use std::path::Path;
 
 use rapier3d::prelude::{
-    ActiveHooks, CoefficientCombineRule, Collider, ColliderBuilder, ColliderHandle, ColliderSet,
+    ActiveHooks, Collider, ColliderBuilder, ColliderHandle, ColliderSet,
     ContactModificationContext, ImpulseJointSet, IntegrationParameters, NarrowPhase, PhysicsHooks,
     RigidBody, RigidBodySet, Vector,
 };
@@ -82,7 +82,7 @@ pub use crate::sim::rolling::{RollingResistance, ROLLING_JOINT_TAG};
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::sim::mapping;
-use crate::sim::SimSettings;
+use crate::sim::{Grain, SimSettings};
 
 /// A calibrated material, ready for a scene: its spec and the engine settings it holds at.
 #[derive(Clone, Debug)]
@@ -144,9 +144,7 @@ impl Material {
     /// Its step is the one the material was calibrated at: step your scene at it (in Bevy, a
     /// fixed timestep of that length, one rapier step each).
     pub fn integration_parameters(&self) -> IntegrationParameters {
-        let mut p = IntegrationParameters::default();
-        self.settings.apply(&mut p);
-        p
+        self.settings.integration_parameters()
     }
 
     /// Gravity, m/s^2, along -z (the spec's up axis).
@@ -182,13 +180,7 @@ impl Material {
     /// A grain's ball collider of `radius` m, with the spec's density and the grain-grain
     /// friction and restitution (rule `Average`, so two grains get exactly those values).
     pub fn grain_collider(&self, radius: f32) -> ColliderBuilder {
-        let c = self.grain_contact();
-        ColliderBuilder::ball(radius)
-            .density(self.spec.particle.density as f32)
-            .friction(c.friction)
-            .friction_combine_rule(CoefficientCombineRule::Average)
-            .restitution(c.restitution)
-            .restitution_combine_rule(CoefficientCombineRule::Average)
+        Grain::from_spec(&self.spec.particle).collider(radius)
     }
 
     /// A surface's collider: `builder` with your own friction and restitution kept, plus the

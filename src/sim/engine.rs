@@ -141,10 +141,8 @@ impl MaterialSpec {
     /// [`MaterialSpec::scene_settings`], applied to rapier's defaults. Grains also need
     /// [`SimSettings::grain_body`] (their sleep threshold) and the gravity,
     /// `scene_settings().gravity` along -z.
-    pub fn integration_parameters(&self) -> rapier3d::prelude::IntegrationParameters {
-        let mut p = rapier3d::prelude::IntegrationParameters::default();
-        self.scene_settings().apply(&mut p);
-        p
+    pub fn integration_parameters(&self) -> IntegrationParameters {
+        self.scene_settings().integration_parameters()
     }
 }
 
@@ -308,8 +306,7 @@ mod tests {
     #[test]
     fn rapier_default_is_integration_parameters_default() {
         let s = EngineSpec::of(Profile::RapierDefault).scene_settings(R);
-        let mut p = IntegrationParameters::default();
-        s.apply(&mut p);
+        let p = s.integration_parameters();
         let d = IntegrationParameters::default();
         assert_eq!(p.dt, d.dt);
         assert_eq!(p.num_solver_iterations, d.num_solver_iterations);

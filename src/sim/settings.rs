@@ -178,6 +178,13 @@ impl SimSettings {
         }
     }
 
+    /// rapier's integration parameters at these settings: [`Self::apply`] on rapier's defaults.
+    pub fn integration_parameters(&self) -> IntegrationParameters {
+        let mut p = IntegrationParameters::default();
+        self.apply(&mut p);
+        p
+    }
+
     /// Writes these settings into rapier's integration parameters.
     pub fn apply(&self, p: &mut IntegrationParameters) {
         p.dt = self.dt as f32;
@@ -212,8 +219,7 @@ mod tests {
         let s = SimSettings::for_particles(0.0025, 0.0025, 0.5);
         assert!((s.length_unit - 0.01).abs() < 1e-6);
         // rapier's defaults at 40 radii, kept in absolute terms.
-        let mut p = IntegrationParameters::default();
-        s.apply(&mut p);
+        let p = s.integration_parameters();
         assert!((p.allowed_linear_error() - 0.0005).abs() < 1e-7);
         assert!((p.max_corrective_velocity() - 0.3).abs() < 1e-5);
         assert!((s.dt - 1.0 / 240.0).abs() < 1e-12);

@@ -50,6 +50,18 @@ impl Grain {
             rolling_model: c.rolling_model,
         }
     }
+
+    /// A ball collider of `radius` m of this grain: its density, and its friction and
+    /// restitution with rapier's `Average` rule, so two grains get exactly those values
+    /// (demcal's worlds and a user's scene build grains alike).
+    pub fn collider(&self, radius: f32) -> ColliderBuilder {
+        ColliderBuilder::ball(radius)
+            .density(self.density)
+            .friction(self.friction)
+            .friction_combine_rule(CoefficientCombineRule::Average)
+            .restitution(self.restitution)
+            .restitution_combine_rule(CoefficientCombineRule::Average)
+    }
 }
 
 /// A snapshot of one particle.
@@ -260,12 +272,9 @@ impl World {
     ) -> ParticleId {
         let id = self.particles.len() as u32;
         let body = self.settings.grain_body(position, velocity);
-        let collider = ColliderBuilder::ball(radius)
-            .density(self.grain.density)
-            .friction(self.grain.friction)
-            .friction_combine_rule(CoefficientCombineRule::Average)
-            .restitution(self.grain.restitution)
-            .restitution_combine_rule(CoefficientCombineRule::Average)
+        let collider = self
+            .grain
+            .collider(radius)
             .user_data(PARTICLE_TAG | id as u128)
             .build();
         let (body, collider) = self.physics.insert(body, collider);
