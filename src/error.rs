@@ -58,6 +58,17 @@ pub enum Error {
         /// What to change.
         advice: String,
     },
+    /// A simulation given to another executor (a Slurm array task) left no record however
+    /// often it was submitted: it failed, ran out of time or was cancelled every time.
+    #[error("{task}: the array task left no record in {tries} tries (failed, out of time or cancelled); its log: {}", log.display())]
+    TaskLost {
+        /// Which simulation (stage and seed).
+        task: String,
+        /// The last try's output.
+        log: PathBuf,
+        /// Times it was submitted.
+        tries: usize,
+    },
     /// A stop was requested (Ctrl-C or SIGTERM): the simulations in progress ended early.
     #[error("interrupted (Ctrl-C or SIGTERM): the simulations in progress were stopped")]
     Interrupted,

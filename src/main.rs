@@ -66,6 +66,8 @@ enum Command {
     Transfer(cli::transfer::TransferArgs),
     /// Run the LIGGGHTS validation scenes in demcal and print both codes' results side by side.
     Validate(cli::validate::ValidateArgs),
+    /// Run one simulation of a batch and record it: what a Slurm array task runs.
+    Worker(cli::executor::WorkerArgs),
 }
 
 /// Arguments of `demcal check`.
@@ -187,6 +189,7 @@ fn main() -> ExitCode {
         Command::Tradeoff(args) => cli::tradeoff::tradeoff_cmd(&args),
         Command::Validate(args) => cli::validate::validate_cmd(&args),
         Command::Transfer(args) => cli::transfer::transfer_cmd(&args),
+        Command::Worker(args) => cli::executor::worker_cmd(&args),
     };
     // A study that records failed runs and goes on (tradeoff, validate) ends normally after a
     // stop request, with the runs it finished: still an interrupted command.

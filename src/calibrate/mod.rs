@@ -21,11 +21,13 @@
 //! Outputs in [`CalibrateOptions::out_dir`]: `calibrated.toml`, `evaluations.jsonl`,
 //! `report.md`, `report.html`, `convergence.png` and `.svg`.
 pub mod evaluator;
+pub mod executor;
 pub mod multifidelity;
 pub mod observer;
 pub mod pipeline;
 pub mod problem;
 pub mod session;
+pub mod slurm;
 pub mod solver;
 pub mod store;
 
@@ -35,6 +37,7 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 pub use evaluator::{AnalyticEvaluator, Evaluator, SimEvaluator};
+pub use executor::Executor;
 pub use multifidelity::SMALL_HEAP_SIZE;
 pub use observer::{ConvergenceObserver, IterationPoint, Progress};
 pub use problem::{Parameter, RollingCoupling, StageProblem};
@@ -82,6 +85,9 @@ pub struct CalibrateOptions {
     /// CPU seconds of simulation the calibration may spend; when spent, it stops as on Ctrl-C,
     /// with the verdicts it could certify. `None`: no limit.
     pub budget_cpu_s: Option<f64>,
+    /// Where the simulations run: this machine's cores (default) or Slurm job arrays.
+    #[serde(skip)]
+    pub executor: Executor,
 }
 
 /// The order of a calibration's stages.
@@ -126,6 +132,7 @@ impl Default for CalibrateOptions {
             order: StageOrder::default(),
             small_heap_size: Some(multifidelity::SMALL_HEAP_SIZE),
             budget_cpu_s: None,
+            executor: Executor::Local,
         }
     }
 }

@@ -66,7 +66,8 @@ pub fn run(
             seeds.clone(),
             spec,
         )
-        .with_budget(options.budget_cpu_s);
+        .with_budget(options.budget_cpu_s)
+        .with_executor(options.executor.clone());
         let outcome = stages(&session, &mut run, options);
         session.progress().finish();
         run.warnings.extend(session.take_warnings());

@@ -1,22 +1,22 @@
 //! One calibration run's shared machinery: the evaluator, the evaluation log, the progress
 //! reporter and the seeds, and [`Session::measure`], which turns "measure this material" into
 //! one simulation per seed (in parallel, looked up in the log first) and their mean.
+use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
 
 use super::evaluator::Evaluator;
+use super::executor::{run_task, Executor, Task};
 use super::observer::Progress;
-use super::store::{
-    calibrated_parameters, material_fingerprint, now_unix, EvalKey, EvaluationRecord,
-    EvaluationStore, HaltRecord,
-};
+use super::slurm::{Batch, SlurmExecutor};
+use super::store::{material_fingerprint, EvaluationRecord, EvaluationStore};
 use super::Step;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::slide::FailureKind;
-use crate::procedures::{Fidelity, RunOptions, TestKind, PHYSICS_VERSION};
+use crate::procedures::{Fidelity, TestKind};
 
 /// Batches of a point whose every seed the guard halted (each after its retries) that the
 /// next seeds replace before the point gives up. The quick volume box's scraper pinches a
@@ -24,8 +24,8 @@ use crate::procedures::{Fidelity, RunOptions, TestKind, PHYSICS_VERSION};
 /// halted on all its retries and ended a three-hour calibration.
 pub const MAX_DROPPED_BATCHES: usize = 2;
 
-/// The seed of the last retry is the original one plus this.
-const RETRY_SEED_OFFSET: u64 = 1_000_003;
+/// One seed's record, `true` when taken from the log; or why there is none.
+type SeedResult = Result<(EvaluationRecord, bool)>;
 
 /// The evaluator, log, progress and seeds shared by every stage of one calibration.
 pub struct Session<'a> {
@@ -46,6 +46,10 @@ pub struct Session<'a> {
     budget_cpu_s: Option<f64>,
     /// Whether the budget refused a simulation a stage asked for.
     refused: std::sync::atomic::AtomicBool,
+    /// Where the simulations run.
+    executor: Executor,
+    /// Batches submitted to Slurm so far (names each one's directory).
+    batches: AtomicUsize,
 }
 
 impl<'a> Session<'a> {
@@ -72,7 +76,15 @@ impl<'a> Session<'a> {
             scatter: Mutex::new(Default::default()),
             budget_cpu_s: None,
             refused: Default::default(),
+            executor: Executor::Local,
+            batches: AtomicUsize::new(0),
         }
+    }
+
+    /// The session with its simulations run by `executor`.
+    pub fn with_executor(mut self, executor: Executor) -> Self {
+        self.executor = executor;
+        self
     }
 
     /// The session with a CPU budget: once its simulations have spent `budget_s` seconds, no
@@ -206,7 +218,11 @@ impl<'a> Session<'a> {
                 next_seeds(self.seeds.len())
             };
             match run(&batch) {
-                Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
+                Err(Error::Unstable { .. } | Error::TaskLost { .. })
+                    if dropped < MAX_DROPPED_BATCHES =>
+                {
+                    dropped += 1
+                }
                 r => break r?,
             }
         };
@@ -220,7 +236,11 @@ impl<'a> Session<'a> {
                 // Stopped by hand or by the budget: the point keeps the seeds it has, and the
                 // stage's next simulation ends the calibration.
                 Err(Error::Interrupted | Error::BudgetSpent { .. }) => return Ok(step),
-                Err(Error::Unstable { .. }) if dropped < MAX_DROPPED_BATCHES => dropped += 1,
+                Err(Error::Unstable { .. } | Error::TaskLost { .. })
+                    if dropped < MAX_DROPPED_BATCHES =>
+                {
+                    dropped += 1
+                }
                 r => step = Step::merge(step, r?),
             }
         }
@@ -240,24 +260,27 @@ impl<'a> Session<'a> {
         size: f64,
         seeds: &[u64],
     ) -> Result<Step> {
-        let parameters = calibrated_parameters(spec);
-        let results: Vec<(u64, Result<(EvaluationRecord, bool)>)> = seeds
-            .par_iter()
-            .map(|&seed| {
-                let r = self.one(
-                    kind,
-                    stage,
-                    spec,
-                    surface,
-                    &parameters,
-                    seed,
-                    label,
-                    x,
-                    size,
-                );
-                (seed, r)
+        let tasks: Vec<Task> = seeds
+            .iter()
+            .map(|&seed| Task {
+                test: kind,
+                stage: stage.to_string(),
+                spec: spec.clone(),
+                surface: surface.map(str::to_string),
+                seed,
+                fidelity: self.fidelity,
+                size,
+                material: self.material.clone(),
             })
             .collect();
+        let prefix = format!("{stage:<14} {label} = {x:.4} ");
+        let results: Vec<(u64, SeedResult)> = match &self.executor {
+            Executor::Local => tasks
+                .par_iter()
+                .map(|task| (task.seed, self.one(task, &prefix)))
+                .collect(),
+            Executor::Slurm(slurm) => self.on_slurm(slurm, &tasks, &prefix)?,
+        };
         // A seed whose every retry the guard halted is dropped when others measured (one
         // pinched grain in sixteen fills does not end a calibration); a stop request keeps the
         // seeds that finished.
@@ -267,7 +290,7 @@ impl<'a> Session<'a> {
             match r {
                 Ok(rec) => records.push(rec),
                 Err(e @ (Error::Interrupted | Error::BudgetSpent { .. })) => halted = Some(e),
-                Err(e @ Error::Unstable { .. }) => {
+                Err(e @ (Error::Unstable { .. } | Error::TaskLost { .. })) => {
                     let msg = format!("{stage} (seed {seed}): dropped, every retry halted: {e}");
                     self.progress.line(&msg);
                     if let Ok(mut w) = self.warnings.lock() {
@@ -319,170 +342,204 @@ impl<'a> Session<'a> {
         })
     }
 
-    /// One seed: from the log if recorded, else simulated and appended. `true` = resumed.
-    #[allow(clippy::too_many_arguments)]
-    fn one(
-        &self,
-        kind: TestKind,
-        stage: &str,
-        spec: &MaterialSpec,
-        surface: Option<&str>,
-        parameters: &std::collections::BTreeMap<String, f64>,
-        seed: u64,
-        label: &str,
-        x: f64,
-        size: f64,
-    ) -> Result<(EvaluationRecord, bool)> {
-        let key = EvalKey::new(
-            kind,
-            stage,
-            parameters,
-            seed,
-            self.fidelity,
-            &self.material,
-            PHYSICS_VERSION,
-        );
-        let known = self.lock_store()?.get(&key).cloned();
-        if let Some(rec) = known {
-            self.resumed.fetch_add(1, Ordering::SeqCst);
-            self.progress.line(&format!(
-                "{stage:<14} {label} = {x:.4}  seed {seed}: {:.2} {} (resumed)",
-                rec.measurement, rec.unit
-            ));
-            return Ok((rec, true));
+    /// `task` from the log: its record, the guard's halt, or `None` when it has not run.
+    fn logged(&self, task: &Task, prefix: &str) -> Result<Option<Result<EvaluationRecord>>> {
+        let key = task.key();
+        let store = self.lock_store()?;
+        if let Some(rec) = store.get(&key) {
+            return Ok(Some(Ok(rec.clone())));
         }
-        let halted = self.lock_store()?.halted(&key).map(|h| h.error());
-        if let Some(e) = halted {
+        Ok(store.halted(&key).map(|h| {
             self.progress.line(&format!(
-                "{stage:<14} {label} = {x:.4}  seed {seed}: every retry halted (resumed)"
+                "{prefix} seed {}: every retry halted (resumed)",
+                task.seed
             ));
-            return Err(e);
+            Err(h.error())
+        }))
+    }
+
+    /// One seed: from the log if recorded, else simulated here and appended. `true` = resumed.
+    fn one(&self, task: &Task, prefix: &str) -> Result<(EvaluationRecord, bool)> {
+        if let Some(logged) = self.logged(task, prefix)? {
+            return logged.map(|rec| (self.resumed_line(rec, prefix), true));
         }
         if let Err(e) = self.check_budget() {
             self.refused.store(true, Ordering::SeqCst);
             return Err(e);
         }
-        let opts = RunOptions {
-            fidelity: self.fidelity,
-            seed,
-            surface: surface.map(str::to_string),
-            dump_dir: None,
-            tuning: crate::procedures::tuning::Tuning {
-                size,
-                ..Default::default()
-            },
-        };
         // The cost includes the attempts the guard halted, also when every retry halts (then the
         // halt is logged under the key, so a resumed run drops the seed without simulating it).
-        let (m, cpu_s) = crate::cpu::timed(|| self.evaluate_with_retries(kind, stage, spec, opts));
+        let outcome = run_task(self.evaluator, task, &self.progress);
+        self.add_cpu(outcome.cpu_s);
+        if let Some(halt) = outcome.halt {
+            self.lock_store()?.append_halt(halt)?;
+        }
+        let rec = outcome.record?;
+        self.lock_store()?.append(rec.clone())?;
+        Ok((self.new_line(rec, prefix), false))
+    }
+
+    /// The seeds of `tasks` not in the log, as one Slurm job array (its tasks append to the
+    /// log), read back from the log when the array has left the queue. A task that left no
+    /// record is submitted again, [`SlurmExecutor::retries`] times, then dropped as
+    /// [`Error::TaskLost`]; a stop request cancels the array and keeps what finished.
+    fn on_slurm(
+        &self,
+        slurm: &SlurmExecutor,
+        tasks: &[Task],
+        prefix: &str,
+    ) -> Result<Vec<(u64, SeedResult)>> {
+        let mut results: Vec<Option<SeedResult>> = Vec::new();
+        let mut todo = Vec::new();
+        for task in tasks {
+            results.push(match self.logged(task, prefix)? {
+                Some(logged) => Some(logged.map(|rec| (self.resumed_line(rec, prefix), true))),
+                None => {
+                    todo.push(task.clone());
+                    None
+                }
+            });
+        }
+        if !todo.is_empty() {
+            if let Err(e) = self.check_budget() {
+                self.refused.store(true, Ordering::SeqCst);
+                return Err(e);
+            }
+            let out = self.lock_store()?.path().parent().map(Path::to_path_buf);
+            let out = out
+                .unwrap_or_default()
+                .canonicalize()
+                .map_err(|source| Error::Io {
+                    path: self
+                        .lock_store()
+                        .map(|s| s.path().to_path_buf())
+                        .unwrap_or_default(),
+                    source,
+                })?;
+            let n = self.batches.fetch_add(1, Ordering::SeqCst);
+            let dir = out.join("slurm").join(format!("{n:04}"));
+            let batch = Batch {
+                store: out,
+                evaluator: slurm.evaluator,
+                tasks: todo,
+            };
+            slurm.prepare(&dir, &batch)?;
+            let mut missing: Vec<usize> = (0..batch.tasks.len()).collect();
+            let mut stopped = false;
+            for attempt in 0..=slurm.retries {
+                if attempt > 0 {
+                    let msg = format!(
+                        "{} (batch {}): {} task(s) left no record: submitted again ({attempt} of {})",
+                        batch.tasks[0].stage,
+                        dir.display(),
+                        missing.len(),
+                        slurm.retries
+                    );
+                    self.progress.line(&msg);
+                    if let Ok(mut w) = self.warnings.lock() {
+                        w.push(msg);
+                    }
+                }
+                let id = slurm.submit(&dir, &missing)?;
+                self.progress.set_message(format!(
+                    "{prefix} Slurm job {id}: {} task(s)",
+                    missing.len()
+                ));
+                let waited = slurm.wait(&id);
+                let mut store = self.lock_store()?;
+                store.refresh()?;
+                if let Ok(mut w) = self.warnings.lock() {
+                    w.extend(store.damage().iter().cloned());
+                }
+                missing.retain(|&i| {
+                    let key = batch.tasks[i].key();
+                    store.get(&key).is_none() && store.halted(&key).is_none()
+                });
+                drop(store);
+                match waited {
+                    Err(Error::Interrupted) => {
+                        stopped = true;
+                        break;
+                    }
+                    r => r?,
+                }
+                if missing.is_empty() {
+                    break;
+                }
+            }
+            let mut todo = batch.tasks.iter().enumerate();
+            for slot in results.iter_mut().filter(|r| r.is_none()) {
+                let Some((i, task)) = todo.next() else { break };
+                *slot = Some(if missing.contains(&i) {
+                    Err(if stopped {
+                        Error::Interrupted
+                    } else {
+                        Error::TaskLost {
+                            task: task.describe(),
+                            log: dir.join(format!("task-{i}.log")),
+                            tries: slurm.retries + 1,
+                        }
+                    })
+                } else {
+                    self.array_result(task, prefix)
+                });
+            }
+        }
+        Ok(tasks
+            .iter()
+            .zip(results)
+            .map(|(t, r)| (t.seed, r.unwrap_or(Err(Error::Interrupted))))
+            .collect())
+    }
+
+    /// What an array task left in the log, counted as a simulation of this session.
+    fn array_result(&self, task: &Task, prefix: &str) -> Result<(EvaluationRecord, bool)> {
+        let key = task.key();
+        let store = self.lock_store()?;
+        if let Some(halt) = store.halted(&key) {
+            self.add_cpu(halt.cpu_s);
+            return Err(halt.error());
+        }
+        let rec = store
+            .get(&key)
+            .cloned()
+            .ok_or_else(|| Error::Setup(format!("{}: no record", task.describe())))?;
+        drop(store);
+        self.add_cpu(rec.cpu_s);
+        Ok((self.new_line(rec, prefix), false))
+    }
+
+    fn add_cpu(&self, cpu_s: f64) {
         if let Ok(mut cpu) = self.new_cpu_s.lock() {
             *cpu += cpu_s;
         }
-        if let Some(halt) = m
-            .as_ref()
-            .err()
-            .and_then(|e| HaltRecord::of(&key, e, cpu_s))
-        {
-            self.lock_store()?.append_halt(halt)?;
-        }
-        let m = m?;
+    }
+
+    /// Counts a record taken from the log, with its progress line.
+    fn resumed_line(&self, rec: EvaluationRecord, prefix: &str) -> EvaluationRecord {
+        self.resumed.fetch_add(1, Ordering::SeqCst);
+        self.progress.line(&format!(
+            "{prefix} seed {}: {:.2} {} (resumed)",
+            rec.seed, rec.measurement, rec.unit
+        ));
+        rec
+    }
+
+    /// Counts a record simulated for this session, with its warnings and progress line.
+    fn new_line(&self, rec: EvaluationRecord, prefix: &str) -> EvaluationRecord {
         self.new_runs.fetch_add(1, Ordering::SeqCst);
         if let Ok(mut w) = self.warnings.lock() {
             w.extend(
-                m.warnings
+                rec.warnings
                     .iter()
-                    .map(|msg| format!("{stage} (seed {seed}): {msg}")),
+                    .map(|msg| format!("{} (seed {}): {msg}", rec.stage, rec.seed)),
             );
         }
-        let rec = EvaluationRecord {
-            test: kind,
-            stage: stage.to_string(),
-            parameters: parameters.clone(),
-            seed,
-            fidelity: self.fidelity,
-            material: self.material.clone(),
-            physics: PHYSICS_VERSION,
-            measurement: m.value,
-            unit: m.unit.clone(),
-            scatter: m.scatter,
-            wall_s: m.wall_s,
-            cpu_s: m.cost.cpu_s,
-            sim_s: m.sim_s,
-            particles: m.particles,
-            warnings: m.warnings.clone(),
-            timestamp: now_unix(),
-            bits: Default::default(),
-            failure_mode: m
-                .extra
-                .get("failure_mode")
-                .and_then(|v| serde_json::from_value(v.clone()).ok()),
-            plots: m
-                .extra
-                .get("plots")
-                .and_then(|v| v.as_array())
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|p| p.as_str().map(String::from))
-                        .collect()
-                })
-                .unwrap_or_default(),
-        };
-        self.lock_store()?.append(rec.clone())?;
         self.progress.line(&format!(
-            "{stage:<14} {label} = {x:.4}  seed {seed}: {:.2} {}  ({:.1} s)",
-            m.value, m.unit, m.wall_s
+            "{prefix} seed {}: {:.2} {}  ({:.1} s)",
+            rec.seed, rec.measurement, rec.unit, rec.wall_s
         ));
-        Ok((rec, false))
-    }
-
-    /// Runs one simulation; when the guard halts it, retries as its advice says (half the step,
-    /// 1.5x stiffer contacts), then with another seed. The halts and the retry that measured are
-    /// the measurement's first warnings (so the log and the report keep them); the error of the
-    /// last attempt is returned when every retry halts too.
-    fn evaluate_with_retries(
-        &self,
-        kind: TestKind,
-        stage: &str,
-        spec: &MaterialSpec,
-        opts: RunOptions,
-    ) -> Result<crate::procedures::Measurement> {
-        let mut halts = Vec::new();
-        let mut attempts = vec![("as set".to_string(), opts.clone())];
-        let mut careful = opts.clone();
-        careful.tuning.dt *= 0.5;
-        careful.tuning.stiffness *= 1.5;
-        attempts.push((
-            "with half the step and 1.5x stiffer contacts".into(),
-            careful,
-        ));
-        let mut other = opts.clone();
-        other.seed = opts.seed.wrapping_add(RETRY_SEED_OFFSET);
-        attempts.push((format!("with seed {}", other.seed), other));
-        let mut last = None;
-        for (how, attempt) in attempts {
-            crate::interrupt::check()?;
-            match self.evaluator.evaluate(kind, spec, &attempt) {
-                Ok(mut m) => {
-                    if !halts.is_empty() {
-                        halts.push(format!("retried {how}: measured {:.2} {}", m.value, m.unit));
-                        self.progress.line(&format!(
-                            "{stage:<14} seed {}: {}",
-                            opts.seed,
-                            halts.join("; ")
-                        ));
-                        halts.append(&mut m.warnings);
-                        m.warnings = halts;
-                    }
-                    return Ok(m);
-                }
-                Err(e @ Error::Unstable { .. }) => {
-                    halts.push(format!("halted ({how}): {e}"));
-                    last = Some(e);
-                }
-                Err(e) => return Err(e),
-            }
-        }
-        Err(last.unwrap_or_else(|| Error::Setup(format!("{stage}: no attempt ran"))))
+        rec
     }
 
     fn lock_store(&self) -> Result<std::sync::MutexGuard<'_, EvaluationStore>> {

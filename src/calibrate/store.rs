@@ -414,6 +414,19 @@ impl EvaluationStore {
     /// every record; damaged lines are skipped and the log repaired (module docs).
     pub fn open(dir: &Path) -> Result<Self> {
         let lock = OutLock::acquire(dir)?;
+        Self::read(dir, lock)
+    }
+
+    /// Reads the logs of `dir`, held by `lock`, again: the records other processes appended
+    /// since (the array tasks of [`super::slurm`], through [`append_to`]) join the ones known.
+    /// A damaged line is repaired as at open ([`EvaluationStore::damage`] then names it).
+    pub fn refresh(&mut self) -> Result<()> {
+        let dir = self.path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        *self = Self::read(&dir, self._lock.clone())?;
+        Ok(())
+    }
+
+    fn read(dir: &Path, lock: OutLock) -> Result<Self> {
         let path = dir.join(EVALUATIONS_FILE);
         let mut damage = Vec::new();
         let (known, skipped) = read_and_repair(&path, &mut damage, |rec: EvaluationRecord| {
@@ -426,7 +439,7 @@ impl EvaluationStore {
                 restore_parameters(&mut h.parameters, &h.bits);
                 (h.key(), h)
             })?;
-        let file = open_for_append(&path, ends_torn(&path))?;
+        let file = open_for_append(&path)?;
         Ok(Self {
             path,
             file,
@@ -484,13 +497,27 @@ impl EvaluationStore {
 
     /// Appends a simulation the guard halted on every retry to `halted.jsonl` (created by the
     /// first one).
-    pub fn append_halt(&mut self, mut halt: HaltRecord) -> Result<()> {
-        halt.bits = parameter_bits(&halt.parameters);
-        let path = self.path.with_file_name(HALTED_FILE);
-        write_line(&mut open_for_append(&path, ends_torn(&path))?, &path, &halt)?;
+    pub fn append_halt(&mut self, halt: HaltRecord) -> Result<()> {
+        let halt = append_halt_to(self.path.parent().unwrap_or(Path::new(".")), halt)?;
         self.halted.insert(halt.key(), halt);
         Ok(())
     }
+}
+
+/// Appends `record` to the evaluation log of `dir` from a process that does not hold it (an
+/// array task of [`super::slurm`]): one line, written under the log's file lock, so writers in
+/// any number of processes never interleave or tear each other's lines.
+pub fn append_to(dir: &Path, record: EvaluationRecord) -> Result<()> {
+    let path = dir.join(EVALUATIONS_FILE);
+    write_line(&mut open_for_append(&path)?, &path, &record.with_bits())
+}
+
+/// [`append_to`] for `halted.jsonl`; returns the record as written (with its bits).
+pub fn append_halt_to(dir: &Path, mut halt: HaltRecord) -> Result<HaltRecord> {
+    halt.bits = parameter_bits(&halt.parameters);
+    let path = dir.join(HALTED_FILE);
+    write_line(&mut open_for_append(&path)?, &path, &halt)?;
+    Ok(halt)
 }
 
 /// Reads every record of the JSON-lines log `path` (none if it does not exist) into a map, with
@@ -636,25 +663,21 @@ fn ends_torn(path: &Path) -> bool {
         .is_ok_and(|()| last[0] != b'\n')
 }
 
-/// Opens `path` for appending, creating it if needed; after a torn last line (`torn`: a repair
-/// that could not be written) the next record starts on a fresh line.
-fn open_for_append(path: &Path, torn: bool) -> Result<File> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut file = OpenOptions::new()
+/// Opens `path` for appending, creating it if needed.
+fn open_for_append(path: &Path) -> Result<File> {
+    OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
-        .map_err(io)?;
-    if torn {
-        file.write_all(b"\n").map_err(io)?;
-    }
-    Ok(file)
+        .map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
 }
 
-/// Writes `value` as one JSON line, flushed and synced to disk.
+/// Writes `value` as one JSON line, flushed and synced to disk, under an exclusive lock on the
+/// file: other writers (array tasks on other nodes, through [`append_to`]) wait, so no two
+/// lines interleave, and a line a killed writer tore is ended first.
 fn write_line(file: &mut File, path: &Path, value: &impl Serialize) -> Result<()> {
     let mut line = serde_json::to_string(value).map_err(|e| Error::Parse {
         origin: path.display().to_string(),
@@ -665,9 +688,16 @@ fn write_line(file: &mut File, path: &Path, value: &impl Serialize) -> Result<()
         path: path.to_path_buf(),
         source,
     };
-    file.write_all(line.as_bytes()).map_err(io)?;
-    file.flush().map_err(io)?;
-    file.sync_data().map_err(io)
+    file.lock().map_err(io)?;
+    if ends_torn(path) {
+        line.insert(0, '\n');
+    }
+    let written = file
+        .write_all(line.as_bytes())
+        .and_then(|()| file.flush())
+        .and_then(|()| file.sync_data());
+    let _ = file.unlock();
+    written.map_err(io)
 }
 
 /// Hex bit pattern of a float.
@@ -803,6 +833,67 @@ mod tests {
             assert!(matches!(h.error(), Error::Unstable { step: 2365, .. }));
         }
         assert!(store.halted(&halt(4).key()).is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn record(seed: u64, writer: usize) -> EvaluationRecord {
+        EvaluationRecord {
+            test: TestKind::Slide,
+            stage: format!("slide:writer{writer}"),
+            parameters: BTreeMap::from([("surfaces.steel.friction".into(), 0.1 + seed as f64)]),
+            seed,
+            fidelity: Fidelity::Quick,
+            material: "abc".into(),
+            physics: crate::procedures::PHYSICS_VERSION,
+            measurement: 20.0 / 3.0,
+            unit: "deg".into(),
+            scatter: 0.1,
+            wall_s: 1.0,
+            cpu_s: 1.0,
+            sim_s: 1.0,
+            particles: 10,
+            // Lines of 20 kB: far beyond what one write() is atomic for on a pipe or NFS.
+            warnings: vec![format!("writer {writer} ").repeat(2000)],
+            timestamp: 0,
+            bits: Default::default(),
+            failure_mode: None,
+            plots: Vec::new(),
+        }
+    }
+
+    /// Array tasks append to one log at once; the log's file lock keeps every line whole, and
+    /// the driver's refresh reads every one of them.
+    #[test]
+    fn concurrent_writers_never_tear_a_line() {
+        let dir = std::env::temp_dir().join(format!("demcal-writers-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut store = EvaluationStore::open(&dir).unwrap();
+        let (writers, each) = (8, 40);
+        std::thread::scope(|s| {
+            for w in 0..writers {
+                let dir = &dir;
+                s.spawn(move || {
+                    for seed in 0..each {
+                        append_to(dir, record(seed, w)).unwrap();
+                    }
+                });
+            }
+        });
+        let text = std::fs::read_to_string(dir.join(EVALUATIONS_FILE)).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), writers * each as usize);
+        for line in lines {
+            let r: EvaluationRecord = serde_json::from_str(line).expect("a whole record a line");
+            let w: usize = r.stage.trim_start_matches("slide:writer").parse().unwrap();
+            assert_eq!(r.warnings[0], format!("writer {w} ").repeat(2000));
+        }
+        assert!(store.is_empty());
+        store.refresh().unwrap();
+        assert_eq!(store.len(), writers * each as usize);
+        assert!(store.damage().is_empty());
+        let back = store.get(&record(7, 3).key()).expect("refreshed");
+        assert_eq!(back.measurement.to_bits(), (20.0f64 / 3.0).to_bits());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

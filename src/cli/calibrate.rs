@@ -10,9 +10,19 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Runs the real simulations and writes each one's plots into `dir/runs/`, as `demcal run`
 /// does (only for simulations actually run: resumed ones have no trace).
-struct PlottingEvaluator {
+pub struct PlottingEvaluator {
     dir: PathBuf,
     count: AtomicUsize,
+}
+
+impl PlottingEvaluator {
+    /// Plots into `dir`, one numbered folder a simulation.
+    pub fn new(dir: PathBuf) -> Self {
+        Self {
+            dir,
+            count: AtomicUsize::new(0),
+        }
+    }
 }
 
 impl Evaluator for PlottingEvaluator {
@@ -102,6 +112,9 @@ pub struct CalibrateArgs {
     /// the verdicts it could certify and the outputs so far (exit 3).
     #[arg(long, value_name = "MINUTES", allow_negative_numbers = true)]
     pub budget_cpu: Option<f64>,
+    /// Where the simulations run.
+    #[command(flatten)]
+    pub executor: crate::cli::executor::ExecutorArgs,
 }
 
 /// `--order`.
@@ -226,7 +239,8 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             note!("warning: {w}");
         }
     }
-    if args.dry_run {
+    let executor = args.executor.executor(args.dry_run)?;
+    if args.dry_run && executor == calibrate::Executor::Local {
         // The stand-ins take a second: a stop request ends the process soon after.
         demcal::interrupt::set_grace(Some(std::time::Duration::from_millis(800)));
     }
@@ -243,12 +257,10 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
         order: args.order.into(),
         small_heap_size: (args.small_heap_size < 1.0).then_some(args.small_heap_size),
         budget_cpu_s: args.budget_cpu.map(|m| 60.0 * m),
+        executor,
         ..CalibrateOptions::default()
     };
-    let plotting = PlottingEvaluator {
-        dir: args.out.join("runs"),
-        count: AtomicUsize::new(0),
-    };
+    let plotting = PlottingEvaluator::new(args.out.join("runs"));
     let stand_in = calibrate::AnalyticEvaluator::default();
     let evaluator: &dyn Evaluator = if args.dry_run { &stand_in } else { &plotting };
     let (cal, stopped) = match calibrate::calibrate_with(&spec, &options, evaluator) {
