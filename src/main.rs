@@ -60,6 +60,8 @@ enum Command {
     Run(cli::run::RunArgs),
     /// Calibrate a material: volume, surface friction and internal friction tests in order.
     Calibrate(cli::calibrate::CalibrateArgs),
+    /// Calibrate several materials at once, each in --out/NAME, and write one summary table.
+    Campaign(cli::campaign::CampaignArgs),
     /// Measure speed against accuracy: each test over a grid of fidelity knobs and seeds.
     Tradeoff(cli::tradeoff::TradeoffArgs),
     /// Rerun a calibrated material's targets at other engines (steps, solvers) and print the shift.
@@ -186,6 +188,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => cli::bench::bench_cmd(&args),
         Command::Run(args) => cli::run::run_cmd(&args),
         Command::Calibrate(args) => cli::calibrate::calibrate_cmd(&args),
+        Command::Campaign(args) => cli::campaign::campaign_cmd(&args),
         Command::Tradeoff(args) => cli::tradeoff::tradeoff_cmd(&args),
         Command::Validate(args) => cli::validate::validate_cmd(&args),
         Command::Transfer(args) => cli::transfer::transfer_cmd(&args),

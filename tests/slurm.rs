@@ -3,7 +3,7 @@
 //!
 //! | run | executor | what must hold |
 //! |---|---|---|
-//! | dry run, glass beads (every stage, stand-ins) | local, slurm | same records, same calibrated spec |
+//! | campaign of the four shipped materials, dry run (every stage, stand-ins) | local, slurm | same records, same calibrated specs, same summary |
 //! | wheat on steel, slide stage, 2 seeds a point (real simulations) | local, slurm | same records bit for bit, same calibrated spec |
 //! | the same, one array task cancelled (`scancel JOB_1`) | slurm | the task is submitted again; same records |
 //!
@@ -62,23 +62,48 @@ fn calibrated(out: &Path) -> MaterialSpec {
     MaterialSpec::from_path(&out.join("calibrated.toml"), &[]).expect("a calibrated spec")
 }
 
-/// `demcal calibrate` of the slide-only wheat spec, or the glass beads' dry run.
-fn calibrate(real: bool, executor: &str, out: &Path) -> Command {
+/// `demcal calibrate` of the slide-only wheat spec.
+fn calibrate(executor: &str, out: &Path) -> Command {
     let mut cmd = demcal();
-    if real {
-        cmd.args(["calibrate", "fixtures/materials/wheat.toml"])
-            .args(["--set", "targets={ slide_angle = { steel = 20.0 } }"])
-            .args(["--seeds", "2", "--max-seeds", "2", "--slide-tolerance", "1"]);
-    } else {
-        cmd.args([
-            "calibrate",
-            "fixtures/materials/glass_beads.toml",
-            "--dry-run",
-        ]);
-    }
-    cmd.args(["--quiet", "--executor", executor, "--out"])
+    cmd.args(["calibrate", "fixtures/materials/wheat.toml"])
+        .args(["--set", "targets={ slide_angle = { steel = 20.0 } }"])
+        .args(["--seeds", "2", "--max-seeds", "2", "--slide-tolerance", "1"])
+        .args(["--quiet", "--executor", executor, "--out"])
         .arg(out);
     cmd
+}
+
+const SHIPPED: [&str; 4] = ["dry_sand", "glass_beads", "plastic_pellets", "wheat"];
+
+/// `demcal campaign --dry-run` of the shipped materials.
+fn campaign(executor: &str, out: &Path) -> Command {
+    let mut cmd = demcal();
+    cmd.arg("campaign")
+        .args(SHIPPED.map(|m| format!("fixtures/materials/{m}.toml")))
+        .args(["--dry-run", "--quiet", "--executor", executor, "--out"])
+        .arg(out);
+    cmd
+}
+
+/// The summary's rows without what differs between any two runs (CPU, wall time).
+fn summary(out: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("campaign.json")).expect("campaign.json");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    json["materials"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|r| {
+            serde_json::json!([
+                r["name"],
+                r["status"],
+                r["converged"],
+                r["achieved"],
+                r["parameters"],
+                r["evaluations"]
+            ])
+        })
+        .collect()
 }
 
 fn succeeds(mut cmd: Command) -> String {
@@ -98,23 +123,27 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     if !cluster() {
         return;
     }
-    for real in [false, true] {
-        let local = fresh(&format!("local-{real}"));
-        let slurm = fresh(&format!("slurm-{real}"));
-        succeeds(calibrate(real, "local", &local));
-        succeeds(calibrate(real, "slurm", &slurm));
-        let ours = records(&local);
-        assert!(ours.len() >= 4, "{} records", ours.len());
-        assert_eq!(ours, records(&slurm), "real simulations: {real}");
-        let (a, b) = (calibrated(&local), calibrated(&slurm));
-        assert_eq!(a.particle, b.particle);
-        assert_eq!(a.surfaces, b.surfaces);
-        if real {
-            cancelled_task_is_submitted_again(&ours);
-        }
-        for dir in [local, slurm] {
-            let _ = std::fs::remove_dir_all(dir);
-        }
+    let (local, slurm) = (fresh("campaign-local"), fresh("campaign-slurm"));
+    succeeds(campaign("local", &local));
+    succeeds(campaign("slurm", &slurm));
+    assert_eq!(summary(&local), summary(&slurm));
+    for m in SHIPPED {
+        let ours = records(&local.join(m));
+        assert!(ours.len() >= 10, "{m}: {} records", ours.len());
+        assert_eq!(ours, records(&slurm.join(m)), "{m}");
+    }
+    let (local, slurm) = (fresh("local"), fresh("slurm"));
+    succeeds(calibrate("local", &local));
+    succeeds(calibrate("slurm", &slurm));
+    let ours = records(&local);
+    assert!(ours.len() >= 4, "{} records", ours.len());
+    assert_eq!(ours, records(&slurm), "real simulations");
+    let (a, b) = (calibrated(&local), calibrated(&slurm));
+    assert_eq!(a.particle, b.particle);
+    assert_eq!(a.surfaces, b.surfaces);
+    cancelled_task_is_submitted_again(&ours);
+    for dir in ["campaign-local", "campaign-slurm", "local", "slurm"] {
+        let _ = std::fs::remove_dir_all(fresh(dir));
     }
 }
 
@@ -122,7 +151,7 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
 /// the store ends as the local one.
 fn cancelled_task_is_submitted_again(local: &BTreeSet<String>) {
     let out = fresh("cancel");
-    let mut cmd = calibrate(true, "slurm", &out);
+    let mut cmd = calibrate("slurm", &out);
     cmd.arg("--json")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());

@@ -54,13 +54,27 @@ use crate::cli::run::FidelityArg;
 use demcal::report::report::Existing;
 
 /// Arguments of `demcal calibrate`.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct CalibrateArgs {
     /// Material spec (TOML) with a `[targets]` table.
     pub file: PathBuf,
     /// Output directory; rerunning with the same one resumes.
     #[arg(long)]
     pub out: PathBuf,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// How the calibration runs.
+    #[command(flatten)]
+    pub opts: CalibrationArgs,
+}
+
+/// The options of a calibration, shared by `demcal calibrate` and `demcal campaign`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CalibrationArgs {
     /// Override a spec value, e.g. `--set particle.friction=0.4` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -83,12 +97,6 @@ pub struct CalibrateArgs {
     /// Tolerance on the angle of repose, deg (0.01 to 10).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub repose_tolerance: f64,
-    /// Print exactly one JSON object on stdout.
-    #[arg(long)]
-    pub json: bool,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
     /// Run the whole loop in a second against closed-form stand-ins of the tests (no
     /// simulation): checks a spec's targets, the options and the outputs, not the physics.
     #[arg(long)]
@@ -188,27 +196,78 @@ fn writes_outputs(stopped: bool, existing: Existing, evaluations: usize) -> bool
 /// worse than what is there: never over complete outputs, and over partial ones only when it
 /// ran a simulation.
 pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
+    let outcome = run_calibration(args)?;
+    print_outcome(args, &outcome)?;
+    outcome.verdict(&args.out)
+}
+
+/// What one calibration left: the result, why it stopped (if it did), its warnings (the log's
+/// first), and whether its outputs were written (`kept`: why not).
+pub struct Outcome {
+    /// The calibration, partial when it stopped.
+    pub cal: demcal::calibrate::Calibration,
+    /// Why it stopped before its end.
+    pub stopped: Option<demcal::Error>,
+    /// Every warning: the log's damage, then the run's.
+    pub warnings: Vec<String>,
+    /// Whether the outputs were written.
+    pub write: bool,
+    /// Why the outputs are not the run's (kept or unwritable).
+    pub kept: Option<String>,
+}
+
+impl Outcome {
+    /// The error the command ends with: the stop, else the missed targets (exit 3).
+    pub fn verdict(self, out: &std::path::Path) -> anyhow::Result<()> {
+        if let Some(error) = self.stopped {
+            let where_ = match &self.kept {
+                None => format!("the outputs so far are in {}", out.display()),
+                Some(why) => why.clone(),
+            };
+            return Err(anyhow::Error::new(error).context(format!("calibration stopped; {where_}")));
+        }
+        let missed: Vec<String> = self
+            .cal
+            .converged()
+            .into_iter()
+            .filter(|(_, ok)| !ok)
+            .map(|(k, _)| k)
+            .collect();
+        if !missed.is_empty() {
+            return Err(anyhow::Error::new(crate::MissedTargets(format!(
+                "target(s) missed: {} (report: {})",
+                missed.join(", "),
+                out.join("report.md").display()
+            ))));
+        }
+        Ok(())
+    }
+}
+
+/// Checks the inputs, runs the calibration and writes its outputs (never over better ones).
+pub fn run_calibration(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
     for (flag, v) in [
-        ("--slide-tolerance", args.slide_tolerance),
-        ("--repose-tolerance", args.repose_tolerance),
+        ("--slide-tolerance", args.opts.slide_tolerance),
+        ("--repose-tolerance", args.opts.repose_tolerance),
     ] {
         bounds::decimal(flag, v, TOLERANCE_RANGE_DEG, " deg")?;
     }
     bounds::decimal(
         "--small-heap-size",
-        args.small_heap_size,
+        args.opts.small_heap_size,
         SMALL_HEAP_RANGE,
         "",
     )?;
-    if let Some(m) = args.budget_cpu {
+    if let Some(m) = args.opts.budget_cpu {
         bounds::decimal("--budget-cpu", m, BUDGET_RANGE_MIN, " CPU minutes")?;
     }
-    let spec = crate::load_spec(&args.file, &args.set)?;
-    demcal::procedures::check_engine(&spec, args.fidelity.into()).map_err(crate::invalid_input)?;
+    let spec = crate::load_spec(&args.file, &args.opts.set)?;
+    demcal::procedures::check_engine(&spec, args.opts.fidelity.into())
+        .map_err(crate::invalid_input)?;
     if !spec.targets.slide_angle.is_empty() {
         // A `[rig.slide]` length that does not fit the preset's others, before any output.
         let probe = RunOptions {
-            fidelity: args.fidelity.into(),
+            fidelity: args.opts.fidelity.into(),
             ..Default::default()
         };
         demcal::procedures::slide::resolve_chute(&spec, &probe).map_err(crate::invalid_input)?;
@@ -239,30 +298,34 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             note!("warning: {w}");
         }
     }
-    let executor = args.executor.executor(args.dry_run)?;
-    if args.dry_run && executor == calibrate::Executor::Local {
+    let executor = args.opts.executor.executor(args.opts.dry_run)?;
+    if args.opts.dry_run && executor == calibrate::Executor::Local {
         // The stand-ins take a second: a stop request ends the process soon after.
         demcal::interrupt::set_grace(Some(std::time::Duration::from_millis(800)));
     }
     let options = CalibrateOptions {
-        fidelity: args.fidelity.into(),
-        seed: args.seed,
+        fidelity: args.opts.fidelity.into(),
+        seed: args.opts.seed,
         out_dir: args.out.clone(),
-        seeds_per_step: args.seeds,
-        max_seeds: args.max_seeds,
-        slide_tolerance_deg: args.slide_tolerance,
-        repose_tolerance_deg: args.repose_tolerance,
+        seeds_per_step: args.opts.seeds,
+        max_seeds: args.opts.max_seeds,
+        slide_tolerance_deg: args.opts.slide_tolerance,
+        repose_tolerance_deg: args.opts.repose_tolerance,
         quiet: args.quiet || args.json,
-        rolling_coupling: args.rolling_coupling,
-        order: args.order.into(),
-        small_heap_size: (args.small_heap_size < 1.0).then_some(args.small_heap_size),
-        budget_cpu_s: args.budget_cpu.map(|m| 60.0 * m),
+        rolling_coupling: args.opts.rolling_coupling,
+        order: args.opts.order.into(),
+        small_heap_size: (args.opts.small_heap_size < 1.0).then_some(args.opts.small_heap_size),
+        budget_cpu_s: args.opts.budget_cpu.map(|m| 60.0 * m),
         executor,
         ..CalibrateOptions::default()
     };
     let plotting = PlottingEvaluator::new(args.out.join("runs"));
     let stand_in = calibrate::AnalyticEvaluator::default();
-    let evaluator: &dyn Evaluator = if args.dry_run { &stand_in } else { &plotting };
+    let evaluator: &dyn Evaluator = if args.opts.dry_run {
+        &stand_in
+    } else {
+        &plotting
+    };
     let (cal, stopped) = match calibrate::calibrate_with(&spec, &options, evaluator) {
         Ok(cal) => (cal, None),
         Err(stopped) => (*stopped.calibration, Some(stopped.error)),
@@ -303,6 +366,27 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             note!("warning: {w}");
         }
     }
+    Ok(Outcome {
+        cal,
+        stopped,
+        warnings,
+        write,
+        kept,
+    })
+}
+
+/// Prints a calibration's outcome as `demcal calibrate` does: one JSON object, or the verdicts
+/// and values.
+fn print_outcome(args: &CalibrateArgs, outcome: &Outcome) -> anyhow::Result<()> {
+    let Outcome {
+        cal,
+        stopped,
+        warnings,
+        write,
+        kept,
+        ..
+    } = outcome;
+    let failure = stopped.as_ref().map(|e| e.to_string());
     let converged = cal.converged();
     if args.json {
         let parameters = serde_json::json!({
@@ -327,7 +411,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             "out_dir": args.out,
             "error": failure,
             "warnings": warnings,
-            "outputs_written": write && kept.is_none(),
+            "outputs_written": *write && kept.is_none(),
         });
         outln!("{}", serde_json::to_string(&out)?)?;
     } else if !args.quiet {
@@ -338,7 +422,7 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
             cal.evaluations,
             cal.cpu_s
         )?;
-        for [target, verdict, why] in demcal::report::report::verdict_rows(&cal) {
+        for [target, verdict, why] in demcal::report::report::verdict_rows(cal) {
             outln!("  {target}: {verdict} ({why})")?;
         }
         outln!(
@@ -362,31 +446,12 @@ pub fn calibrate_cmd(args: &CalibrateArgs) -> anyhow::Result<()> {
                 s.rolling_friction
             )?;
         }
-        for w in &warnings {
+        for w in warnings {
             outln!("  warning: {w}")?;
         }
         if kept.is_none() {
             outln!("  outputs in {}: calibrated.toml, report.md, report.html, convergence.png, evaluations.jsonl, runs/ (plots of each simulation)", args.out.display())?;
         }
-    }
-    if let Some(error) = stopped {
-        let where_ = match &kept {
-            None => format!("the outputs so far are in {}", args.out.display()),
-            Some(why) => why.clone(),
-        };
-        return Err(anyhow::Error::new(error).context(format!("calibration stopped; {where_}")));
-    }
-    let missed: Vec<&str> = converged
-        .iter()
-        .filter(|(_, &ok)| !ok)
-        .map(|(k, _)| k.as_str())
-        .collect();
-    if !missed.is_empty() {
-        return Err(anyhow::Error::new(crate::MissedTargets(format!(
-            "target(s) missed: {} (report: {})",
-            missed.join(", "),
-            args.out.join("report.md").display()
-        ))));
     }
     Ok(())
 }

@@ -17,6 +17,16 @@ pub enum ExecutorArg {
     Slurm,
 }
 
+impl ExecutorArg {
+    /// The name `--executor` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExecutorArg::Local => "local",
+            ExecutorArg::Slurm => "slurm",
+        }
+    }
+}
+
 /// The executor options.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExecutorArgs {

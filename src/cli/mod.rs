@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bounds;
 pub mod calibrate;
+pub mod campaign;
 pub mod executor;
 pub mod run;
 pub mod tradeoff;
