@@ -7,6 +7,7 @@
 //! machine the wall time of identical runs scattered by a factor of two, their CPU time does
 //! not, and on an idle core the two are the same. A setting the stability
 //! guard stops is kept as a row with its error message: the envelope is part of the answer.
+use crate::calibrate::Executor;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::tuning::Tuning;
@@ -238,13 +239,14 @@ pub struct Study {
     pub rows: Vec<Row>,
 }
 
-/// Runs each test over its grid, `seeds` seeds a setting, in parallel; `progress` hears of
-/// each finished run as `(done, total, what)`.
+/// Runs each test over its grid, `seeds` seeds a setting, in parallel on `executor`;
+/// `progress` hears of each finished run as `(done, total, what)`.
 pub fn run(
     spec: &MaterialSpec,
     grids: &[(TestKind, Vec<Setting>)],
     seeds: u64,
     surface: Option<&str>,
+    executor: &Executor,
     progress: &(dyn Fn(usize, usize, &str) + Sync),
 ) -> Result<Study> {
     if seeds == 0 {
@@ -278,35 +280,48 @@ pub fn run(
         preset * t.size.powi(3) / t.dt * t.substeps * t.iterations as f64
     };
     order.sort_by(|&a, &b| cost(&jobs[b]).total_cmp(&cost(&jobs[a])));
-    let results: Vec<(usize, RunResult)> = order
-        .par_iter()
-        .map(|&k| {
-            let (g, _, seed) = jobs[k];
-            let test = grids[g].0;
-            let s = setting(&jobs[k]);
-            let opts = RunOptions {
-                fidelity: s.fidelity,
-                seed,
-                surface: surface.map(str::to_string),
-                dump_dir: None,
-                tuning: s.tuning,
-            };
-            let (r, cpu) = crate::cpu::timed(|| procedures::run(test, spec, &opts));
-            let r = r.map(|m| (m, cpu)).map_err(|e| e.to_string());
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            // The value with the run, so a long study's log says something before it ends.
-            let outcome = match &r {
-                Ok((m, cpu)) => format!("{:.2} {}, {cpu:.0} s CPU", m.value, m.unit),
-                Err(e) => format!("failed: {e}"),
-            };
-            progress(
-                n,
-                total,
-                &format!("{} {} seed {seed}: {outcome}", test.name(), s.label),
-            );
-            (k, r)
-        })
-        .collect();
+    let job = |k: usize| {
+        let (g, _, seed) = jobs[k];
+        let s = setting(&jobs[k]);
+        StudyJob {
+            test: grids[g].0,
+            spec: spec.clone(),
+            fidelity: s.fidelity,
+            seed,
+            surface: surface.map(str::to_string),
+            tuning: s.tuning,
+        }
+    };
+    // The value with the run, so a long study's log says something before it ends.
+    let report = |k: usize, r: &RunResult| {
+        let (g, _, seed) = jobs[k];
+        let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        let outcome = match r {
+            Ok((m, cpu)) => format!("{:.2} {}, {cpu:.0} s CPU", m.value, m.unit),
+            Err(e) => format!("failed: {e}"),
+        };
+        let label = &setting(&jobs[k]).label;
+        progress(
+            n,
+            total,
+            &format!("{} {label} seed {seed}: {outcome}", grids[g].0.name()),
+        );
+    };
+    let results: Vec<(usize, RunResult)> = match executor {
+        Executor::Local => order
+            .par_iter()
+            .map(|&k| {
+                let r = run_job(&job(k));
+                report(k, &r);
+                (k, r)
+            })
+            .collect(),
+        Executor::Slurm(slurm) => {
+            let batch: Vec<StudyJob> = order.iter().map(|&k| job(k)).collect();
+            let results = slurm.map_jobs(STUDY_JOBS, &batch, &|i, r| report(order[i], r))?;
+            order.iter().copied().zip(results).collect()
+        }
+    };
     let mut by_job: Vec<Option<RunResult>> = (0..total).map(|_| None).collect();
     for (k, r) in results {
         by_job[k] = Some(r);
@@ -345,7 +360,41 @@ pub fn run(
 }
 
 /// One run: its measurement and CPU time, or the error that stopped it.
-type RunResult = std::result::Result<(procedures::Measurement, f64), String>;
+pub type RunResult = std::result::Result<(procedures::Measurement, f64), String>;
+
+/// The name of a study's batches for `demcal worker`.
+pub const STUDY_JOBS: &str = "tradeoff";
+
+/// One simulation of the study, as an array task of [`Executor::Slurm`] reads it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StudyJob {
+    /// Which test.
+    pub test: TestKind,
+    /// The material.
+    pub spec: MaterialSpec,
+    /// Preset the setting starts from.
+    pub fidelity: Fidelity,
+    /// Random seed.
+    pub seed: u64,
+    /// Surface of the slide test.
+    pub surface: Option<String>,
+    /// Knobs turned away from the preset.
+    pub tuning: Tuning,
+}
+
+/// Runs one job of the study: the measurement and the CPU seconds of its thread, or why it
+/// failed (the guard's halt is a row of the answer, not an error).
+pub fn run_job(job: &StudyJob) -> RunResult {
+    let opts = RunOptions {
+        fidelity: job.fidelity,
+        seed: job.seed,
+        surface: job.surface.clone(),
+        dump_dir: None,
+        tuning: job.tuning,
+    };
+    let (r, cpu) = crate::cpu::timed(|| procedures::run(job.test, &job.spec, &opts));
+    r.map(|m| (m, cpu)).map_err(|e| e.to_string())
+}
 
 fn summarise(test: TestKind, setting: Setting, runs: &[&RunResult]) -> Row {
     let cpu: Vec<f64> = runs

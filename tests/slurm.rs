@@ -6,6 +6,7 @@
 //! | campaign of the four shipped materials, dry run (every stage, stand-ins) | local, slurm | same records, same calibrated specs, same summary |
 //! | wheat on steel, slide stage, 2 seeds a point (real simulations) | local, slurm | same records bit for bit, same calibrated spec |
 //! | the same, one array task cancelled (`scancel JOB_1`) | slurm | the task is submitted again; same records |
+//! | `demcal validate`, the binary impacts (one array task a LIGGGHTS run) | local, slurm | same rows |
 //!
 //! and every store parses line by line.
 use std::collections::BTreeSet;
@@ -142,7 +143,33 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     assert_eq!(a.particle, b.particle);
     assert_eq!(a.surfaces, b.surfaces);
     cancelled_task_is_submitted_again(&ours);
-    for dir in ["campaign-local", "campaign-slurm", "local", "slurm"] {
+    let validate = |executor: &str| {
+        let out = demcal()
+            .args(["validate", "--json", "--executor", executor, "--out"])
+            .arg(fresh("validate"))
+            .output()
+            .expect("runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).expect("rows");
+        // What a scene measured, not what it cost.
+        rows.into_iter()
+            .map(|r| serde_json::json!([r["run"], r["demcal"], r["gap"]]))
+            .collect::<Vec<_>>()
+    };
+    let rows = validate("local");
+    assert!(rows.len() >= 3, "{rows:?}");
+    assert_eq!(rows, validate("slurm"));
+    for dir in [
+        "campaign-local",
+        "campaign-slurm",
+        "local",
+        "slurm",
+        "validate",
+    ] {
         let _ = std::fs::remove_dir_all(fresh(dir));
     }
 }

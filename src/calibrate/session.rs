@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use super::evaluator::Evaluator;
 use super::executor::{run_task, Executor, Task};
 use super::observer::Progress;
-use super::slurm::{Batch, SlurmExecutor};
+use super::slurm::{Batch, BatchFile, SlurmExecutor};
 use super::store::{material_fingerprint, EvaluationRecord, EvaluationStore};
 use super::Step;
 use crate::error::{Error, Result};
@@ -417,13 +417,13 @@ impl<'a> Session<'a> {
                     source,
                 })?;
             let n = self.batches.fetch_add(1, Ordering::SeqCst);
-            let dir = out.join("slurm").join(format!("{n:04}"));
+            let dir = slurm.batches.join(format!("{n:04}"));
             let batch = Batch {
                 store: out,
                 evaluator: slurm.evaluator,
                 tasks: todo,
             };
-            slurm.prepare(&dir, &batch)?;
+            slurm.prepare(&dir, &BatchFile::Calibration(batch.clone()))?;
             let mut missing: Vec<usize> = (0..batch.tasks.len()).collect();
             let mut stopped = false;
             for attempt in 0..=slurm.retries {

@@ -45,7 +45,35 @@ pub enum WorkerEvaluator {
     StandIn,
 }
 
-/// One batch as an array task reads it (`tasks.json`).
+/// What an array task reads (`tasks.json`): a calibration's simulations, or a study's jobs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum BatchFile {
+    /// Simulations of a calibration point, recorded in its evaluation log.
+    Calibration(Batch),
+    /// Jobs of a study (`tradeoff`, `validate`), each result written beside the batch.
+    Jobs(JobBatch),
+}
+
+/// A study's jobs: `name` says which code runs them; job `i`'s result goes to
+/// `result-<i>.json` beside the batch file ([`result_path`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobBatch {
+    /// Which study (`tradeoff`, `validate`).
+    pub name: String,
+    /// The jobs, by array index, as that study writes them.
+    pub jobs: Vec<serde_json::Value>,
+}
+
+/// Where job `index` of the batch in `dir` leaves its result.
+pub fn result_path(dir: &Path, index: usize) -> PathBuf {
+    dir.join(format!("result-{index}.json"))
+}
+
+/// A study job's result as the worker writes it: the value, or why there is none.
+pub type JobResult = std::result::Result<serde_json::Value, String>;
+
+/// The simulations of one calibration point (`tasks.json` of a calibration batch).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Batch {
     /// The output directory whose evaluation log the tasks append to.
@@ -75,11 +103,18 @@ pub struct SlurmExecutor {
     pub evaluator: WorkerEvaluator,
     /// Times a task that left no record is submitted again.
     pub retries: usize,
+    /// Where the batches go (one directory each: tasks, script, task logs); every node must
+    /// see it.
+    pub batches: PathBuf,
 }
 
+/// Batches of studies submitted by this process (names their directories).
+static STUDY_BATCHES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
 impl SlurmExecutor {
-    /// Batches of `evaluator` run by `program`, with the default template and no site options.
-    pub fn new(program: PathBuf, evaluator: WorkerEvaluator) -> Self {
+    /// Batches of `evaluator` run by `program`, written under `batches`, with the default
+    /// template and no site options.
+    pub fn new(program: PathBuf, evaluator: WorkerEvaluator, batches: PathBuf) -> Self {
         Self {
             partition: None,
             time: None,
@@ -89,17 +124,21 @@ impl SlurmExecutor {
             program,
             evaluator,
             retries: TASK_RETRIES,
+            batches,
         }
     }
 
     /// Writes `batch` into `dir` (created, emptied of an earlier batch's files): `tasks.json`
     /// and the sbatch script `job.sh`.
-    pub fn prepare(&self, dir: &Path, batch: &Batch) -> Result<()> {
-        if batch.tasks.len() > MAX_ARRAY_TASKS {
+    pub fn prepare(&self, dir: &Path, batch: &BatchFile) -> Result<()> {
+        let n = match batch {
+            BatchFile::Calibration(b) => b.tasks.len(),
+            BatchFile::Jobs(j) => j.jobs.len(),
+        };
+        if n > MAX_ARRAY_TASKS {
             return Err(Error::Setup(format!(
-                "a batch of {} simulations is more than the {MAX_ARRAY_TASKS} tasks a Slurm \
-                 array takes by default; use fewer --seeds or --max-seeds",
-                batch.tasks.len()
+                "a batch of {n} simulations is more than the {MAX_ARRAY_TASKS} tasks a Slurm \
+                 array takes by default; use fewer seeds a point or a smaller grid"
             )));
         }
         let io = |path: &Path| {
@@ -155,6 +194,72 @@ impl SlurmExecutor {
             )));
         }
         Ok(id)
+    }
+
+    /// Runs a study's `jobs` as one array (`name` tells `demcal worker` how to run each) and
+    /// returns their results in order; `done(i, result)` hears of each as it is read. A job
+    /// that left no result is submitted again, [`SlurmExecutor::retries`] times, and then is
+    /// an error result naming its log. A stop request cancels the array ([`Error::Interrupted`]).
+    pub fn map_jobs<T: Serialize, R: serde::de::DeserializeOwned>(
+        &self,
+        name: &str,
+        jobs: &[T],
+        done: &dyn Fn(usize, &std::result::Result<R, String>),
+    ) -> Result<Vec<std::result::Result<R, String>>> {
+        let n = STUDY_BATCHES.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let dir = self
+            .batches
+            .join(format!("{name}-{}-{n:04}", std::process::id()));
+        let jobs = jobs
+            .iter()
+            .map(serde_json::to_value)
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| Error::Setup(format!("cannot write a {name} job: {e}")))?;
+        let count = jobs.len();
+        self.prepare(
+            &dir,
+            &BatchFile::Jobs(JobBatch {
+                name: name.to_string(),
+                jobs,
+            }),
+        )?;
+        let mut results: Vec<Option<std::result::Result<R, String>>> =
+            (0..count).map(|_| None).collect();
+        let mut missing: Vec<usize> = (0..count).collect();
+        for _ in 0..=self.retries {
+            let id = self.submit(&dir, &missing)?;
+            self.wait(&id)?;
+            missing.retain(|&i| {
+                let Ok(text) = std::fs::read_to_string(result_path(&dir, i)) else {
+                    return true;
+                };
+                let r = match serde_json::from_str::<JobResult>(&text) {
+                    Ok(Ok(v)) => serde_json::from_value(v).map_err(|e| e.to_string()),
+                    Ok(Err(e)) => Err(e),
+                    Err(e) => Err(format!("unreadable result: {e}")),
+                };
+                done(i, &r);
+                results[i] = Some(r);
+                false
+            });
+            if missing.is_empty() {
+                break;
+            }
+        }
+        Ok(results
+            .into_iter()
+            .enumerate()
+            .map(|(i, r)| {
+                r.unwrap_or_else(|| {
+                    Err(format!(
+                        "the array task left no result in {} tries (failed, out of time or \
+                         cancelled); its log: {}",
+                        self.retries + 1,
+                        dir.join(format!("task-{i}.log")).display()
+                    ))
+                })
+            })
+            .collect())
     }
 
     /// Waits until job `id` has left the queue. A stop request cancels it (`scancel`), waits
@@ -247,7 +352,7 @@ fn shell_quote(s: &str) -> String {
 }
 
 /// Reads the batch file `path`.
-pub fn read_batch(path: &Path) -> Result<Batch> {
+pub fn read_batch(path: &Path) -> Result<BatchFile> {
     let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
@@ -303,12 +408,16 @@ mod tests {
     #[test]
     fn the_template_runs_the_worker_on_the_batch() {
         let dir = std::env::temp_dir().join(format!("demcal-slurm-prep-{}", std::process::id()));
-        let exec = SlurmExecutor::new(PathBuf::from("/opt/it's/demcal"), WorkerEvaluator::StandIn);
-        let batch = Batch {
+        let exec = SlurmExecutor::new(
+            PathBuf::from("/opt/it's/demcal"),
+            WorkerEvaluator::StandIn,
+            dir.clone(),
+        );
+        let batch = BatchFile::Calibration(Batch {
             store: dir.clone(),
             evaluator: WorkerEvaluator::StandIn,
             tasks: Vec::new(),
-        };
+        });
         exec.prepare(&dir.join("b"), &batch).unwrap();
         let script = std::fs::read_to_string(dir.join("b/job.sh")).unwrap();
         let last = script.lines().last().unwrap();

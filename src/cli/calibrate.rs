@@ -298,7 +298,10 @@ pub fn run_calibration(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
             note!("warning: {w}");
         }
     }
-    let executor = args.opts.executor.executor(args.opts.dry_run)?;
+    let executor = args
+        .opts
+        .executor
+        .executor(args.opts.dry_run, args.out.join("slurm"))?;
     if args.opts.dry_run && executor == calibrate::Executor::Local {
         // The stand-ins take a second: a stop request ends the process soon after.
         demcal::interrupt::set_grace(Some(std::time::Duration::from_millis(800)));

@@ -2,8 +2,11 @@
 //! and `demcal worker`, the command an array task runs.
 use std::path::PathBuf;
 
-use demcal::calibrate::slurm::{self, SlurmExecutor, WorkerEvaluator, WORKER_PLACEHOLDER};
+use demcal::calibrate::slurm::{
+    self, BatchFile, JobResult, SlurmExecutor, WorkerEvaluator, WORKER_PLACEHOLDER,
+};
 use demcal::calibrate::{AnalyticEvaluator, Evaluator, Executor, Progress};
+use demcal::{tradeoff, validation};
 
 use crate::cli::calibrate::PlottingEvaluator;
 
@@ -54,8 +57,8 @@ pub struct ExecutorArgs {
 
 impl ExecutorArgs {
     /// The executor these options ask for; `stand_in`: the tasks measure with a dry run's
-    /// closed-form stand-ins.
-    pub fn executor(&self, stand_in: bool) -> anyhow::Result<Executor> {
+    /// closed-form stand-ins; `batches`: where Slurm batches go (under the command's `--out`).
+    pub fn executor(&self, stand_in: bool, batches: PathBuf) -> anyhow::Result<Executor> {
         let slurm_only = self.slurm_partition.is_some()
             || self.slurm_time.is_some()
             || self.slurm_cpus != 1
@@ -76,7 +79,10 @@ impl ExecutorArgs {
         } else {
             WorkerEvaluator::Simulation
         };
-        let mut s = SlurmExecutor::new(program, evaluator);
+        let batches = std::path::absolute(&batches).map_err(|e| {
+            anyhow::anyhow!("--out {}: cannot make it absolute ({e})", batches.display())
+        })?;
+        let mut s = SlurmExecutor::new(program, evaluator, batches);
         s.partition = self.slurm_partition.clone();
         s.time = self.slurm_time.clone();
         s.cpus_per_task = self.slurm_cpus;
@@ -130,19 +136,47 @@ pub fn worker_cmd(args: &WorkerArgs) -> anyhow::Result<()> {
             "demcal worker needs a batch file and --index"
         )));
     };
-    let batch = slurm::read_batch(path).map_err(crate::invalid_input)?;
-    let stand_in = AnalyticEvaluator::default();
-    let plotting = PlottingEvaluator::new(
-        batch
-            .store
-            .join("runs")
-            .join(format!("slurm-{}-{index}", batch_name(path))),
-    );
-    let evaluator: &dyn Evaluator = match batch.evaluator {
-        WorkerEvaluator::StandIn => &stand_in,
-        WorkerEvaluator::Simulation => &plotting,
-    };
-    slurm::run_worker(&batch, index, evaluator, &Progress::new(true))?;
+    let dir = path.parent().unwrap_or(std::path::Path::new("."));
+    match slurm::read_batch(path).map_err(crate::invalid_input)? {
+        BatchFile::Calibration(batch) => {
+            let stand_in = AnalyticEvaluator::default();
+            let plotting = PlottingEvaluator::new(
+                batch
+                    .store
+                    .join("runs")
+                    .join(format!("slurm-{}-{index}", batch_name(path))),
+            );
+            let evaluator: &dyn Evaluator = match batch.evaluator {
+                WorkerEvaluator::StandIn => &stand_in,
+                WorkerEvaluator::Simulation => &plotting,
+            };
+            slurm::run_worker(&batch, index, evaluator, &Progress::new(true))?;
+        }
+        BatchFile::Jobs(batch) => {
+            let job = batch.jobs.get(index).ok_or_else(|| {
+                crate::invalid_input(anyhow::anyhow!(
+                    "--index {index}: the batch has {} jobs",
+                    batch.jobs.len()
+                ))
+            })?;
+            let result: JobResult = match batch.name.as_str() {
+                tradeoff::STUDY_JOBS => serde_json::from_value(job.clone())
+                    .map_err(|e| e.to_string())
+                    .and_then(|job| {
+                        serde_json::to_value(tradeoff::run_job(&job)).map_err(|e| e.to_string())
+                    }),
+                validation::SCENE_JOBS => serde_json::from_value(job.clone())
+                    .map_err(|e| e.to_string())
+                    .and_then(|job| {
+                        serde_json::to_value(validation::run_job(&job)).map_err(|e| e.to_string())
+                    }),
+                other => Err(format!("no study '{other}' in this demcal")),
+            };
+            let out = slurm::result_path(dir, index);
+            demcal::calibrate::store::write_atomic(&out, &serde_json::to_vec(&result)?)
+                .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+        }
+    }
     Ok(())
 }
 

@@ -44,6 +44,9 @@ pub struct TradeoffArgs {
     /// instead of running one.
     #[arg(long, value_name = "TRADEOFF_JSON", conflicts_with_all = ["knobs", "standard"])]
     pub replot: Option<PathBuf>,
+    /// Where the simulations run.
+    #[command(flatten)]
+    pub executor: crate::cli::executor::ExecutorArgs,
 }
 
 /// Tests on the command line.
@@ -129,11 +132,13 @@ pub fn tradeoff_cmd(args: &TradeoffArgs) -> anyhow::Result<()> {
             note!("tradeoff: {done}/{total} runs done ({what})");
         }
     };
+    let executor = args.executor.executor(false, args.out.join("slurm"))?;
     let study = tradeoff::run(
         &spec,
         &grids,
         args.seeds,
         args.surface.as_deref(),
+        &executor,
         &progress,
     )?;
     bar.finish_and_clear();

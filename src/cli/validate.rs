@@ -23,6 +23,13 @@ pub struct ValidateArgs {
     /// Print exactly one JSON object (the rows) on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Where `--executor slurm` writes its batches and task logs (on a filesystem every node
+    /// sees).
+    #[arg(long, default_value = "out/validate")]
+    pub out: PathBuf,
+    /// Where the scenes run.
+    #[command(flatten)]
+    pub executor: crate::cli::executor::ExecutorArgs,
 }
 
 /// Runs the scenes and prints the table (or JSON).
@@ -58,7 +65,8 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
     }
     let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
     let progress = |run: &str| note!("validate: {run}");
-    let rows = validation::run(&reference, &args.scenes, &tuning, &progress)?;
+    let executor = args.executor.executor(false, args.out.join("slurm"))?;
+    let rows = validation::run(&reference, &args.scenes, &tuning, &executor, &progress)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {

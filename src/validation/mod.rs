@@ -25,8 +25,10 @@ use crate::material::{MaterialSpec, RollingModel};
 use crate::procedures::{self, common, tuning::Tuning, Fidelity, RunOptions, TestKind};
 use crate::sim::{SimSettings, Vector, World};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+use crate::calibrate::Executor;
 
 /// Grain radius of every scene, m.
 pub const RADIUS: f64 = 0.0025;
@@ -38,7 +40,7 @@ pub const IMPACT_SPEEDS: [(&str, f64); 3] = [("0.5", 0.5), ("1", 1.0), ("2", 2.0
 pub const SCENES: [&str; 5] = ["binary", "heap", "drum", "packing", "tilt"];
 
 /// One row of the validation table.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Row {
     /// The LIGGGHTS run name (`results.json`).
     pub run: String,
@@ -396,13 +398,15 @@ fn demcal_seed(earlier: &[Value], run: &Value) -> u64 {
 
 /// Runs demcal's side of every LIGGGHTS run in `reference` (the parsed `results.json`) whose
 /// name, scene or scene family is in `scenes`; `progress` hears each run's name before it
-/// starts and its result when it ends. Scenes demcal does not build yet get a row that says so.
+/// starts and its result when it ends; the scenes run in parallel on `executor`. Scenes demcal
+/// does not build yet get a row that says so.
 /// `tuning` turns demcal's settings for every scene but the binary impacts (`demcal validate
 /// --knob`: does a knob close a gap?).
 pub fn run(
     reference: &Value,
     scenes: &[String],
     tuning: &Tuning,
+    executor: &Executor,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Vec<Row>> {
     let runs = reference
@@ -415,11 +419,82 @@ pub fn run(
             wanted.push((r, demcal_seed(&runs[..i], r)));
         }
     }
-    // One scene a core; each row's CPU time is its own thread's.
-    Ok(wanted
-        .par_iter()
-        .map(|&(r, seed)| one_row(r, seed, tuning, progress))
-        .collect())
+    // One scene a core (or an array task); each row's CPU time is its own thread's.
+    match executor {
+        Executor::Local => Ok(wanted
+            .par_iter()
+            .map(|&(r, seed)| one_row(r, seed, tuning, progress))
+            .collect()),
+        Executor::Slurm(slurm) => {
+            let jobs: Vec<SceneJob> = wanted
+                .iter()
+                .map(|&(r, seed)| SceneJob {
+                    run: r.clone(),
+                    seed,
+                    tuning: *tuning,
+                })
+                .collect();
+            let rows = slurm.map_jobs(SCENE_JOBS, &jobs, &|i,
+                                                            _: &std::result::Result<
+                Row,
+                String,
+            >| {
+                progress(
+                    jobs[i]
+                        .run
+                        .get("run")
+                        .and_then(Value::as_str)
+                        .unwrap_or("?"),
+                )
+            })?;
+            Ok(rows
+                .into_iter()
+                .zip(&jobs)
+                .map(|(r, job)| r.unwrap_or_else(|e| lost_row(&job.run, e)))
+                .collect())
+        }
+    }
+}
+
+/// The name of the validation's batches for `demcal worker`.
+pub const SCENE_JOBS: &str = "validate";
+
+/// One scene of the validation, as an array task of [`Executor::Slurm`] reads it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneJob {
+    /// The LIGGGHTS run (its entry of `results.json`).
+    pub run: Value,
+    /// demcal's seed for it.
+    pub seed: u64,
+    /// demcal's knobs.
+    pub tuning: Tuning,
+}
+
+/// Runs one scene job: its row of the table.
+pub fn run_job(job: &SceneJob) -> Row {
+    one_row(&job.run, job.seed, &job.tuning, &|_| {})
+}
+
+/// The row of a scene whose array task left no result.
+fn lost_row(r: &Value, why: String) -> Row {
+    Row {
+        run: r
+            .get("run")
+            .and_then(Value::as_str)
+            .unwrap_or("?")
+            .to_string(),
+        scene: r
+            .get("scene")
+            .and_then(Value::as_str)
+            .unwrap_or("?")
+            .to_string(),
+        liggghts: headline(r),
+        liggghts_cpu_s: num(r, "cpu_s"),
+        demcal: format!("failed: {why}"),
+        demcal_cpu_s: None,
+        gap: None,
+        allowed: None,
+    }
 }
 
 /// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
@@ -552,6 +627,7 @@ mod tests {
                 reference,
                 &[wanted.to_string()],
                 &Tuning::default(),
+                &Executor::Local,
                 &|_| {},
             )
             .expect("rows")
