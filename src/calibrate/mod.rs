@@ -26,6 +26,7 @@ pub mod multifidelity;
 pub mod observer;
 pub mod pipeline;
 pub mod problem;
+pub mod scaling;
 pub mod session;
 pub mod slurm;
 pub mod solver;
@@ -379,6 +380,9 @@ pub struct Calibration {
     pub order_reasons: Vec<String>,
     /// Rounds of the stage loop that ran (1: every stage once, nothing to re-check).
     pub rounds: usize,
+    /// Every batch of simulations in the order run (resumed ones too), each the CPU seconds of
+    /// its simulations: what [`scaling`] replays on more task slots.
+    pub batches: Vec<Vec<f64>>,
 }
 
 impl Calibration {

@@ -57,6 +57,7 @@ pub fn run(
         .map(|k| options.seed.wrapping_add(k))
         .collect();
     let mut counts = (0, 0, 0.0);
+    let mut batches = Vec::new();
     let outcome = open_store(spec, options, &mut run).and_then(|store| {
         let session = Session::new(
             evaluator,
@@ -72,6 +73,7 @@ pub fn run(
         session.progress().finish();
         run.warnings.extend(session.take_warnings());
         counts = (session.new_runs(), session.resumed(), session.new_cpu_s());
+        batches = session.batches();
         outcome
     });
     let calibration = Calibration {
@@ -97,6 +99,7 @@ pub fn run(
         order: options.order,
         order_reasons: run.order_reasons,
         rounds: run.round,
+        batches,
     };
     match outcome {
         Ok(()) => Ok(calibration),

@@ -50,6 +50,9 @@ pub struct Session<'a> {
     executor: Executor,
     /// Batches submitted to Slurm so far (names each one's directory).
     batches: AtomicUsize,
+    /// Every batch measured, resumed ones too: the CPU seconds of its simulations
+    /// ([`super::scaling`]).
+    batch_log: Mutex<Vec<Vec<f64>>>,
 }
 
 impl<'a> Session<'a> {
@@ -78,6 +81,7 @@ impl<'a> Session<'a> {
             refused: Default::default(),
             executor: Executor::Local,
             batches: AtomicUsize::new(0),
+            batch_log: Mutex::new(Vec::new()),
         }
     }
 
@@ -147,6 +151,11 @@ impl<'a> Session<'a> {
     /// included.
     pub fn new_cpu_s(&self) -> f64 {
         self.new_cpu_s.lock().map_or(0.0, |c| *c)
+    }
+
+    /// Every batch measured so far, in order: the CPU seconds of each of its simulations.
+    pub fn batches(&self) -> Vec<Vec<f64>> {
+        self.batch_log.lock().map(|b| b.clone()).unwrap_or_default()
     }
 
     /// Simulations taken from the log instead of being run.
@@ -309,6 +318,9 @@ impl<'a> Session<'a> {
                 "{stage}: stopped; {} seed(s) of the batch finished",
                 records.len()
             ));
+        }
+        if let Ok(mut log) = self.batch_log.lock() {
+            log.push(records.iter().map(|(r, _)| r.cpu_s).collect());
         }
         let values: Vec<f64> = records.iter().map(|(r, _)| r.measurement).collect();
         let (mean, sd) = super::mean_sd(&values);

@@ -31,6 +31,10 @@ pub const WORKER_PLACEHOLDER: &str = "@WORKER@";
 /// Times a task that left no record is submitted again before it is dropped.
 pub const TASK_RETRIES: usize = 2;
 
+/// Longest pause between two `squeue` polls of a running array: a finished array is noticed
+/// within it (each poll costs the controller a few ms of CPU).
+const MAX_POLL: Duration = Duration::from_millis(500);
+
 /// Largest array a batch may be (Slurm's default `MaxArraySize` is 1001: indices 0-1000).
 pub const MAX_ARRAY_TASKS: usize = 1000;
 
@@ -280,7 +284,7 @@ impl SlurmExecutor {
                 };
             }
             std::thread::sleep(pause);
-            pause = (pause * 3 / 2).min(Duration::from_secs(1));
+            pause = (pause * 3 / 2).min(MAX_POLL);
         }
     }
 }

@@ -411,6 +411,7 @@ fn print_outcome(args: &CalibrateArgs, outcome: &Outcome) -> anyhow::Result<()> 
             "order_reasons": cal.order_reasons,
             "rounds": cal.rounds,
             "stages": cal.stage_costs(),
+            "scaling": calibrate::scaling::table(&cal.batches),
             "out_dir": args.out,
             "error": failure,
             "warnings": warnings,
@@ -436,6 +437,20 @@ fn print_outcome(args: &CalibrateArgs, outcome: &Outcome) -> anyhow::Result<()> 
         for c in cal.stage_costs() {
             outln!("  {}", c.line())?;
         }
+        let scaling: Vec<String> = calibrate::scaling::table(&cal.batches)
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}: {}",
+                    r.slots,
+                    demcal::report::report::duration(r.wall_slurm_s)
+                )
+            })
+            .collect();
+        outln!(
+            "  wall time on N task slots (Slurm): {}; more change nothing",
+            scaling.join(", ")
+        )?;
         outln!(
             "  particle density {:.1} kg/m^3, friction {:.3}, rolling friction {:.3}",
             cal.spec.particle.density,

@@ -537,6 +537,45 @@ const COST_HEADER: [&str; 6] = [
     "CPU s",
 ];
 
+/// What the scaling table is ([`crate::calibrate::scaling`]).
+pub fn scaling_note(cal: &Calibration) -> String {
+    let widest = cal.batches.iter().map(Vec::len).max().unwrap_or(0);
+    format!(
+        "This calibration's {} batches (a point's seeds, or the extra seeds it asked for), \
+         replayed on more task slots (nodes x cores): a batch runs at once, the next waits for \
+         it. The widest batch holds {widest} simulation(s), so more slots than that change \
+         nothing; more `--seeds` a point widen the batches. Slurm adds {:.1} s an array (the \
+         one-node cluster's dispatch; a busy site's queue adds its own).",
+        cal.batches.len(),
+        crate::calibrate::scaling::SLURM_LATENCY_S
+    )
+}
+
+/// The scaling table's rows: slots, wall time locally and on Slurm.
+fn scaling_rows(cal: &Calibration) -> Vec<[String; 3]> {
+    crate::calibrate::scaling::table(&cal.batches)
+        .iter()
+        .map(|r| {
+            [
+                r.slots.to_string(),
+                duration(r.wall_s),
+                duration(r.wall_slurm_s),
+            ]
+        })
+        .collect()
+}
+
+/// Seconds as `42 s`, `12.5 min` or `3.1 h`.
+pub fn duration(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
 /// One row per stage run: its points, simulations and CPU, then the total.
 fn cost_rows(cal: &Calibration) -> Vec<[String; 6]> {
     let costs = cal.stage_costs();
@@ -650,6 +689,13 @@ pub fn markdown(cal: &Calibration, failure: Option<&str>, has_plot: bool) -> Str
     }
     let _ = writeln!(o);
     md_table(&mut o, COST_HEADER, &cost_rows(cal));
+    let _ = writeln!(o, "## Wall time against task slots\n");
+    let _ = writeln!(o, "{}\n", scaling_note(cal));
+    md_table(
+        &mut o,
+        ["task slots", "wall time, local", "wall time, Slurm"],
+        &scaling_rows(cal),
+    );
     let _ = writeln!(o, "## Targets and achieved values\n");
     md_table(
         &mut o,
