@@ -4,8 +4,8 @@
 //! | run | executor | what must hold |
 //! |---|---|---|
 //! | campaign of the four shipped materials, dry run (every stage, stand-ins) | local, slurm | same records, same calibrated specs, same summary |
-//! | wheat on steel, slide stage, 2 seeds a point (real simulations) | local, slurm | same records bit for bit, same calibrated spec |
-//! | the same, one array task cancelled (`scancel JOB_1`) | slurm | the task is submitted again; same records |
+//! | wheat on steel, slide stage, 2 seeds a point (real simulations); on Slurm one array task cancelled (`scancel JOB_1`) | local, slurm | the task submitted again; same records bit for bit, same calibrated spec |
+//! | the same, Ctrl-C on the driver while its array runs | slurm | exit 130, the array cancelled, partial outputs written |
 //! | `demcal validate`, the binary impacts (one array task a LIGGGHTS run) | local, slurm | same rows |
 //!
 //! and every store parses line by line.
@@ -107,16 +107,15 @@ fn summary(out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn succeeds(mut cmd: Command) -> String {
+fn succeeds(mut cmd: Command) {
     let out = cmd.output().expect("runs");
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     // Exit 3 is a missed target: the outputs are written all the same.
     assert!(
         matches!(out.status.code(), Some(0 | 3)),
-        "{:?}: {stderr}",
-        out.status
+        "{:?}: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
     );
-    stderr
 }
 
 #[test]
@@ -133,16 +132,17 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
         assert!(ours.len() >= 10, "{m}: {} records", ours.len());
         assert_eq!(ours, records(&slurm.join(m)), "{m}");
     }
-    let (local, slurm) = (fresh("local"), fresh("slurm"));
+    // Real simulations: the Slurm run has one task of its first array cancelled on the way.
+    let local = fresh("local");
     succeeds(calibrate("local", &local));
-    succeeds(calibrate("slurm", &slurm));
     let ours = records(&local);
     assert!(ours.len() >= 4, "{} records", ours.len());
+    let slurm = slurm_run_with_a_cancelled_task();
     assert_eq!(ours, records(&slurm), "real simulations");
     let (a, b) = (calibrated(&local), calibrated(&slurm));
     assert_eq!(a.particle, b.particle);
     assert_eq!(a.surfaces, b.surfaces);
-    cancelled_task_is_submitted_again(&ours);
+    ctrl_c_cancels_the_array();
     let validate = |executor: &str| {
         let out = demcal()
             .args(["validate", "--json", "--executor", executor, "--out"])
@@ -174,36 +174,17 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     }
 }
 
-/// One task of the first array is cancelled while it runs; the driver submits it again, and
-/// the store ends as the local one.
-fn cancelled_task_is_submitted_again(local: &BTreeSet<String>) {
-    let out = fresh("cancel");
+/// The slide-only wheat calibration on Slurm, with index 1 of its first array cancelled while
+/// it runs: the driver submits it again, and says so.
+fn slurm_run_with_a_cancelled_task() -> PathBuf {
+    let out = fresh("slurm");
     let mut cmd = calibrate("slurm", &out);
     cmd.arg("--json")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     let child = cmd.spawn().expect("starts");
-    let started = Instant::now();
-    let task = loop {
-        let q = Command::new("squeue")
-            .args(["--noheader", "--format=%i %t", "--name=demcal"])
-            .output()
-            .expect("squeue");
-        let text = String::from_utf8_lossy(&q.stdout).into_owned();
-        if let Some(id) = text
-            .lines()
-            .filter_map(|l| l.split_once(' '))
-            .find(|(id, state)| id.ends_with("_1") && *state == "R")
-            .map(|(id, _)| id.to_string())
-        {
-            break id;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "no running task 1: {text}"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    // Two seeds a point: indices 0 and 1.
+    let task = running_task("_1");
     let status = Command::new("scancel")
         .arg(&task)
         .status()
@@ -216,12 +197,70 @@ fn cancelled_task_is_submitted_again(local: &BTreeSet<String>) {
         "{:?}: {stderr}",
         done.status
     );
-    assert_eq!(&records(&out), local, "after the cancelled task");
     let json: serde_json::Value = serde_json::from_slice(&done.stdout).expect("one JSON object");
     let warnings = json["warnings"].to_string();
     assert!(
         warnings.contains("1 task(s) left no record: submitted again (1 of 2)"),
         "{warnings}"
     );
+    out
+}
+
+/// A running array task of a demcal job whose id (`JOB_INDEX`) ends with `suffix`, waiting up
+/// to two minutes.
+fn running_task(suffix: &str) -> String {
+    let started = Instant::now();
+    loop {
+        let q = Command::new("squeue")
+            .args(["--noheader", "--format=%i %t", "--name=demcal"])
+            .output()
+            .expect("squeue");
+        let text = String::from_utf8_lossy(&q.stdout).into_owned();
+        if let Some((id, _)) = text
+            .lines()
+            .filter_map(|l| l.split_once(' '))
+            .find(|(id, state)| id.ends_with(suffix) && *state == "R")
+        {
+            return id.to_string();
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no running task: {text}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Ctrl-C on the driver while its first array runs: the array is cancelled, the calibration
+/// ends as interrupted (exit 130) with its partial outputs, and no demcal task is left.
+fn ctrl_c_cancels_the_array() {
+    let out = fresh("interrupt");
+    let mut cmd = calibrate("slurm", &out);
+    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+    let child = cmd.spawn().expect("starts");
+    let task = running_task("");
+    let job = task.split('_').next().unwrap_or(&task).to_string();
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(sent.success());
+    let done = child.wait_with_output().expect("ends");
+    assert_eq!(
+        done.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let q = Command::new("squeue")
+        .args(["--noheader", "--jobs", &job])
+        .output()
+        .expect("squeue");
+    assert!(
+        String::from_utf8_lossy(&q.stdout).trim().is_empty(),
+        "job {job} still queued"
+    );
+    let partial = std::fs::read_to_string(out.join("calibrated.toml")).expect("partial outputs");
+    assert!(partial.contains("PARTIAL"), "{partial}");
     let _ = std::fs::remove_dir_all(&out);
 }
