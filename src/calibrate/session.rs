@@ -1,7 +1,6 @@
 //! One calibration run's shared machinery: the evaluator, the evaluation log, the progress
 //! reporter and the seeds, and [`Session::measure`], which turns "measure this material" into
 //! one simulation per seed (in parallel, looked up in the log first) and their mean.
-use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
@@ -417,17 +416,11 @@ impl<'a> Session<'a> {
                 self.refused.store(true, Ordering::SeqCst);
                 return Err(e);
             }
-            let out = self.lock_store()?.path().parent().map(Path::to_path_buf);
-            let out = out
-                .unwrap_or_default()
-                .canonicalize()
-                .map_err(|source| Error::Io {
-                    path: self
-                        .lock_store()
-                        .map(|s| s.path().to_path_buf())
-                        .unwrap_or_default(),
-                    source,
-                })?;
+            let store_dir = self.lock_store()?.dir();
+            let out = std::path::absolute(&store_dir).map_err(|source| Error::Io {
+                path: store_dir,
+                source,
+            })?;
             let n = self.batches.fetch_add(1, Ordering::SeqCst);
             let dir = slurm.batches.join(format!("{n:04}"));
             let batch = Batch {
@@ -436,49 +429,41 @@ impl<'a> Session<'a> {
                 tasks: todo,
             };
             slurm.prepare(&dir, &BatchFile::Calibration(batch.clone()))?;
-            let mut missing: Vec<usize> = (0..batch.tasks.len()).collect();
-            let mut stopped = false;
-            for attempt in 0..=slurm.retries {
-                if attempt > 0 {
+            self.progress.set_message(format!(
+                "{prefix} Slurm batch {}: {} task(s)",
+                dir.display(),
+                batch.tasks.len()
+            ));
+            let (missing, stopped) = slurm.run_batch(
+                &dir,
+                batch.tasks.len(),
+                &mut |missing| {
+                    let mut store = self.lock_store()?;
+                    store.refresh()?;
+                    if let Ok(mut w) = self.warnings.lock() {
+                        w.extend(store.damage().iter().cloned());
+                    }
+                    Ok(missing
+                        .into_iter()
+                        .filter(|&i| {
+                            let key = batch.tasks[i].key();
+                            store.get(&key).is_none() && store.halted(&key).is_none()
+                        })
+                        .collect())
+                },
+                &|attempt, n| {
                     let msg = format!(
-                        "{} (batch {}): {} task(s) left no record: submitted again ({attempt} of {})",
+                        "{} (batch {}): {n} task(s) left no record: submitted again ({attempt} of {})",
                         batch.tasks[0].stage,
                         dir.display(),
-                        missing.len(),
                         slurm.retries
                     );
                     self.progress.line(&msg);
                     if let Ok(mut w) = self.warnings.lock() {
                         w.push(msg);
                     }
-                }
-                let id = slurm.submit(&dir, &missing)?;
-                self.progress.set_message(format!(
-                    "{prefix} Slurm job {id}: {} task(s)",
-                    missing.len()
-                ));
-                let waited = slurm.wait(&id);
-                let mut store = self.lock_store()?;
-                store.refresh()?;
-                if let Ok(mut w) = self.warnings.lock() {
-                    w.extend(store.damage().iter().cloned());
-                }
-                missing.retain(|&i| {
-                    let key = batch.tasks[i].key();
-                    store.get(&key).is_none() && store.halted(&key).is_none()
-                });
-                drop(store);
-                match waited {
-                    Err(Error::Interrupted) => {
-                        stopped = true;
-                        break;
-                    }
-                    r => r?,
-                }
-                if missing.is_empty() {
-                    break;
-                }
-            }
+                },
+            )?;
             let mut todo = batch.tasks.iter().enumerate();
             for slot in results.iter_mut().filter(|r| r.is_none()) {
                 let Some((i, task)) = todo.next() else { break };

@@ -229,26 +229,31 @@ impl SlurmExecutor {
         )?;
         let mut results: Vec<Option<std::result::Result<R, String>>> =
             (0..count).map(|_| None).collect();
-        let mut missing: Vec<usize> = (0..count).collect();
-        for _ in 0..=self.retries {
-            let id = self.submit(&dir, &missing)?;
-            self.wait(&id)?;
-            missing.retain(|&i| {
-                let Ok(text) = std::fs::read_to_string(result_path(&dir, i)) else {
-                    return true;
-                };
-                let r = match serde_json::from_str::<JobResult>(&text) {
-                    Ok(Ok(v)) => serde_json::from_value(v).map_err(|e| e.to_string()),
-                    Ok(Err(e)) => Err(e),
-                    Err(e) => Err(format!("unreadable result: {e}")),
-                };
-                done(i, &r);
-                results[i] = Some(r);
-                false
-            });
-            if missing.is_empty() {
-                break;
-            }
+        let (_, stopped) = self.run_batch(
+            &dir,
+            count,
+            &mut |missing| {
+                Ok(missing
+                    .into_iter()
+                    .filter(|&i| {
+                        let Ok(text) = std::fs::read_to_string(result_path(&dir, i)) else {
+                            return true;
+                        };
+                        let r = match serde_json::from_str::<JobResult>(&text) {
+                            Ok(Ok(v)) => serde_json::from_value(v).map_err(|e| e.to_string()),
+                            Ok(Err(e)) => Err(e),
+                            Err(e) => Err(format!("unreadable result: {e}")),
+                        };
+                        done(i, &r);
+                        results[i] = Some(r);
+                        false
+                    })
+                    .collect())
+            },
+            &|_, _| {},
+        )?;
+        if stopped {
+            return Err(Error::Interrupted);
         }
         Ok(results
             .into_iter()
@@ -264,6 +269,37 @@ impl SlurmExecutor {
                 })
             })
             .collect())
+    }
+
+    /// Submits the `count` tasks of the batch in `dir` as one array and waits for it; then
+    /// `missing_after(indices)` says which of them left no result, and those are submitted
+    /// again, [`SlurmExecutor::retries`] times (`resubmitted(attempt, n)` hears of each). Returns
+    /// the indices still missing, and whether a stop request cancelled the array (the results
+    /// of the tasks that finished are read all the same).
+    pub fn run_batch(
+        &self,
+        dir: &Path,
+        count: usize,
+        missing_after: &mut dyn FnMut(Vec<usize>) -> Result<Vec<usize>>,
+        resubmitted: &dyn Fn(usize, usize),
+    ) -> Result<(Vec<usize>, bool)> {
+        let mut missing: Vec<usize> = (0..count).collect();
+        for attempt in 0..=self.retries {
+            if attempt > 0 {
+                resubmitted(attempt, missing.len());
+            }
+            let id = self.submit(dir, &missing)?;
+            let waited = self.wait(&id);
+            missing = missing_after(missing)?;
+            match waited {
+                Err(Error::Interrupted) => return Ok((missing, true)),
+                r => r?,
+            }
+            if missing.is_empty() {
+                break;
+            }
+        }
+        Ok((missing, false))
     }
 
     /// Waits until job `id` has left the queue. A stop request cancels it (`scancel`), waits

@@ -421,8 +421,7 @@ impl EvaluationStore {
     /// since (the array tasks of [`super::slurm`], through [`append_to`]) join the ones known.
     /// A damaged line is repaired as at open ([`EvaluationStore::damage`] then names it).
     pub fn refresh(&mut self) -> Result<()> {
-        let dir = self.path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        *self = Self::read(&dir, self._lock.clone())?;
+        *self = Self::read(&self.dir(), self._lock.clone())?;
         Ok(())
     }
 
@@ -455,6 +454,11 @@ impl EvaluationStore {
     /// one for the repair; empty when nothing was.
     pub fn damage(&self) -> &[String] {
         &self.damage
+    }
+
+    /// The output directory the log is in.
+    pub fn dir(&self) -> PathBuf {
+        self.path.parent().unwrap_or(Path::new(".")).to_path_buf()
     }
 
     /// The log file's path.
@@ -498,7 +502,7 @@ impl EvaluationStore {
     /// Appends a simulation the guard halted on every retry to `halted.jsonl` (created by the
     /// first one).
     pub fn append_halt(&mut self, halt: HaltRecord) -> Result<()> {
-        let halt = append_halt_to(self.path.parent().unwrap_or(Path::new(".")), halt)?;
+        let halt = append_halt_to(&self.dir(), halt)?;
         self.halted.insert(halt.key(), halt);
         Ok(())
     }
