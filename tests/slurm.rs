@@ -7,6 +7,7 @@
 //! | wheat on steel, slide stage, 2 seeds a point (real simulations); on Slurm one array task cancelled (`scancel JOB_1`) | local, slurm | the task submitted again; same records bit for bit, same calibrated spec |
 //! | the same, Ctrl-C on the driver while its array runs | slurm | exit 130, the array cancelled, partial outputs written |
 //! | `demcal validate`, the binary impacts (one array task a LIGGGHTS run) | local, slurm | same rows |
+//! | `demcal tradeoff`, the slide test's settle knob on coarse beads (one array task a run) | local, slurm | same values |
 //!
 //! and every store parses line by line.
 use std::collections::BTreeSet;
@@ -163,12 +164,50 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     let rows = validate("local");
     assert!(rows.len() >= 3, "{rows:?}");
     assert_eq!(rows, validate("slurm"));
+    let tradeoff = |executor: &str| {
+        let out = demcal()
+            .args([
+                "tradeoff",
+                "--material",
+                "fixtures/materials/glass_beads.toml",
+            ])
+            .args([
+                "--set",
+                "particle.radius=0.005",
+                "--set",
+                "particle.restitution=0.3",
+            ])
+            .args([
+                "--test", "slide", "--knobs", "settle", "--seeds", "1", "--json",
+            ])
+            .args(["--executor", executor, "--out"])
+            .arg(fresh("tradeoff"))
+            .output()
+            .expect("runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let study: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+        // What each setting measured, not what it cost.
+        study["rows"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .map(|r| serde_json::json!([r["setting"]["label"], r["values"]]))
+            .collect::<Vec<_>>()
+    };
+    let rows = tradeoff("local");
+    assert_eq!(rows.len(), 3, "{rows:?}");
+    assert_eq!(rows, tradeoff("slurm"));
     for dir in [
         "campaign-local",
         "campaign-slurm",
         "local",
         "slurm",
         "validate",
+        "tradeoff",
     ] {
         let _ = std::fs::remove_dir_all(fresh(dir));
     }

@@ -162,9 +162,8 @@ pub fn worker_cmd(args: &WorkerArgs) -> anyhow::Result<()> {
             let result: JobResult = match batch.name.as_str() {
                 tradeoff::STUDY_JOBS => serde_json::from_value(job.clone())
                     .map_err(|e| e.to_string())
-                    .and_then(|job| {
-                        serde_json::to_value(tradeoff::run_job(&job)).map_err(|e| e.to_string())
-                    }),
+                    .and_then(|job| tradeoff::run_job(&job))
+                    .and_then(|run| serde_json::to_value(run).map_err(|e| e.to_string())),
                 validation::SCENE_JOBS => serde_json::from_value(job.clone())
                     .map_err(|e| e.to_string())
                     .and_then(|job| {
