@@ -108,6 +108,17 @@ fn summary(out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// The one JSON object a successful command prints.
+fn json_of(mut cmd: Command) -> serde_json::Value {
+    let out = cmd.output().expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
 fn succeeds(mut cmd: Command) {
     let out = cmd.output().expect("runs");
     // Exit 3 is a missed target: the outputs are written all the same.
@@ -144,58 +155,40 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     assert_eq!(a.particle, b.particle);
     assert_eq!(a.surfaces, b.surfaces);
     ctrl_c_cancels_the_array();
+    // The studies: what each run measured, not what it cost.
     let validate = |executor: &str| {
-        let out = demcal()
-            .args(["validate", "--json", "--executor", executor, "--out"])
-            .arg(fresh("validate"))
-            .output()
-            .expect("runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).expect("rows");
-        // What a scene measured, not what it cost.
-        rows.into_iter()
-            .map(|r| serde_json::json!([r["run"], r["demcal"], r["gap"]]))
+        let mut cmd = demcal();
+        cmd.args(["validate", "--json", "--executor", executor, "--out"])
+            .arg(fresh("validate"));
+        let rows = json_of(cmd);
+        let rows = rows.as_array().expect("rows").iter();
+        rows.map(|r| serde_json::json!([r["run"], r["demcal"], r["gap"]]))
             .collect::<Vec<_>>()
     };
     let rows = validate("local");
     assert!(rows.len() >= 3, "{rows:?}");
     assert_eq!(rows, validate("slurm"));
     let tradeoff = |executor: &str| {
-        let out = demcal()
-            .args([
-                "tradeoff",
-                "--material",
-                "fixtures/materials/glass_beads.toml",
-            ])
-            .args([
-                "--set",
-                "particle.radius=0.005",
-                "--set",
-                "particle.restitution=0.3",
-            ])
-            .args([
-                "--test", "slide", "--knobs", "settle", "--seeds", "1", "--json",
-            ])
-            .args(["--executor", executor, "--out"])
-            .arg(fresh("tradeoff"))
-            .output()
-            .expect("runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let study: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-        // What each setting measured, not what it cost.
-        study["rows"]
-            .as_array()
-            .expect("rows")
-            .iter()
-            .map(|r| serde_json::json!([r["setting"]["label"], r["values"]]))
+        let mut cmd = demcal();
+        cmd.args([
+            "tradeoff",
+            "--material",
+            "fixtures/materials/glass_beads.toml",
+        ])
+        .args([
+            "--set",
+            "particle.radius=0.005",
+            "--set",
+            "particle.restitution=0.3",
+        ])
+        .args([
+            "--test", "slide", "--knobs", "settle", "--seeds", "1", "--json",
+        ])
+        .args(["--executor", executor, "--out"])
+        .arg(fresh("tradeoff"));
+        let study = json_of(cmd);
+        let rows = study["rows"].as_array().expect("rows").iter();
+        rows.map(|r| serde_json::json!([r["setting"]["label"], r["values"]]))
             .collect::<Vec<_>>()
     };
     let rows = tradeoff("local");
