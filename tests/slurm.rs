@@ -130,11 +130,68 @@ fn succeeds(mut cmd: Command) {
     );
 }
 
+/// Bad executor options exit 2 before anything is written, cluster or not.
+#[test]
+fn bad_executor_options_exit_2_and_write_nothing() {
+    let out = std::env::temp_dir().join(format!("demcal-slurm-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let cases: [(&[&str], &str); 3] = [
+        (
+            &["--executor", "slurm", "--slurm-time", "1h"],
+            "--slurm-time 1h: not a time limit",
+        ),
+        (
+            &["--slurm-partition", "short"],
+            "the --slurm-* options need --executor slurm",
+        ),
+        (
+            &[
+                "--executor",
+                "slurm",
+                "--slurm-template",
+                "/nonexistent.sbatch",
+            ],
+            "--slurm-template /nonexistent.sbatch: cannot read it",
+        ),
+    ];
+    for (args, message) in cases {
+        let run = demcal()
+            .args([
+                "calibrate",
+                "fixtures/materials/wheat.toml",
+                "--dry-run",
+                "--out",
+            ])
+            .arg(&out)
+            .args(args)
+            .output()
+            .expect("runs");
+        assert_eq!(run.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(stderr.contains(message), "{args:?}: {stderr}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
+
 #[test]
 fn slurm_and_local_calibrations_agree_record_for_record() {
     if !cluster() {
         return;
     }
+    let nowhere = demcal()
+        .args(["calibrate", "fixtures/materials/wheat.toml", "--dry-run"])
+        .args([
+            "--executor",
+            "slurm",
+            "--slurm-partition",
+            "no-such-partition",
+            "--out",
+        ])
+        .arg(fresh("partition"))
+        .output()
+        .expect("runs");
+    assert_eq!(nowhere.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&nowhere.stderr).contains("a partition of this cluster"));
     let (local, slurm) = (fresh("campaign-local"), fresh("campaign-slurm"));
     succeeds(campaign("local", &local));
     succeeds(campaign("slurm", &slurm));
@@ -201,6 +258,7 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
         "slurm",
         "validate",
         "tradeoff",
+        "partition",
     ] {
         let _ = std::fs::remove_dir_all(fresh(dir));
     }

@@ -325,6 +325,66 @@ impl SlurmExecutor {
     }
 }
 
+/// Whether `t` is a time limit sbatch takes: `MM`, `MM:SS`, `HH:MM:SS`, `D-HH`, `D-HH:MM`,
+/// `D-HH:MM:SS`, or `UNLIMITED` / `infinite`; the error says what is allowed.
+pub fn check_time(t: &str) -> std::result::Result<(), String> {
+    let allowed = "sbatch's formats are MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM, D-HH:MM:SS or \
+                   UNLIMITED (e.g. 30, 1:30:00, 2-0)";
+    if t.eq_ignore_ascii_case("unlimited") || t.eq_ignore_ascii_case("infinite") {
+        return Ok(());
+    }
+    let (days, rest) = match t.split_once('-') {
+        Some((d, r)) => (Some(d), r),
+        None => (None, t),
+    };
+    let fields: Vec<&str> = rest.split(':').collect();
+    let numbers = days
+        .into_iter()
+        .chain(fields.iter().copied())
+        .all(|f| !f.is_empty() && f.len() <= 6 && f.bytes().all(|b| b.is_ascii_digit()));
+    let shape = (1..=3).contains(&fields.len());
+    let positive = t.bytes().any(|b| (b'1'..=b'9').contains(&b));
+    if numbers && shape && positive {
+        Ok(())
+    } else {
+        Err(format!("not a time limit: {allowed}, and more than zero"))
+    }
+}
+
+/// Fails unless a Slurm cluster answers here (`sinfo` lists its partitions, `sbatch`, `squeue`
+/// and `scancel` run) and has `partition`, when one is asked for; the error says which
+/// partitions there are.
+pub fn check_cluster(partition: Option<&str>) -> Result<()> {
+    let listed = ["sbatch", "squeue", "scancel"]
+        .into_iter()
+        .try_for_each(|name| run(Command::new(name).arg("--version"), name).map(drop))
+        .and_then(|()| {
+            run(
+                Command::new("sinfo").args(["--noheader", "--format=%R"]),
+                "sinfo",
+            )
+        })
+        .map_err(|e| {
+            let why = match e {
+                Error::Setup(why) => why,
+                other => other.to_string(),
+            };
+            Error::Setup(format!(
+                "no Slurm cluster answers ({why}); on a login node, SLURM_CONF or the site's \
+                 slurm.conf says where its controller is"
+            ))
+        })?;
+    let partitions: Vec<&str> = listed.lines().map(str::trim).collect();
+    match partition {
+        Some(p) if !partitions.contains(&p) => Err(Error::Invalid {
+            field: "--slurm-partition".into(),
+            value: p.to_string(),
+            allowed: format!("a partition of this cluster: {}", partitions.join(", ")),
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Cancels job `id` (every task of the array).
 pub fn cancel(id: &str) -> Result<()> {
     run(Command::new("scancel").arg(id), "scancel").map(drop)
@@ -437,6 +497,34 @@ pub fn run_worker(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn time_limits_are_sbatch_formats() {
+        for ok in [
+            "30",
+            "1:30",
+            "1:30:00",
+            "2-0",
+            "2-12:00",
+            "1-0:0:30",
+            "UNLIMITED",
+        ] {
+            assert_eq!(check_time(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "",
+            "0",
+            "0:00",
+            "-5",
+            "1:2:3:4",
+            "1h",
+            "30 min",
+            "1-",
+            "1-1:2:3:4",
+        ] {
+            assert!(check_time(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn array_specs_are_ranges() {

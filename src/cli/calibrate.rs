@@ -262,6 +262,10 @@ pub fn run_calibration(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
         bounds::decimal("--budget-cpu", m, BUDGET_RANGE_MIN, " CPU minutes")?;
     }
     let spec = crate::load_spec(&args.file, &args.opts.set)?;
+    let executor = args
+        .opts
+        .executor
+        .executor(args.opts.dry_run, args.out.join("slurm"))?;
     demcal::procedures::check_engine(&spec, args.opts.fidelity.into())
         .map_err(crate::invalid_input)?;
     if !spec.targets.slide_angle.is_empty() {
@@ -298,10 +302,6 @@ pub fn run_calibration(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
             note!("warning: {w}");
         }
     }
-    let executor = args
-        .opts
-        .executor
-        .executor(args.opts.dry_run, args.out.join("slurm"))?;
     if args.opts.dry_run && executor == calibrate::Executor::Local {
         // The stand-ins take a second: a stop request ends the process soon after.
         demcal::interrupt::set_grace(Some(std::time::Duration::from_millis(800)));

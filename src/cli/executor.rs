@@ -72,6 +72,31 @@ impl ExecutorArgs {
             }
             return Ok(Executor::Local);
         }
+        if let Some(t) = &self.slurm_time {
+            slurm::check_time(t)
+                .map_err(|why| crate::invalid_input(anyhow::anyhow!("--slurm-time {t}: {why}")))?;
+        }
+        let template = match &self.slurm_template {
+            None => None,
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| {
+                    crate::invalid_input(anyhow::anyhow!(
+                        "--slurm-template {}: cannot read it ({e})",
+                        path.display()
+                    ))
+                })?;
+                if !text.contains(WORKER_PLACEHOLDER) {
+                    return Err(crate::invalid_input(anyhow::anyhow!(
+                        "--slurm-template {}: has no line {WORKER_PLACEHOLDER}, where the task's \
+                         command goes",
+                        path.display()
+                    )));
+                }
+                Some(text)
+            }
+        };
+        // Last, as the slowest: a machine where no cluster answers is a bad argument too.
+        slurm::check_cluster(self.slurm_partition.as_deref()).map_err(crate::invalid_input)?;
         let program = std::env::current_exe()
             .map_err(|e| anyhow::anyhow!("cannot find demcal's own binary for the tasks: {e}"))?;
         let evaluator = if stand_in {
@@ -91,20 +116,7 @@ impl ExecutorArgs {
             .iter()
             .flat_map(|a| a.split_whitespace().map(String::from))
             .collect();
-        if let Some(path) = &self.slurm_template {
-            let text = std::fs::read_to_string(path).map_err(|e| {
-                crate::invalid_input(anyhow::anyhow!(
-                    "--slurm-template {}: cannot read it ({e})",
-                    path.display()
-                ))
-            })?;
-            if !text.contains(WORKER_PLACEHOLDER) {
-                return Err(crate::invalid_input(anyhow::anyhow!(
-                    "--slurm-template {}: has no line {WORKER_PLACEHOLDER}, where the task's \
-                     command goes",
-                    path.display()
-                )));
-            }
+        if let Some(text) = template {
             s.template = text;
         }
         Ok(Executor::Slurm(s))
