@@ -162,7 +162,8 @@ pub fn worker_cmd(args: &WorkerArgs) -> anyhow::Result<()> {
                 WorkerEvaluator::StandIn => &stand_in,
                 WorkerEvaluator::Simulation => &plotting,
             };
-            slurm::run_worker(&batch, index, evaluator, &Progress::new(true))?;
+            // The task log (sbatch --output) keeps its result line and any retries.
+            slurm::run_worker(&batch, index, evaluator, &Progress::new(false))?;
         }
         BatchFile::Jobs(batch) => {
             let job = batch.jobs.get(index).ok_or_else(|| {
