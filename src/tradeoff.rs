@@ -7,13 +7,13 @@
 //! machine the wall time of identical runs scattered by a factor of two, their CPU time does
 //! not, and on an idle core the two are the same. A setting the stability
 //! guard stops is kept as a row with its error message: the envelope is part of the answer.
+use crate::calibrate::executor::{run_all, RunJob, RunResult};
 use crate::calibrate::Executor;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::tuning::Tuning;
-use crate::procedures::{self, Fidelity, RunOptions, TestKind};
+use crate::procedures::{self, Fidelity, TestKind};
 use crate::report::plot::{save_stacked, Chart, Series};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -283,7 +283,7 @@ pub fn run(
     let job = |k: usize| {
         let (g, _, seed) = jobs[k];
         let s = setting(&jobs[k]);
-        StudyJob {
+        RunJob {
             test: grids[g].0,
             spec: spec.clone(),
             fidelity: s.fidelity,
@@ -307,21 +307,9 @@ pub fn run(
             &format!("{} {label} seed {seed}: {outcome}", grids[g].0.name()),
         );
     };
-    let results: Vec<(usize, RunResult)> = match executor {
-        Executor::Local => order
-            .par_iter()
-            .map(|&k| {
-                let r = run_job(&job(k));
-                report(k, &r);
-                (k, r)
-            })
-            .collect(),
-        Executor::Slurm(slurm) => {
-            let batch: Vec<StudyJob> = order.iter().map(|&k| job(k)).collect();
-            let results = slurm.map_jobs(STUDY_JOBS, &batch, &|i, r| report(order[i], r))?;
-            order.iter().copied().zip(results).collect()
-        }
-    };
+    let batch: Vec<RunJob> = order.iter().map(|&k| job(k)).collect();
+    let results = run_all(executor, &batch, &|i, r| report(order[i], r))?;
+    let results: Vec<(usize, RunResult)> = order.iter().copied().zip(results).collect();
     let mut by_job: Vec<Option<RunResult>> = (0..total).map(|_| None).collect();
     for (k, r) in results {
         by_job[k] = Some(r);
@@ -359,43 +347,6 @@ pub fn run(
     })
 }
 
-/// One run: its measurement and CPU time, or the error that stopped it.
-pub type RunResult = std::result::Result<(procedures::Measurement, f64), String>;
-
-/// The name of a study's batches for `demcal worker`.
-pub const STUDY_JOBS: &str = "tradeoff";
-
-/// One simulation of the study, as an array task of [`Executor::Slurm`] reads it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StudyJob {
-    /// Which test.
-    pub test: TestKind,
-    /// The material.
-    pub spec: MaterialSpec,
-    /// Preset the setting starts from.
-    pub fidelity: Fidelity,
-    /// Random seed.
-    pub seed: u64,
-    /// Surface of the slide test.
-    pub surface: Option<String>,
-    /// Knobs turned away from the preset.
-    pub tuning: Tuning,
-}
-
-/// Runs one job of the study: the measurement and the CPU seconds of its thread, or why it
-/// failed (the guard's halt is a row of the answer, not an error).
-pub fn run_job(job: &StudyJob) -> RunResult {
-    let opts = RunOptions {
-        fidelity: job.fidelity,
-        seed: job.seed,
-        surface: job.surface.clone(),
-        dump_dir: None,
-        tuning: job.tuning,
-    };
-    let (r, cpu) = crate::cpu::timed(|| procedures::run(job.test, &job.spec, &opts));
-    r.map(|m| (m, cpu)).map_err(|e| e.to_string())
-}
-
 fn summarise(test: TestKind, setting: Setting, runs: &[&RunResult]) -> Row {
     let cpu: Vec<f64> = runs
         .iter()
@@ -405,7 +356,9 @@ fn summarise(test: TestKind, setting: Setting, runs: &[&RunResult]) -> Row {
         .iter()
         .filter_map(|r| r.as_ref().ok().map(|(m, _)| m))
         .collect();
-    let failure = runs.iter().find_map(|r| r.as_ref().err().cloned());
+    let failure = runs
+        .iter()
+        .find_map(|r| r.as_ref().err().map(|e| e.message.clone()));
     let n = ok.len().max(1) as f64;
     let mean =
         |f: &dyn Fn(&procedures::Measurement) -> f64| ok.iter().map(|m| f(m)).sum::<f64>() / n;

@@ -5,9 +5,11 @@
 //! not asserted. Every target of the spec is one row; every engine one column, the spec's own
 //! first. An engine the grains cannot hold at is reported with the reason
 //! ([`crate::procedures::check_engine`]) and not run; a run the guard stops is counted as halted.
+use crate::calibrate::executor::{run_all, RunJob, RunResult};
+use crate::calibrate::Executor;
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
-use crate::procedures::{self, Fidelity, RunOptions, TestKind};
+use crate::procedures::{self, Fidelity, TestKind};
 pub use crate::report::transfer::{Cell, Row, Target, Transfer};
 use crate::sim::engine::EngineSpec;
 
@@ -41,13 +43,15 @@ pub fn targets(spec: &MaterialSpec) -> Vec<Target> {
 }
 
 /// Reruns every target of `spec` ([`targets`]) at the spec's own engine and at each of
-/// `engines`, `seeds` each. `progress` hears each run as it starts.
+/// `engines`, `seeds` each, every run at once on `executor`. `progress` hears each run as it
+/// ends.
 pub fn run(
     spec: &MaterialSpec,
     engines: &[EngineSpec],
     fidelity: Fidelity,
     seeds: &[u64],
-    progress: &dyn Fn(&str),
+    executor: &Executor,
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Transfer> {
     if seeds.is_empty() {
         return Err(Error::Invalid {
@@ -59,37 +63,85 @@ pub fn run(
     let mut all = vec![spec.engine()];
     all.extend(engines.iter().cloned());
     let targets = targets(spec);
-    let mut rows: Vec<Row> = targets
-        .iter()
-        .map(|t| Row {
-            target: t.clone(),
-            unit: t.test.unit().into(),
-            cells: Vec::new(),
-        })
-        .collect();
-    for engine in &all {
+    // Every run of every engine that holds the grains: (engine, target) by job.
+    let mut jobs = Vec::new();
+    let mut cell_of = Vec::new();
+    let mut refused = Vec::new();
+    for (e, engine) in all.iter().enumerate() {
         let at = MaterialSpec {
             engine: Some(engine.clone()),
             ..spec.clone()
         };
-        let refused = procedures::check_engine(&at, fidelity).err();
-        for row in &mut rows {
-            let cell = match &refused {
-                Some(e) => Cell {
-                    value: None,
-                    se: 0.0,
-                    seeds: 0,
-                    halted: 0,
-                    shift: None,
-                    shift_se: 0.0,
-                    cpu_s: 0.0,
-                    note: Some(format!("does not hold: {e}")),
-                },
-                None => measure(&at, &row.target, fidelity, seeds, &engine.label(), progress)?,
-            };
-            row.cells.push(cell);
+        refused.push(procedures::check_engine(&at, fidelity).err());
+        if refused[e].is_some() {
+            continue;
+        }
+        for (t, target) in targets.iter().enumerate() {
+            for &seed in seeds {
+                jobs.push(RunJob {
+                    test: target.test,
+                    spec: at.clone(),
+                    fidelity,
+                    seed,
+                    surface: target.surface.clone(),
+                    tuning: Default::default(),
+                });
+                cell_of.push((e, t));
+            }
         }
     }
+    let results = run_all(executor, &jobs, &|i, r| {
+        let (e, t) = cell_of[i];
+        let outcome = match r {
+            Ok((m, _)) => format!("{:.2} {}", m.value, m.unit),
+            Err(f) => format!("failed: {f}"),
+        };
+        progress(&format!(
+            "{} at {}, seed {}: {outcome}",
+            targets[t].stage,
+            all[e].label(),
+            jobs[i].seed
+        ));
+    })?;
+    crate::interrupt::check()?;
+    // Only the guard's stops are counted; any other failure ends the study.
+    if let Some(f) = results
+        .iter()
+        .find_map(|r| r.as_ref().err().filter(|f| !f.halted))
+    {
+        return Err(Error::Setup(f.message.clone()));
+    }
+    let mut rows: Vec<Row> = targets
+        .iter()
+        .enumerate()
+        .map(|(t, target)| Row {
+            target: target.clone(),
+            unit: target.test.unit().into(),
+            cells: all
+                .iter()
+                .enumerate()
+                .map(|(e, _)| match &refused[e] {
+                    Some(why) => Cell {
+                        value: None,
+                        se: 0.0,
+                        seeds: 0,
+                        halted: 0,
+                        shift: None,
+                        shift_se: 0.0,
+                        cpu_s: 0.0,
+                        note: Some(format!("does not hold: {why}")),
+                    },
+                    None => cell(
+                        cell_of
+                            .iter()
+                            .zip(&results)
+                            .filter(|(&c, _)| c == (e, t))
+                            .map(|(_, r)| r),
+                    ),
+                })
+                .collect(),
+        })
+        .collect();
     for row in &mut rows {
         let (own, own_se) = (row.cells[0].value, row.cells[0].se);
         for c in &mut row.cells {
@@ -109,44 +161,27 @@ pub fn run(
     })
 }
 
-/// One target at one engine over the seeds. Only the guard's stops are counted; any other
-/// error ends the study.
-fn measure(
-    spec: &MaterialSpec,
-    target: &Target,
-    fidelity: Fidelity,
-    seeds: &[u64],
-    label: &str,
-    progress: &dyn Fn(&str),
-) -> Result<Cell> {
+/// One target at one engine from its runs, in seed order.
+fn cell<'a>(runs: impl Iterator<Item = &'a RunResult>) -> Cell {
     let mut values = Vec::new();
     let (mut halted, mut cpu_s, mut note) = (0, 0.0, None);
-    for &seed in seeds {
-        crate::interrupt::check()?;
-        progress(&format!("{} at {label}, seed {seed}", target.stage));
-        let opts = RunOptions {
-            fidelity,
-            seed,
-            surface: target.surface.clone(),
-            ..RunOptions::default()
-        };
-        match procedures::run(target.test, spec, &opts) {
-            Ok(m) => {
+    for r in runs {
+        match r {
+            Ok((m, _)) => {
                 cpu_s += m.cost.cpu_s;
                 values.push(m.value);
             }
-            Err(e @ Error::Unstable { .. }) => {
+            Err(f) => {
                 halted += 1;
-                note = Some(e.to_string());
+                note = Some(f.message.clone());
             }
-            Err(e) => return Err(e),
         }
     }
     let n = values.len();
     let (mean, sd) = crate::calibrate::mean_sd(&values);
     let mean = (n > 0).then_some(mean);
     let se = sd / (n.max(1) as f64).sqrt();
-    Ok(Cell {
+    Cell {
         value: mean,
         se,
         seeds: n,
@@ -155,5 +190,5 @@ fn measure(
         shift_se: 0.0,
         cpu_s,
         note,
-    })
+    }
 }

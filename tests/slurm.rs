@@ -8,6 +8,7 @@
 //! | the same, Ctrl-C on the driver while its array runs | slurm | exit 130, the array cancelled, partial outputs written |
 //! | `demcal validate`, the binary impacts (one array task a LIGGGHTS run) | local, slurm | same rows |
 //! | `demcal tradeoff`, the slide test's settle knob on coarse beads (one array task a run) | local, slurm | same values |
+//! | `demcal transfer` of calibrated wheat's steel slide (2 seeds) | local, slurm | same cells |
 //!
 //! and every store parses line by line.
 use std::collections::BTreeSet;
@@ -251,6 +252,22 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     let rows = tradeoff("local");
     assert_eq!(rows.len(), 3, "{rows:?}");
     assert_eq!(rows, tradeoff("slurm"));
+    let transfer = |executor: &str| {
+        let mut cmd = demcal();
+        cmd.args(["transfer", "fixtures/calibrated/wheat.toml"])
+            .args(["--set", "targets={ slide_angle = { steel = 20.0 } }"])
+            .args(["--engine", "rapier-default", "--seeds", "2", "--json"])
+            .args(["--executor", executor, "--out"])
+            .arg(fresh("transfer"));
+        let t = json_of(cmd);
+        let cells = t["rows"][0]["cells"].as_array().expect("cells").iter();
+        cells
+            .map(|c| serde_json::json!([c["value"], c["se"], c["seeds"], c["note"]]))
+            .collect::<Vec<_>>()
+    };
+    let cells = transfer("local");
+    assert!(cells[0][0].is_number(), "{cells:?}");
+    assert_eq!(cells, transfer("slurm"));
     for dir in [
         "campaign-local",
         "campaign-slurm",
@@ -259,6 +276,7 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
         "validate",
         "tradeoff",
         "partition",
+        "transfer",
     ] {
         let _ = std::fs::remove_dir_all(fresh(dir));
     }

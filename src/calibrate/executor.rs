@@ -16,6 +16,95 @@ use crate::material::MaterialSpec;
 use crate::procedures::tuning::Tuning;
 use crate::procedures::{Fidelity, Measurement, RunOptions, TestKind, PHYSICS_VERSION};
 
+/// One run of a test, as the studies (`tradeoff`, `transfer`) hand their runs to an executor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunJob {
+    /// Which test.
+    pub test: TestKind,
+    /// The material (its engine included).
+    pub spec: MaterialSpec,
+    /// Speed/accuracy preset.
+    pub fidelity: Fidelity,
+    /// Random seed.
+    pub seed: u64,
+    /// Surface of the slide test.
+    pub surface: Option<String>,
+    /// Knobs turned away from the preset.
+    pub tuning: Tuning,
+}
+
+/// Why a run has no measurement.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunFailure {
+    /// Whether the stability guard stopped it (a result of the study, not an error).
+    pub halted: bool,
+    /// What happened.
+    pub message: String,
+}
+
+impl std::fmt::Display for RunFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+/// One run: its measurement and the CPU seconds of its thread, or why it has none.
+pub type RunResult = std::result::Result<(Measurement, f64), RunFailure>;
+
+/// The name of run batches for `demcal worker`.
+pub const RUN_JOBS: &str = "run";
+
+/// Runs one job.
+pub fn run_job(job: &RunJob) -> RunResult {
+    let opts = RunOptions {
+        fidelity: job.fidelity,
+        seed: job.seed,
+        surface: job.surface.clone(),
+        dump_dir: None,
+        tuning: job.tuning,
+    };
+    let (r, cpu) = crate::cpu::timed(|| crate::procedures::run(job.test, &job.spec, &opts));
+    r.map(|m| (m, cpu)).map_err(|e| RunFailure {
+        halted: matches!(e, Error::Unstable { .. }),
+        message: e.to_string(),
+    })
+}
+
+/// Runs `jobs` on `executor`, in order: locally one a core, on Slurm as one array (a job
+/// whose task left no result is a failure naming its log). `done(i, result)` hears of each as
+/// it ends (locally) or is read back (Slurm).
+pub fn run_all(
+    executor: &Executor,
+    jobs: &[RunJob],
+    done: &(dyn Fn(usize, &RunResult) + Sync),
+) -> Result<Vec<RunResult>> {
+    use rayon::prelude::*;
+    match executor {
+        Executor::Local => Ok(jobs
+            .par_iter()
+            .enumerate()
+            .map(|(i, job)| {
+                let r = run_job(job);
+                done(i, &r);
+                r
+            })
+            .collect()),
+        Executor::Slurm(slurm) => {
+            let lost = |message: String| RunFailure {
+                halted: false,
+                message,
+            };
+            let results = slurm.map_jobs::<RunJob, RunResult>(RUN_JOBS, jobs, &|i, r| {
+                done(i, &r.clone().unwrap_or_else(|e| Err(lost(e))))
+            })?;
+            Ok(results
+                .into_iter()
+                .map(|r| r.unwrap_or_else(|e| Err(lost(e))))
+                .collect())
+        }
+    }
+}
+
 /// The seed of the last retry is the original one plus this.
 const RETRY_SEED_OFFSET: u64 = 1_000_003;
 

@@ -2,11 +2,12 @@
 //! and `demcal worker`, the command an array task runs.
 use std::path::PathBuf;
 
+use demcal::calibrate::executor;
 use demcal::calibrate::slurm::{
     self, BatchFile, JobResult, SlurmExecutor, WorkerEvaluator, WORKER_PLACEHOLDER,
 };
 use demcal::calibrate::{AnalyticEvaluator, Evaluator, Executor, Progress};
-use demcal::{tradeoff, validation};
+use demcal::validation;
 
 use crate::cli::calibrate::PlottingEvaluator;
 
@@ -173,10 +174,11 @@ pub fn worker_cmd(args: &WorkerArgs) -> anyhow::Result<()> {
                 ))
             })?;
             let result: JobResult = match batch.name.as_str() {
-                tradeoff::STUDY_JOBS => serde_json::from_value(job.clone())
+                executor::RUN_JOBS => serde_json::from_value(job.clone())
                     .map_err(|e| e.to_string())
-                    .and_then(|job| tradeoff::run_job(&job))
-                    .and_then(|run| serde_json::to_value(run).map_err(|e| e.to_string())),
+                    .and_then(|job| {
+                        serde_json::to_value(executor::run_job(&job)).map_err(|e| e.to_string())
+                    }),
                 validation::SCENE_JOBS => serde_json::from_value(job.clone())
                     .map_err(|e| e.to_string())
                     .and_then(|job| {

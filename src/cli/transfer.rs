@@ -35,6 +35,9 @@ pub struct TransferArgs {
     /// Print exactly one JSON object on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Where the runs go.
+    #[command(flatten)]
+    pub executor: crate::cli::executor::ExecutorArgs,
 }
 
 /// Runs the study and prints the table (or JSON).
@@ -69,7 +72,15 @@ pub fn transfer_cmd(args: &TransferArgs) -> anyhow::Result<()> {
             note!("transfer: {what}");
         }
     };
-    let t = demcal::transfer::run(&spec, &engines, args.fidelity.into(), &seeds, &progress)?;
+    let executor = args.executor.executor(false, args.out.join("slurm"))?;
+    let t = demcal::transfer::run(
+        &spec,
+        &engines,
+        args.fidelity.into(),
+        &seeds,
+        &executor,
+        &progress,
+    )?;
     let written = t.write(&args.out)?;
     if args.json {
         outln!("{}", serde_json::to_string(&t)?)?;
