@@ -68,7 +68,7 @@ use crate::error::{Error, Result};
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Part};
 use crate::material::MaterialSpec;
 use crate::sim::engine::Design;
-use crate::sim::{GuardSettings, Pose, Region, Vector, World};
+use crate::sim::{FixtureId, GuardSettings, Pose, Region, Vector, World};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -464,44 +464,67 @@ fn outlines(world: &World, cfg: &ShearConfig, d: f64) -> Vec<(String, Vec<(f64, 
     out
 }
 
-/// Fills, consolidates at `load` (Pa) and shears one cell; returns the point and the world.
-/// `max_load` sets the contact stiffness, identical for every load of a locus.
-pub fn shear_one(
+/// The cell's dimensions for grains of mean diameter `d`, m (and its area, m^2).
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    d: f64,
+    r_cell: f64,
+    /// Height of the base, and of the gap between base and ring.
+    hb: f64,
+    gap: f64,
+    z_ring: f64,
+    z_top: f64,
+    /// How far the ring and lid travel.
+    travel: f64,
+    area: f64,
+    /// Mass of the ring and of the lid: about one layer of grains, heavy enough for stiff
+    /// contacts with the base, light enough for the solver (a much heavier body sinks into
+    /// light grains).
+    plate_mass: f32,
+}
+
+impl Cell {
+    fn of(spec: &MaterialSpec, cfg: &ShearConfig) -> Self {
+        let sz = Sizes::of(spec);
+        let d = sz.d;
+        let r_cell = 0.5 * cfg.cell.diameter * d;
+        let hb = cfg.cell.base_height * d;
+        let gap = GAP_DIAMETERS * d;
+        let z_ring = hb + gap;
+        let area = std::f64::consts::PI * r_cell * r_cell;
+        Self {
+            d,
+            r_cell,
+            hb,
+            gap,
+            z_ring,
+            z_top: z_ring + cfg.cell.ring_height * d,
+            travel: cfg.travel * d,
+            area,
+            plate_mass: (0.6 * area / (d * d) * sz.mean_mass(spec.particle.density)) as f32,
+        }
+    }
+}
+
+/// The world of one cell: the base and the floating ring, contacts designed for the deepest
+/// overburden of the locus (`max_load`, Pa). Returns the world, the base and the ring.
+fn build_cell(
     spec: &MaterialSpec,
     opts: &RunOptions,
     cfg: &ShearConfig,
-    load: f64,
+    cell: &Cell,
     max_load: f64,
-) -> Result<(LoadPoint, World)> {
-    if !(load.is_finite() && load > 0.0) {
-        return Err(Error::Invalid {
-            field: "shear.loads".into(),
-            value: load.to_string(),
-            allowed: "a positive, finite normal stress in Pa".into(),
-        });
-    }
-    let table = stages(opts.fidelity);
-    let sz = Sizes::of(spec);
-    let d = sz.d;
-    let mut warnings = Vec::new();
-    let r_cell = 0.5 * cfg.cell.diameter * d;
-    let hb = cfg.cell.base_height * d;
-    let gap = GAP_DIAMETERS * d;
-    let z_ring = hb + gap;
-    let z_top = z_ring + cfg.cell.ring_height * d;
-    let travel = cfg.travel * d;
-    let wall = travel + d;
-    let area = std::f64::consts::PI * r_cell * r_cell;
-    let rho = spec.particle.density;
-
+) -> Result<(World, FixtureId, FixtureId)> {
+    let d = cell.d;
+    let wall = cell.travel + d;
     // Contacts designed for the deepest overburden: the largest load as layers of bulk.
-    let layer = 0.6 * rho * 9.81 * d;
-    let layers = max_load.max(load) / layer + cfg.cell.base_height + cfg.cell.ring_height;
-    let drop = z_top + 3.0 * d;
+    let layer = 0.6 * spec.particle.density * 9.81 * d;
+    let layers = max_load / layer + cfg.cell.base_height + cfg.cell.ring_height;
+    let drop = cell.z_top + 3.0 * d;
     let v_max = (2.0 * 9.81 * drop).sqrt() + 0.3;
     let settings = common::settings(spec, opts, Design { v_max, layers });
     let mut world = World::new(common::grain(spec), settings);
-    let reach = (r_cell + wall + 10.0 * d) as f32;
+    let reach = (cell.r_cell + wall + 10.0 * d) as f32;
     world.set_guard(GuardSettings {
         bounds: Some((
             [-reach, -reach, -(5.0 * d) as f32],
@@ -510,8 +533,8 @@ pub fn shear_one(
         ..GuardSettings::default()
     });
     let walls = common::grain_surface(spec);
-    let (rc, t) = (r_cell as f32, wall as f32);
-    let mut base_parts = shapes::cylinder_wall(rc, 0.0, hb as f32, t, STAVES);
+    let (rc, t) = (cell.r_cell as f32, wall as f32);
+    let mut base_parts = shapes::cylinder_wall(rc, 0.0, cell.hb as f32, t, STAVES);
     let plate = rc + t;
     base_parts.push(shapes::cuboid(
         Vector::new(0.0, 0.0, -0.5 * d as f32),
@@ -520,21 +543,33 @@ pub fn shear_one(
     let base = world.add_fixture(FixtureBuilder::new("base", walls).parts(base_parts))?;
     // The ring floats like the standard's: free to move vertically, pressed down by
     // RING_LOAD x the lid's force once the lid is on (see the module doc).
-    let ring_parts = shapes::cylinder_wall(rc, z_ring as f32, z_top as f32, t, STAVES);
-    // Ring and lid weigh about one layer of grains: heavy enough for stiff contacts with the
-    // base, light enough for the solver (a much heavier body sinks into light grains).
-    let plate_mass = (0.6 * area / (d * d) * sz.mean_mass(rho)) as f32;
-    let ring_mass = plate_mass;
+    let ring_parts = shapes::cylinder_wall(rc, cell.z_ring as f32, cell.z_top as f32, t, STAVES);
     let ring = world.add_loaded_lid(
         FixtureBuilder::new("ring", walls).parts(ring_parts),
         Vector::ZERO,
-        ring_mass,
+        cell.plate_mass,
     )?;
+    Ok((world, base, ring))
+}
 
+/// Fills the cell from above, lets it settle and levels it at the ring's top; returns the
+/// bulk's surface height, m.
+fn fill(
+    world: &mut World,
+    spec: &MaterialSpec,
+    opts: &RunOptions,
+    cell: &Cell,
+    load: f64,
+    v_rest: f32,
+    warnings: &mut Vec<String>,
+) -> Result<f64> {
+    let table = stages(opts.fidelity);
+    let sz = Sizes::of(spec);
+    let (d, r_cell, z_top) = (cell.d, cell.r_cell, cell.z_top);
     // Injection: about a diameter's layer more than a loose packing (0.58) fills, released
     // above the ring. More would heap up to the release plane and keep the injector going.
     let inj = common::find(&table, "injection");
-    let mass = 0.58 * area * (z_top + d) * rho;
+    let mass = 0.58 * cell.area * (z_top + d) * spec.particle.density;
     let half = (r_cell / std::f64::consts::SQRT_2 - sz.r_max) as f32;
     let region = Region {
         center: Vector::new(0.0, 0.0, (z_top + 2.0 * d) as f32),
@@ -544,7 +579,7 @@ pub fn shear_one(
         common::injector(spec, &sz, region, inj, mass, opts.seed)
             .velocity(Vector::new(0.0, 0.0, -0.3)),
     );
-    common::dump(&world, opts, TestKind::Shear, "start")?;
+    common::dump(world, opts, TestKind::Shear, "start")?;
     // Grains that spill over the ring's top while filling leave the scene.
     let spilled = |w: &mut World| {
         w.remove_particles_where(|p| {
@@ -554,13 +589,12 @@ pub fn shear_one(
     };
     while world.time() + 0.5 * world.dt() < inj.end {
         world.run_until((world.time() + 0.02).min(inj.end))?;
-        spilled(&mut world);
+        spilled(world);
     }
     let settle = common::find(&table, "settling");
-    let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
-    while world.time() < settle.end && !common::settled(&world, v_rest) {
+    while world.time() < settle.end && !common::settled(world, v_rest) {
         world.run_until(world.time() + 0.02)?;
-        spilled(&mut world);
+        spilled(world);
     }
     // Level at the ring's top: nothing more falls in; remove every grain reaching above the
     // top, and any outside the cell.
@@ -575,28 +609,42 @@ pub fn shear_one(
         let rad = (p.position.x.hypot(p.position.y)) as f64;
         z + p.radius as f64 > z_top || rad > r_cell + d
     });
-    common::dump(&world, opts, TestKind::Shear, "levelled")?;
+    common::dump(world, opts, TestKind::Shear, "levelled")?;
     let surface = world
         .particles()
         .map(|p| (p.position.z + p.radius) as f64)
         .fold(0.0, f64::max);
-    if surface < z_ring + d {
+    if surface < cell.z_ring + d {
         return Err(Error::Setup(format!(
             "the shear cell did not fill: the bulk reaches {:.1} diameters, the shear plane is \
              at {:.1}",
             surface / d,
-            z_ring / d
+            cell.z_ring / d
         )));
     }
+    Ok(surface)
+}
 
-    // The lid: a disc just on the bulk, ramped up to the load, following the ring.
-    let cons = common::find(&table, "consolidation");
+/// Puts the lid just on the bulk's `surface` and ramps it (and the ring, by [`RING_LOAD`]) up to
+/// `load` (Pa); consolidates until the bulk rests. Returns the lid.
+#[allow(clippy::too_many_arguments)]
+fn consolidate(
+    world: &mut World,
+    spec: &MaterialSpec,
+    opts: &RunOptions,
+    cell: &Cell,
+    ring: FixtureId,
+    surface: f64,
+    load: f64,
+    v_rest: f32,
+) -> Result<FixtureId> {
+    let d = cell.d;
+    let cons = common::find(&stages(opts.fidelity), "consolidation");
     let t_cons = world.time();
-    let lid_r = (r_cell - LID_CLEARANCE_DIAMETERS * d) as f32;
-    let lid_mass = plate_mass;
-    let force = load * area;
+    let lid_r = (cell.r_cell - LID_CLEARANCE_DIAMETERS * d) as f32;
+    let force = load * cell.area;
     let lid = world.add_loaded_lid(
-        FixtureBuilder::new("lid", walls)
+        FixtureBuilder::new("lid", common::grain_surface(spec))
             .part(Part::Cylinder {
                 half_height: 0.5 * d as f32,
                 radius: lid_r,
@@ -604,7 +652,7 @@ pub fn shear_one(
             })
             .pose(Pose::translation(0.0, 0.0, (surface + 0.02 * d) as f32)),
         Vector::ZERO,
-        lid_mass,
+        cell.plate_mass,
     )?;
     let ramp_steps = 10;
     for k in 1..=ramp_steps {
@@ -615,24 +663,34 @@ pub fn shear_one(
     }
     let cons_end = t_cons + (cons.end - cons.start);
     let t_min = t_cons + 2.0 * LOAD_RAMP_S;
-    while world.time() < cons_end && (world.time() < t_min || !common::settled(&world, v_rest)) {
+    while world.time() < cons_end && (world.time() < t_min || !common::settled(world, v_rest)) {
         world.run_until(world.time() + 0.05)?;
     }
-    common::dump(&world, opts, TestKind::Shear, "consolidated")?;
+    common::dump(world, opts, TestKind::Shear, "consolidated")?;
+    Ok(lid)
+}
 
-    // Shear: ring and lid travel together at constant speed.
+/// Ring and lid travel together at constant speed; returns, every step, (displacement m, shear
+/// force on the base N, normal force on the shear plane N: the base's load less the weight of
+/// the grains below the plane).
+fn shear(
+    world: &mut World,
+    cfg: &ShearConfig,
+    cell: &Cell,
+    (base, ring, lid): (FixtureId, FixtureId, FixtureId),
+) -> Result<Vec<(f64, f64, f64)>> {
     let t0 = world.time();
     let duration = cfg.travel / cfg.speed;
     let motion = Motion::fixed().then(Curve::ramp(
-        Vector::new(travel as f32, 0.0, 0.0),
+        Vector::new(cell.travel as f32, 0.0, 0.0),
         t0,
         t0 + duration,
     ));
     world.set_fixture_motion(ring, motion.clone());
     world.set_fixture_motion(lid, motion);
     let g = 9.81;
-    let z_plane = hb + 0.5 * gap;
-    let mut samples: Vec<(f64, f64, f64)> = Vec::new(); // (displacement, shear N, normal N)
+    let z_plane = cell.hb + 0.5 * cell.gap;
+    let mut samples = Vec::new();
     while world.time() + 0.5 * world.dt() < t0 + duration {
         world.step()?;
         let f = world.fixture_contact_force(base);
@@ -641,14 +699,17 @@ pub fn shear_one(
             .filter(|p| (p.position.z as f64) < z_plane)
             .map(|p| p.mass as f64 * g)
             .sum();
-        let s = travel * ((world.time() - t0) / duration).clamp(0.0, 1.0);
+        let s = cell.travel * ((world.time() - t0) / duration).clamp(0.0, 1.0);
         samples.push((s, f.x as f64, -(f.z as f64) - below));
     }
-    common::dump(&world, opts, TestKind::Shear, "sheared")?;
+    Ok(samples)
+}
 
-    // Bins of about 1/40 of the travel: the per-step force is noisy.
+/// The shear curve in bins of 1/40 of the `travel` (the per-step force is noisy), as
+/// (displacement, shear N, normal N).
+fn binned(samples: &[(f64, f64, f64)], travel: f64) -> Vec<(f64, f64, f64)> {
     let bins = 40usize;
-    let mut binned: Vec<(f64, f64, f64)> = Vec::new();
+    let mut binned = Vec::new();
     for b in 0..bins {
         let (lo, hi) = (
             travel * b as f64 / bins as f64,
@@ -668,14 +729,43 @@ pub fn shear_one(
             inside.iter().map(|s| s.2).sum::<f64>() / k,
         ));
     }
+    binned
+}
+
+/// Fills, consolidates at `load` (Pa) and shears one cell; returns the point and the world.
+/// `max_load` sets the contact stiffness, identical for every load of a locus.
+pub fn shear_one(
+    spec: &MaterialSpec,
+    opts: &RunOptions,
+    cfg: &ShearConfig,
+    load: f64,
+    max_load: f64,
+) -> Result<(LoadPoint, World)> {
+    if !(load.is_finite() && load > 0.0) {
+        return Err(Error::Invalid {
+            field: "shear.loads".into(),
+            value: load.to_string(),
+            allowed: "a positive, finite normal stress in Pa".into(),
+        });
+    }
+    let cell = Cell::of(spec, cfg);
+    let (mut world, base, ring) = build_cell(spec, opts, cfg, &cell, max_load.max(load))?;
+    let v_rest = common::settle_speed(cell.d) * opts.tuning.settle as f32;
+    let mut warnings = Vec::new();
+    let surface = fill(&mut world, spec, opts, &cell, load, v_rest, &mut warnings)?;
+    let lid = consolidate(&mut world, spec, opts, &cell, ring, surface, load, v_rest)?;
+    let samples = shear(&mut world, cfg, &cell, (base, ring, lid))?;
+    common::dump(&world, opts, TestKind::Shear, "sheared")?;
+
+    let binned = binned(&samples, cell.travel);
     let steady: Vec<&(f64, f64, f64)> = binned
         .iter()
-        .filter(|b| b.0 >= (1.0 - STEADY_FRACTION) * travel)
+        .filter(|b| b.0 >= (1.0 - STEADY_FRACTION) * cell.travel)
         .collect();
     if steady.is_empty() {
         return Err(Error::Setup("the shear travel produced no samples".into()));
     }
-    let k = steady.len() as f64;
+    let (k, area) = (steady.len() as f64, cell.area);
     let tau = steady.iter().map(|b| b.1).sum::<f64>() / k / area;
     let sigma = steady.iter().map(|b| b.2).sum::<f64>() / k / area;
     let tau_sd = (steady
