@@ -691,6 +691,31 @@ where
     area.draw(&element).map_err(es)
 }
 
+/// A chart's x axis: linear or logarithmic, over f64.
+trait XAxis: Ranged<ValueType = f64> + ValueFormatter<f64> {}
+impl<T: Ranged<ValueType = f64> + ValueFormatter<f64>> XAxis for T {}
+
+/// A chart's drawing context over an [`XAxis`] and a linear y axis.
+type Axes<'a, DB, X> = ChartContext<'a, DB, Cartesian2d<X, RangedCoordf64>>;
+
+/// The legend of the labelled series, in `corner`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    ctx: &mut Axes<'a, DB, X>,
+    corner: SeriesLabelPosition,
+) -> std::result::Result<(), String> {
+    ctx.configure_series_labels()
+        .position(corner)
+        .margin(12)
+        .legend_area_size(30)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(170, 170, 170))
+        .label_font(font(TICK_PX))
+        .draw()
+        .map_err(es)
+}
+
+/// One chart's contents on its axes: the mesh, bands, horizontal lines, series, vertical lines,
+/// annotations and the legend, in that order (each drawn over the ones before).
 fn draw_chart_body<'a, DB, X>(
     c: &Chart,
     ctx: &mut ChartContext<'a, DB, Cartesian2d<X, RangedCoordf64>>,
@@ -720,9 +745,31 @@ where
         .draw()
         .map_err(es)?;
 
-    let mut has_legend = false;
+    let bands = draw_bands(c, ctx, xr, yr)?;
+    let hlines = draw_hlines(c, ctx, xr)?;
+    let series = draw_series(c, ctx)?;
+    draw_vlines(c, ctx, xr, yr)?;
+    draw_annotations(c, ctx, xr)?;
+    if bands || hlines || series {
+        let pts = c
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().copied())
+            .chain(c.annotations.iter().map(|a| (a.0, a.1)));
+        draw_legend(ctx, legend_corner(pts, xr, yr, c.log_x))?;
+    }
+    Ok(())
+}
 
-    // Bands first, so that everything else is drawn over them.
+/// The chart's bands (drawn first, so that everything else is over them); whether any is in
+/// the legend.
+fn draw_bands<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    c: &Chart,
+    ctx: &mut Axes<'a, DB, X>,
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> std::result::Result<bool, String> {
+    let mut has_legend = false;
     for (i, (lo, hi, label)) in c.bands.iter().enumerate() {
         if !(lo.is_finite() && hi.is_finite()) {
             continue;
@@ -746,6 +793,16 @@ where
         }
     }
 
+    Ok(has_legend)
+}
+
+/// The chart's dashed horizontal lines; whether any is in the legend.
+fn draw_hlines<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    c: &Chart,
+    ctx: &mut Axes<'a, DB, X>,
+    xr: (f64, f64),
+) -> std::result::Result<bool, String> {
+    let mut has_legend = false;
     for (y, label) in &c.hlines {
         if !y.is_finite() {
             continue;
@@ -773,6 +830,15 @@ where
         }
     }
 
+    Ok(has_legend)
+}
+
+/// The chart's series: error bars, lines, markers; whether any is in the legend.
+fn draw_series<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    c: &Chart,
+    ctx: &mut Axes<'a, DB, X>,
+) -> std::result::Result<bool, String> {
+    let mut has_legend = false;
     for (i, s) in c.series.iter().enumerate() {
         let col = palette(s.color.unwrap_or(i));
         let stroke = if s.highlight { 4 } else { 2 };
@@ -839,6 +905,16 @@ where
         }
     }
 
+    Ok(has_legend)
+}
+
+/// The chart's vertical lines with their boxed labels.
+fn draw_vlines<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    c: &Chart,
+    ctx: &mut Axes<'a, DB, X>,
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> std::result::Result<(), String> {
     for (x, label) in &c.vlines {
         if !(c.x_ok(*x) && *x >= xr.0 && *x <= xr.1) {
             continue;
@@ -859,6 +935,15 @@ where
         }
     }
 
+    Ok(())
+}
+
+/// The chart's text annotations.
+fn draw_annotations<'a, DB: DrawingBackend + 'a, X: XAxis>(
+    c: &Chart,
+    ctx: &mut Axes<'a, DB, X>,
+    xr: (f64, f64),
+) -> std::result::Result<(), String> {
     for (x, y, text) in &c.annotations {
         if !(c.x_ok(*x) && y.is_finite()) || text.is_empty() {
             continue;
@@ -875,22 +960,6 @@ where
         .map_err(es)?;
     }
 
-    if has_legend {
-        let pts = c
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().copied())
-            .chain(c.annotations.iter().map(|a| (a.0, a.1)));
-        ctx.configure_series_labels()
-            .position(legend_corner(pts, xr, yr, c.log_x))
-            .margin(12)
-            .legend_area_size(30)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(170, 170, 170))
-            .label_font(font(TICK_PX))
-            .draw()
-            .map_err(es)?;
-    }
     Ok(())
 }
 
@@ -1184,7 +1253,46 @@ fn draw_side_view<DB: DrawingBackend>(
         .draw()
         .map_err(es)?;
 
-    // Particles: a filled circle, plus a thin darker edge when the circle is big enough to show it.
+    draw_particles(v, &mut ctx, range, scale, (xr, zr))?;
+
+    let mut has_legend = false;
+    for (poly, label) in &v.outlines {
+        let mm: Vec<(f64, f64)> = poly
+            .iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .map(|p| (p.0 * 1e3, p.1 * 1e3))
+            .collect();
+        let style = DARK_GREY.stroke_width(3);
+        let anno = ctx.draw_series(LineSeries::new(mm, style)).map_err(es)?;
+        if !label.is_empty() {
+            has_legend = true;
+            anno.label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], style));
+        }
+    }
+
+    draw_fits(v, &mut ctx)?;
+
+    if has_legend {
+        let pts = v.circles.iter().map(|c| (c.0 * 1e3, c.1 * 1e3));
+        draw_legend(&mut ctx, legend_corner(pts, xr, zr, false))?;
+    }
+
+    if let (Some(bar), Some((lo, hi))) = (bar_area, range) {
+        draw_colorbar(&bar, lo, hi, (margin + 4) as i32, (margin + x_area) as i32)?;
+    }
+    Ok(())
+}
+
+/// The side view's particles, in mm: a filled circle each (coloured by its value when the view
+/// has values in `range`), with a thin darker edge when the circle is big enough to show it.
+fn draw_particles<'a, DB: DrawingBackend + 'a>(
+    v: &SideView,
+    ctx: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    range: Option<(f64, f64)>,
+    scale: f64,
+    (xr, zr): ((f64, f64), (f64, f64)),
+) -> std::result::Result<(), String> {
     let color_of = |i: usize| -> RGBColor {
         match (&v.values, range) {
             (Some(vals), Some((lo, hi))) => {
@@ -1221,23 +1329,14 @@ fn draw_side_view<DB: DrawingBackend>(
             }),
     )
     .map_err(es)?;
+    Ok(())
+}
 
-    let mut has_legend = false;
-    for (poly, label) in &v.outlines {
-        let mm: Vec<(f64, f64)> = poly
-            .iter()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .map(|p| (p.0 * 1e3, p.1 * 1e3))
-            .collect();
-        let style = DARK_GREY.stroke_width(3);
-        let anno = ctx.draw_series(LineSeries::new(mm, style)).map_err(es)?;
-        if !label.is_empty() {
-            has_legend = true;
-            anno.label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], style));
-        }
-    }
-
+/// The side view's fitted lines (mm), each label on the side away from the pile below it.
+fn draw_fits<'a, DB: DrawingBackend + 'a>(
+    v: &SideView,
+    ctx: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> std::result::Result<(), String> {
     for (a, b, label) in &v.fits {
         if ![a.0, a.1, b.0, b.1].iter().all(|t| t.is_finite()) {
             continue;
@@ -1268,23 +1367,6 @@ fn draw_side_view<DB: DrawingBackend>(
                 FIT_RED,
             )?;
         }
-    }
-
-    if has_legend {
-        let pts = v.circles.iter().map(|c| (c.0 * 1e3, c.1 * 1e3));
-        ctx.configure_series_labels()
-            .position(legend_corner(pts, xr, zr, false))
-            .margin(12)
-            .legend_area_size(30)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(170, 170, 170))
-            .label_font(font(TICK_PX))
-            .draw()
-            .map_err(es)?;
-    }
-
-    if let (Some(bar), Some((lo, hi))) = (bar_area, range) {
-        draw_colorbar(&bar, lo, hi, (margin + 4) as i32, (margin + x_area) as i32)?;
     }
     Ok(())
 }
