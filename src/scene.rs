@@ -25,7 +25,8 @@
 //! Rolling resistance is not part of rapier. The calibrated values assume demcal's, a joint
 //! motor per loaded contact that rapier solves with the contacts ([`RollingResistance`]). A scene
 //! without it behaves as if `rolling_friction` were 0: grains roll freely, heaps are flatter.
-//! Its joints carry [`ROLLING_JOINT_TAG`] in `user_data`.
+//! Its joints carry [`ROLLING_JOINT_TAG`] in `user_data`, or the tag given to
+//! [`Grains::set_joint_tag`].
 //!
 //! ```
 //! use demcal::scene::{Grains, Material};
@@ -330,6 +331,14 @@ impl Grains {
     ) {
         self.rolling
             .before_step(params, bodies, colliders, narrow_phase, impulse_joints);
+    }
+
+    /// The `user_data` the rolling joints created from now on carry (default
+    /// [`ROLLING_JOINT_TAG`]); in a Bevy scene, the bits of an entity that carries
+    /// `DebugRenderVisibility::Hidden`, so bevy_rapier's debug render leaves the joints out
+    /// ([`RollingResistance::set_joint_tag`]). Call it before the first step.
+    pub fn set_joint_tag(&mut self, tag: u128) {
+        self.rolling.set_joint_tag(tag);
     }
 
     /// The rolling resistance (its joint count and changes).

@@ -62,7 +62,8 @@ use std::collections::BTreeMap;
 /// sliding, as in DEM codes without a twisting term (module docs).
 pub const TWISTING: Real = 0.15;
 
-/// `user_data` of the joints [`RollingResistance`] creates, so a scene can tell them apart.
+/// `user_data` of the joints [`RollingResistance`] creates unless told otherwise
+/// ([`RollingResistance::set_joint_tag`]), so a scene can tell them apart.
 pub const ROLLING_JOINT_TAG: u128 = 0xD3CA_1000_0000_0000_0000_0000_0000_0001;
 
 /// A joint's frame is re-aligned once its x axis is this far from the contact normal, rad
@@ -112,6 +113,22 @@ struct ContactJoint {
     theta: Vector,
     /// Step at which the pair was last seen loaded.
     seen: u64,
+}
+
+/// What [`RollingResistance::apply`] found of a loaded pair this step.
+#[derive(Clone, Copy, Debug)]
+struct PairState {
+    /// The bodies' rotations.
+    q1: Rotation,
+    q2: Rotation,
+    /// Relative spin about the tangent plane, rad/s.
+    rolling_dir: Vector,
+    /// The clamp wanted, N m, and the EPSD rotation with this step's spin.
+    force: Real,
+    theta: Vector,
+    /// The torque the motors used in the last substep, N m, and whether it binds the clamp.
+    used: Real,
+    binding: bool,
 }
 
 /// A loaded contact pair as seen after the last step.
@@ -186,6 +203,8 @@ pub struct RollingResistance {
     changes: JointChanges,
     resting: Option<Resting>,
     reused_scans: u64,
+    /// `user_data` of the joints created.
+    joint_tag: u128,
 }
 
 /// How often the joints were touched since the start: a resting bed should touch none (every
@@ -235,7 +254,21 @@ impl RollingResistance {
             changes: JointChanges::default(),
             resting: None,
             reused_scans: 0,
+            joint_tag: ROLLING_JOINT_TAG,
         }
+    }
+
+    /// The `user_data` the joints created from now on carry (default [`ROLLING_JOINT_TAG`]).
+    /// bevy_rapier reads a joint's `user_data` as the bits of the entity it belongs to, and its
+    /// debug render skips the joints of an entity with `DebugRenderVisibility::Hidden`: a Bevy
+    /// scene passes such an entity's `to_bits()` here, before the first step.
+    pub fn set_joint_tag(&mut self, tag: u128) {
+        self.joint_tag = tag;
+    }
+
+    /// The `user_data` of the joints created.
+    pub fn joint_tag(&self) -> u128 {
+        self.joint_tag
     }
 
     /// Registers a ball collider of `radius` m with grain-grain rolling friction `mu_r`.
@@ -549,94 +582,18 @@ impl RollingResistance {
                 if binding { w_rel } else { Vector::ZERO },
                 params,
             );
+            let pair = PairState {
+                q1,
+                q2: *b2.rotation(),
+                rolling_dir,
+                force,
+                theta,
+                used,
+                binding,
+            };
             match existing {
-                None => {
-                    let basis = frame(l.normal, rolling_dir);
-                    let local_rot1 = q1.inverse() * basis;
-                    let local_rot2 = b2.rotation().inverse() * basis;
-                    let joint = GenericJointBuilder::new(JointAxesMask::empty())
-                        .contacts_enabled(true)
-                        .local_frame1(Pose::from_rotation(local_rot1))
-                        .local_frame2(Pose::from_rotation(local_rot2))
-                        .motor_velocity(JointAxis::AngX, 0.0, 0.0)
-                        .motor_velocity(JointAxis::AngY, 0.0, 0.0)
-                        .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
-                        .motor_max_force(JointAxis::AngX, TWISTING * force)
-                        .motor_max_force(JointAxis::AngY, force)
-                        .motor_max_force(JointAxis::AngZ, force)
-                        .user_data(ROLLING_JOINT_TAG)
-                        .build();
-                    let joint = joints.insert(l.body1, l.body2, joint, false);
-                    self.changes.created += 1;
-                    self.contacts.insert(
-                        l.key,
-                        ContactJoint {
-                            joint,
-                            body1: l.body1,
-                            body2: l.body2,
-                            local_rot1,
-                            max_force: force,
-                            theta,
-                            seen: step,
-                        },
-                    );
-                }
-                Some(c) => {
-                    let basis_now = q1 * c.local_rot1;
-                    let x_now = basis_now * Vector::X;
-                    let y_now = basis_now * Vector::Y;
-                    let tilted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
-                    // The three rows share one clamp, so a frame off the normal only turns the
-                    // clamp's box: it matters only where the clamp binds.
-                    let drifted = tilted && binding;
-                    let off = (force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
-                    let reforce = off && (binding || used > force)
-                        || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&force);
-                    // Keep the first rolling axis along the rolling direction while the clamp
-                    // binds (it is a box per axis, sqrt(2) wider along a diagonal).
-                    let turned = binding
-                        && rolling_dir.length() * params.dt > ALIGN_ROTATION
-                        && rolling_dir.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
-                    let entry = self.contacts.get_mut(&l.key).expect("looked up above");
-                    entry.theta = theta;
-                    if !(drifted || turned || reforce) {
-                        continue;
-                    }
-                    let Some(j) = joints.get_mut(c.joint, false) else {
-                        continue;
-                    };
-                    if drifted || turned {
-                        self.changes.realigned += 1;
-                        let hint = if rolling_dir.length() > 1e-3 {
-                            rolling_dir
-                        } else {
-                            y_now
-                        };
-                        let basis = frame(l.normal, hint);
-                        // Carry the warm-start impulses into the new axes.
-                        let (iy, iz) = (
-                            j.data.motors[JointAxis::AngY as usize].impulse,
-                            j.data.motors[JointAxis::AngZ as usize].impulse,
-                        );
-                        let torque = y_now * iy + (basis_now * Vector::Z) * iz;
-                        entry.local_rot1 = q1.inverse() * basis;
-                        j.data
-                            .set_local_frame1(Pose::from_rotation(entry.local_rot1))
-                            .set_local_frame2(Pose::from_rotation(b2.rotation().inverse() * basis));
-                        j.data.motors[JointAxis::AngY as usize].impulse =
-                            torque.dot(basis * Vector::Y);
-                        j.data.motors[JointAxis::AngZ as usize].impulse =
-                            torque.dot(basis * Vector::Z);
-                    }
-                    if reforce {
-                        self.changes.reforced += 1;
-                        entry.max_force = force;
-                        j.data
-                            .set_motor_max_force(JointAxis::AngX, TWISTING * force)
-                            .set_motor_max_force(JointAxis::AngY, force)
-                            .set_motor_max_force(JointAxis::AngZ, force);
-                    }
-                }
+                None => self.create_joint(&l, &pair, step, joints),
+                Some(c) => self.update_joint(&l, c, &pair, params.dt, joints),
             }
         }
         // Pairs that parted (or lost their load) lose their joint; sleeping pairs keep theirs.
@@ -651,6 +608,104 @@ impl RollingResistance {
                 joints.remove(c.joint, false);
                 self.changes.removed += 1;
             }
+        }
+    }
+
+    /// A joint for a pair that began to carry load, its frame on the contact normal and its
+    /// first rolling axis along the rolling direction.
+    fn create_joint(&mut self, l: &Loaded, p: &PairState, step: u64, joints: &mut ImpulseJointSet) {
+        let basis = frame(l.normal, p.rolling_dir);
+        let local_rot1 = p.q1.inverse() * basis;
+        let local_rot2 = p.q2.inverse() * basis;
+        let joint = GenericJointBuilder::new(JointAxesMask::empty())
+            .contacts_enabled(true)
+            .local_frame1(Pose::from_rotation(local_rot1))
+            .local_frame2(Pose::from_rotation(local_rot2))
+            .motor_velocity(JointAxis::AngX, 0.0, 0.0)
+            .motor_velocity(JointAxis::AngY, 0.0, 0.0)
+            .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
+            .motor_max_force(JointAxis::AngX, TWISTING * p.force)
+            .motor_max_force(JointAxis::AngY, p.force)
+            .motor_max_force(JointAxis::AngZ, p.force)
+            .user_data(self.joint_tag)
+            .build();
+        let joint = joints.insert(l.body1, l.body2, joint, false);
+        self.changes.created += 1;
+        self.contacts.insert(
+            l.key,
+            ContactJoint {
+                joint,
+                body1: l.body1,
+                body2: l.body2,
+                local_rot1,
+                max_force: p.force,
+                theta: p.theta,
+                seen: step,
+            },
+        );
+    }
+
+    /// Re-aligns or re-clamps the joint `c` of a pair still loaded, where it binds and is off by
+    /// more than the tolerances; records its EPSD rotation.
+    fn update_joint(
+        &mut self,
+        l: &Loaded,
+        c: ContactJoint,
+        p: &PairState,
+        dt: Real,
+        joints: &mut ImpulseJointSet,
+    ) {
+        let basis_now = p.q1 * c.local_rot1;
+        let x_now = basis_now * Vector::X;
+        let y_now = basis_now * Vector::Y;
+        let tilted = x_now.dot(l.normal) < FRAME_TOLERANCE.cos();
+        // The three rows share one clamp, so a frame off the normal only turns the
+        // clamp's box: it matters only where the clamp binds.
+        let drifted = tilted && p.binding;
+        let off = (p.force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
+        let reforce = off && (p.binding || p.used > p.force)
+            || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&p.force);
+        // Keep the first rolling axis along the rolling direction while the clamp
+        // binds (it is a box per axis, sqrt(2) wider along a diagonal).
+        let turned = p.binding
+            && p.rolling_dir.length() * dt > ALIGN_ROTATION
+            && p.rolling_dir.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
+        let entry = self.contacts.get_mut(&l.key).expect("looked up above");
+        entry.theta = p.theta;
+        if !(drifted || turned || reforce) {
+            return;
+        }
+        let Some(j) = joints.get_mut(c.joint, false) else {
+            return;
+        };
+        if drifted || turned {
+            self.changes.realigned += 1;
+            let hint = if p.rolling_dir.length() > 1e-3 {
+                p.rolling_dir
+            } else {
+                y_now
+            };
+            let basis = frame(l.normal, hint);
+            // Carry the warm-start impulses into the new axes.
+            let (iy, iz) = (
+                j.data.motors[JointAxis::AngY as usize].impulse,
+                j.data.motors[JointAxis::AngZ as usize].impulse,
+            );
+            let torque = y_now * iy + (basis_now * Vector::Z) * iz;
+            entry.local_rot1 = p.q1.inverse() * basis;
+            j.data
+                .set_local_frame1(Pose::from_rotation(entry.local_rot1))
+                .set_local_frame2(Pose::from_rotation(p.q2.inverse() * basis));
+            j.data.motors[JointAxis::AngY as usize].impulse = torque.dot(basis * Vector::Y);
+            j.data.motors[JointAxis::AngZ as usize].impulse = torque.dot(basis * Vector::Z);
+        }
+        if reforce {
+            self.changes.reforced += 1;
+            entry.max_force = p.force;
+            j.data
+                .set_motor_max_force(JointAxis::AngX, TWISTING * p.force)
+                .set_motor_max_force(JointAxis::AngY, p.force)
+                .set_motor_max_force(JointAxis::AngZ, p.force);
         }
     }
 }
