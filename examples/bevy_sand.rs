@@ -2,7 +2,7 @@
 //! `examples/user_scene.rs`, with grains and surfaces as Bevy entities.
 //!
 //! ```sh
-//! cargo run --release --features bevy --example bevy_sand [CALIBRATED.toml] [GRAINS] [SEED]
+//! cargo run --release --features bevy --example bevy_sand [CALIBRATED.toml] [GRAINS|rig] [SEED]
 //! ```
 //!
 //! What a Bevy game needs from demcal, each piece below:
@@ -21,10 +21,11 @@
 //!   rapier's hook to [`Grains`], which gives each grain-surface pair its calibrated values.
 //! - **Rolling resistance** runs in a system between `PhysicsSet::SyncBackend` and
 //!   `PhysicsSet::StepSimulation`, on the context's raw sets. Its joints are raw rapier joints
-//!   that bevy_rapier does not track; their `user_data` ([`demcal::scene::ROLLING_JOINT_TAG`])
-//!   reads as `Entity::PLACEHOLDER` to bevy_rapier, never as one of the game's entities. With
-//!   bevy_rapier's debug render on, leave `DebugRenderMode::IMPULSE_JOINTS` out of its mode, or
-//!   it draws one joint per loaded contact.
+//!   that bevy_rapier does not track. bevy_rapier reads a joint's `user_data` as the bits of
+//!   the entity it belongs to, so [`Grains::set_joint_tag`] gives them one entity of their own,
+//!   [`RollingJoints`]: never one of the game's bodies, and the place for
+//!   `DebugRenderVisibility::Hidden`, which keeps bevy_rapier's debug render from drawing one
+//!   joint per loaded contact (this headless app compiles no render; a game inserts it).
 //!
 //! Bevy is y-up; demcal's specs are z-up. Gravity is set along -y here and the heap is read
 //! with its height along y. Nothing else in the material depends on the axis.
@@ -39,7 +40,7 @@ use rand_chacha::ChaCha8Rng;
 #[path = "user_scene.rs"]
 #[allow(dead_code)]
 mod user_scene;
-pub use user_scene::Heap;
+pub use user_scene::{Heap, PourEnd};
 
 /// The sand of the app: the material, its grains and the pour in progress.
 #[derive(Resource)]
@@ -57,8 +58,12 @@ pub struct Sand {
     steps: usize,
     /// Grains stepped, summed over the steps (the cost's unit).
     grain_steps: u64,
-    steps_pour: usize,
-    steps_settle: usize,
+    /// When the pour ends, and the settling after it.
+    end: PourEnd,
+    /// The entity the rolling joints belong to, once spawned.
+    joints: Option<Entity>,
+    /// Height of the pour region, m (it may ride the heap's apex).
+    pour_z: f32,
 }
 
 impl Sand {
@@ -87,15 +92,25 @@ impl Sand {
         self.steps
     }
 
+    /// The entity the rolling joints belong to ([`RollingJoints`]), once the app started.
+    pub fn joints_entity(&self) -> Option<Entity> {
+        self.joints
+    }
+
     /// Whether the pour and the settling are over.
     pub fn done(&self) -> bool {
-        self.steps >= self.steps_pour + self.steps_settle
+        self.end.settled(&self.heap, self.steps as f32 * self.dt)
     }
 }
 
 /// A grain entity (its collider is a ball of the material).
 #[derive(Component)]
 pub struct Grain;
+
+/// The entity the rolling joints belong to, as bevy_rapier reads their `user_data`. A game with
+/// bevy_rapier's debug render inserts `DebugRenderVisibility::Hidden` on it.
+#[derive(Component)]
+pub struct RollingJoints;
 
 /// A collider made of the material's surface of this name.
 #[derive(Component)]
@@ -121,6 +136,7 @@ pub fn sand_app(material: &Material, heap: Heap, seed: u64) -> App {
     let design = heap.design(material.radius_range().1);
     let material = material.clone().designed_for(design);
     let dt = material.settings().dt as f32;
+    let radius_mean = material.radius_at(0.5);
     let surface = material.surfaces().next().unwrap_or_default().to_string();
     let sand = Sand {
         grains: Grains::new(&material),
@@ -132,8 +148,9 @@ pub fn sand_app(material: &Material, heap: Heap, seed: u64) -> App {
         dt,
         steps: 0,
         grain_steps: 0,
-        steps_pour: (heap.count as f32 / heap.rate / dt).ceil() as usize,
-        steps_settle: (heap.settle / dt).ceil() as usize,
+        end: PourEnd::default(),
+        joints: None,
+        pour_z: heap.start_z(2.0 * radius_mean),
     };
     let mut app = App::new();
     app.add_plugins((
@@ -143,7 +160,7 @@ pub fn sand_app(material: &Material, heap: Heap, seed: u64) -> App {
     ))
     .insert_resource(TimestepMode::Fixed { dt, substeps: 1 })
     .insert_resource(sand)
-    .add_systems(Startup, (engine, base))
+    .add_systems(Startup, (engine, base, rolling_joints))
     .add_systems(Update, pour)
     .add_systems(
         PostUpdate,
@@ -166,6 +183,15 @@ fn engine(
         sim.integration_parameters = sand.material.integration_parameters();
         config.gravity = Vec3::new(0.0, -sand.material.settings().gravity, 0.0);
     }
+}
+
+/// The entity the rolling joints belong to: every joint created carries its bits.
+fn rolling_joints(mut commands: Commands, mut sand: ResMut<Sand>) {
+    let entity = commands
+        .spawn((Name::new("demcal rolling joints"), RollingJoints))
+        .id();
+    sand.grains.set_joint_tag(entity.to_bits() as u128);
+    sand.joints = Some(entity);
 }
 
 /// The disc and its rim: one fixed body, its colliders made of the material's surface, with
@@ -209,19 +235,44 @@ fn base(mut commands: Commands, sand: Res<Sand>) {
 }
 
 /// The pour: grains appear at random spots of the pour region, never on top of one another.
-fn pour(mut commands: Commands, mut sand: ResMut<Sand>, at: Query<&Transform, With<Grain>>) {
+fn pour(
+    mut commands: Commands,
+    mut sand: ResMut<Sand>,
+    at: Query<(&Transform, &Velocity), With<Grain>>,
+) {
     let sand = &mut *sand;
     let heap = sand.heap;
     let dt = sand.dt;
+    let d_mean = 2.0 * sand.material.radius_at(0.5);
+    let poured = &sand.poured;
+    sand.end
+        .update(&heap, sand.steps as f32 * dt, poured.len(), || {
+            let lost = |p: Vec3| heap.off_the_base(p.x.hypot(p.z), p.y, d_mean);
+            poured
+                .iter()
+                .filter(|(e, _)| at.get(*e).is_ok_and(|(t, _)| lost(t.translation)))
+                .count()
+        });
+    if sand.end.over() {
+        return;
+    }
     let due = ((sand.steps + 1) as f32 * dt * heap.rate).min(heap.count as f32) as usize;
     let r_max = sand.material.radius_range().1;
+    if due > sand.poured.len() {
+        let grains = sand.poured.iter().filter_map(|(e, r)| {
+            let (t, v) = at.get(*e).ok()?;
+            Some((t.translation.y, *r, v.linear.length()))
+        });
+        sand.pour_z = heap.pour_z(sand.pour_z, grains, d_mean);
+    }
+    let pour_z = sand.pour_z;
     let mut recent: Vec<Vec3> = sand
         .poured
         .iter()
         .rev()
         .take(64)
-        .filter_map(|(e, _)| at.get(*e).ok().map(|t| t.translation))
-        .filter(|p| p.y > heap.pour_height - 4.0 * r_max)
+        .filter_map(|(e, _)| at.get(*e).ok().map(|(t, _)| t.translation))
+        .filter(|p| p.y > pour_z - 4.0 * r_max)
         .collect();
     let grain = sand.material.grain_contact();
     while sand.poured.len() < due {
@@ -229,7 +280,7 @@ fn pour(mut commands: Commands, mut sand: ResMut<Sand>, at: Query<&Transform, Wi
         let placed = (0..20).find_map(|_| {
             let (a, q) = (rng.gen::<f32>() * std::f32::consts::TAU, rng.gen::<f32>());
             let rr = (heap.pour_radius - r_max) * q.sqrt();
-            let p = Vec3::new(rr * a.cos(), heap.pour_height, rr * a.sin());
+            let p = Vec3::new(rr * a.cos(), pour_z, rr * a.sin());
             recent
                 .iter()
                 .all(|o| (*o - p).length() > 2.05 * r_max)

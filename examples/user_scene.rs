@@ -4,14 +4,22 @@
 //! material's target.
 //!
 //! ```sh
-//! cargo run --release --example user_scene [CALIBRATED.toml] [GRAINS] [SEED]
+//! cargo run --release --example user_scene [CALIBRATED.toml] [GRAINS|rig] [SEED]
 //! ```
+//!
+//! Without GRAINS (or with `rig`) it pours the heap the calibration measured: the quick
+//! preset's fixed-base rig for the material (or the spec's own `[rig.repose]`), its pour region
+//! riding the heap's apex, poured until the heap spills and read from its height as the
+//! calibration read it, so the angle compares with the calibrated one. With GRAINS, that many
+//! grains onto a disc 20 diameters in radius from a fixed height, read from the flanks: a scene,
+//! not the calibration's rig.
 //!
 //! What demcal contributes is [`demcal::scene`]: a [`Material`] (the engine settings, grain
 //! bodies and colliders), and [`Grains`], which gives grain pairs their calibrated friction and
 //! restitution as the step's contact hook and carries the rolling resistance (`before_step`
 //! once a step).
 use demcal::measure::{fit_pile, PileFit};
+use demcal::procedures::repose::{FULL_SPILL, FULL_WINDOW_S};
 use demcal::scene::{Design, Grains, Material};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,12 +38,21 @@ pub struct Heap {
     pub pour_height: f32,
     /// Grains per second.
     pub rate: f32,
-    /// Grains poured.
+    /// Grains poured (at most).
     pub count: usize,
+    /// Stop pouring once the heap is full, as demcal's preset rig does: most of what fell on it
+    /// over the last [`FULL_WINDOW_S`] ran off ([`PourEnd`]).
+    pub until_full: bool,
     /// Downward speed at insertion, m/s.
     pub speed: f32,
-    /// Simulated time after the last grain, s.
+    /// Simulated time after the pour, s.
     pub settle: f32,
+    /// The pour region rides this far above the heap's apex (up to `pour_height`), m, like a
+    /// funnel raised as the heap grows; `None`: it stays at `pour_height`.
+    pub pour_gap: Option<f32>,
+    /// Read the angle from the heap's height (ISO 4324: `atan((height - rim) / base_radius)`)
+    /// rather than from its flanks.
+    pub from_height: bool,
 }
 
 /// Pours `heap` with grains of `material` (sizes drawn from its distribution); returns the
@@ -95,23 +112,36 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
     // Pour: grains appear at random spots of the pour region, never on top of one another.
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut poured: Vec<(RigidBodyHandle, f32)> = Vec::new();
-    let steps_pour = (heap.count as f32 / heap.rate / params.dt).ceil() as usize;
-    let steps_settle = (heap.settle / params.dt).ceil() as usize;
-    for step in 0..steps_pour + steps_settle {
-        let due = ((step + 1) as f32 * params.dt * heap.rate).min(heap.count as f32) as usize;
+    let d_mean = 2.0 * material.radius_at(0.5);
+    let mut pour_z = heap.start_z(d_mean);
+    let mut end = PourEnd::default();
+    let mut step = 0;
+    while !end.settled(heap, step as f32 * params.dt) {
+        let due = if end.over() {
+            0
+        } else {
+            ((step + 1) as f32 * params.dt * heap.rate).min(heap.count as f32) as usize
+        };
+        if due > poured.len() {
+            let grains = poured.iter().filter_map(|(h, r)| {
+                let b = bodies.get(*h)?;
+                Some((b.translation().z, *r, b.linvel().length()))
+            });
+            pour_z = heap.pour_z(pour_z, grains, d_mean);
+        }
         // Grains still near the region (the last ones poured) block a spot.
         let mut recent: Vec<Vector> = poured
             .iter()
             .rev()
             .take(64)
             .filter_map(|(h, _)| bodies.get(*h).map(|b| b.translation()))
-            .filter(|p| p.z > heap.pour_height - 4.0 * r_max)
+            .filter(|p| p.z > pour_z - 4.0 * r_max)
             .collect();
         while poured.len() < due {
             let placed = (0..20).find_map(|_| {
                 let (a, q) = (rng.gen::<f32>() * std::f32::consts::TAU, rng.gen::<f32>());
                 let rr = (heap.pour_radius - r_max) * q.sqrt();
-                let p = Vector::new(rr * a.cos(), rr * a.sin(), heap.pour_height);
+                let p = Vector::new(rr * a.cos(), rr * a.sin(), pour_z);
                 recent
                     .iter()
                     .all(|o| (*o - p).length() > 2.05 * r_max)
@@ -148,6 +178,14 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
             &grains,
             &(),
         );
+        step += 1;
+        end.update(heap, step as f32 * params.dt, poured.len(), || {
+            let lost = |p: Vector| heap.off_the_base(p.truncate().length(), p.z, d_mean);
+            poured
+                .iter()
+                .filter(|(h, _)| bodies.get(*h).is_some_and(|b| lost(b.translation())))
+                .count()
+        });
     }
 
     // The heap: every grain still above the disc.
@@ -162,7 +200,65 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
     Ok((fit, tops.len()))
 }
 
+/// When a pour ends: once `count` grains are placed, once the heap is full (an `until_full`
+/// heap: [`FULL_SPILL`] of the grains placed over the last [`FULL_WINDOW_S`] left the base), or
+/// after three times its nominal time; the heap then settles for `settle` s. demcal's own rule.
+#[derive(Clone, Debug, Default)]
+pub struct PourEnd {
+    /// (time s, grains placed, grains lost) every 0.05 s.
+    history: Vec<(f32, usize, usize)>,
+    /// When the pour ended, s.
+    ended: Option<f32>,
+}
+
+impl PourEnd {
+    /// Whether the pour is over.
+    pub fn over(&self) -> bool {
+        self.ended.is_some()
+    }
+
+    /// Whether the heap has settled for its time after the pour, at time `t`.
+    pub fn settled(&self, heap: &Heap, t: f32) -> bool {
+        self.ended.is_some_and(|t_end| t >= t_end + heap.settle)
+    }
+
+    /// After a step to time `t` with `placed` grains placed; `lost` counts the grains that left
+    /// the base (asked for every 0.05 s at most).
+    pub fn update(&mut self, heap: &Heap, t: f32, placed: usize, lost: impl FnOnce() -> usize) {
+        if self.over() {
+            return;
+        }
+        let nominal = heap.count as f32 / heap.rate;
+        if placed >= heap.count || t > 3.0 * nominal + 1.0 {
+            self.ended = Some(t);
+            return;
+        }
+        if self.history.last().is_some_and(|h| t < h.0 + 0.05 - 1e-6) {
+            return;
+        }
+        let now = (t, placed, lost());
+        let window = self
+            .history
+            .iter()
+            .rev()
+            .find(|h| h.0 <= t - FULL_WINDOW_S as f32 + 1e-6);
+        if let (true, Some(&(_, placed0, lost0))) = (heap.until_full, window) {
+            let (placed, lost) = (now.1 - placed0, now.2.saturating_sub(lost0));
+            if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
+                self.ended = Some(t);
+            }
+        }
+        self.history.push(now);
+    }
+}
+
 impl Heap {
+    /// Whether a grain `radial` m from the axis at height `z` has left the base for good
+    /// (fallen two diameters below it, or two past its edge).
+    pub fn off_the_base(&self, radial: f32, z: f32, d: f32) -> bool {
+        z < -2.0 * d || radial > self.base_radius + 2.0 * d
+    }
+
     /// What the heap's contacts are designed for with demcal's derived engine: a grain's speed
     /// after the fall, and the depth of a heap filling the disc.
     pub fn design(&self, r_max: f32) -> Design {
@@ -170,6 +266,69 @@ impl Heap {
             v_max: (2.0 * 9.81 * self.pour_height as f64).sqrt() + self.speed as f64,
             layers: (self.base_radius / (2.0 * r_max)) as f64,
         }
+    }
+
+    /// Where the pour region starts, m: `pour_height`, or riding an empty disc.
+    pub fn start_z(&self, d: f32) -> f32 {
+        match self.pour_gap {
+            Some(gap) => (gap + d).min(self.pour_height),
+            None => self.pour_height,
+        }
+    }
+
+    /// Where the pour region is now, m, from where it was (`z`) and the grains as `(height of
+    /// the centre, radius, speed)`: it rides `pour_gap` above the apex, the top of the highest
+    /// grain below the region that is not falling, and never comes down (demcal's own rule).
+    pub fn pour_z(&self, z: f32, grains: impl Iterator<Item = (f32, f32, f32)>, d: f32) -> f32 {
+        let Some(gap) = self.pour_gap else {
+            return z;
+        };
+        let slow = (0.5 * 9.81 * d).sqrt();
+        let apex = grains
+            .filter(|&(zc, _, v)| zc < z - d && v < slow)
+            .map(|(zc, r, _)| zc + r)
+            .fold(0.0f32, f32::max);
+        (apex + gap + d).min(self.pour_height).max(z)
+    }
+
+    /// The heap's angle, deg, read as this heap is read.
+    pub fn angle_deg(&self, fit: &PileFit) -> f64 {
+        if self.from_height {
+            ((fit.height - self.rim_height as f64).max(0.0) / self.base_radius as f64)
+                .atan()
+                .to_degrees()
+        } else {
+            fit.angle_deg
+        }
+    }
+
+    /// The heap the calibration measured for `material`: the quick preset's repose rig (or the
+    /// spec's fixed-base `[rig.repose]`), settling `settle` s after the pour.
+    pub fn of_calibration(material: &Material, settle: f32) -> demcal::Result<Heap> {
+        let opts = demcal::procedures::RunOptions::default();
+        let rig = demcal::procedures::repose::resolve_rig(material.spec(), &opts);
+        if rig.method != demcal::material::ReposeMethod::FixedBase {
+            return Err(demcal::Error::Setup(format!(
+                "the calibration's repose rig is {}, not a fixed base: give GRAINS to pour a heap \
+                 of your own",
+                rig.method.name()
+            )));
+        }
+        // A fixed-base rig always has its rate, count and speed.
+        let given = |v: Option<f64>| v.unwrap_or_default() as f32;
+        Ok(Heap {
+            base_radius: rig.base_radius as f32,
+            rim_height: rig.rim_height as f32,
+            pour_radius: rig.pour_radius as f32,
+            pour_height: rig.pour_height as f32,
+            rate: given(rig.pour_rate),
+            count: rig.pour_count.unwrap_or_default(),
+            until_full: rig.until_full,
+            speed: given(rig.pour_speed),
+            settle,
+            pour_gap: rig.pour_gap.map(|g| g as f32),
+            from_height: rig.reading == Some(demcal::material::ReposeReading::Height),
+        })
     }
 
     /// The heap `main` pours, for grains of diameter `d`: a disc 20 diameters in radius with a
@@ -182,8 +341,11 @@ impl Heap {
             pour_height: 24.0 * d,
             rate: 1000.0,
             count: 5000,
+            until_full: false,
             speed: 0.3,
             settle: 1.5,
+            pour_gap: None,
+            from_height: false,
         }
     }
 }
@@ -202,25 +364,32 @@ impl Heap {
             pour_height: rig.pour_height.ok_or("pour_height")? as f32,
             rate: rig.pour_rate.ok_or("pour_rate")? as f32,
             count: rig.pour_count.ok_or("pour_count")? as usize,
+            until_full: false,
             speed: rig.pour_speed.ok_or("pour_speed")? as f32,
             settle,
+            pour_gap: rig.pour_gap.map(|g| g as f32),
+            from_height: rig.reading == Some(demcal::material::ReposeReading::Height),
         })
     }
 }
 
-/// The command line of both examples: `[CALIBRATED.toml] [GRAINS] [SEED]`.
+/// The command line of both examples: `[CALIBRATED.toml] [GRAINS|rig] [SEED]`.
 pub fn args() -> demcal::Result<(Material, Heap, u64)> {
     let args: Vec<String> = std::env::args().collect();
     let path = args
         .get(1)
         .map_or("fixtures/calibrated/wheat.toml", String::as_str);
     let material = Material::load(path)?;
-    let mut heap = Heap::for_diameter(2.0 * material.radius_at(0.5));
-    if let Some(n) = args.get(2) {
-        heap.count = n
-            .parse()
-            .map_err(|_| demcal::Error::Setup(format!("GRAINS must be a count, got '{n}'")))?;
-    }
+    let heap = match args.get(2).map(String::as_str) {
+        // The quick preset's longest settling.
+        None | Some("rig") => Heap::of_calibration(&material, 2.5)?,
+        Some(n) => Heap {
+            count: n.parse().map_err(|_| {
+                demcal::Error::Setup(format!("GRAINS must be a count or 'rig', got '{n}'"))
+            })?,
+            ..Heap::for_diameter(2.0 * material.radius_at(0.5))
+        },
+    };
     let seed = match args.get(3) {
         Some(s) => s
             .parse()
@@ -237,14 +406,19 @@ pub fn describe(material: &Material, heap: &Heap, fit: &PileFit, on_disc: usize)
         .targets
         .angle_of_repose
         .map_or("no target".to_string(), |t| format!("target {t:.1} deg"));
+    let (reading, rig) = if heap.from_height {
+        ("from its height", "on the calibration's rig")
+    } else {
+        ("from its flanks", "on its own rig, not this one")
+    };
     format!(
-        "{}: {} of {} grains on the disc, heap {:.1} mm high, angle of repose {:.1} deg \
-         (sector scatter {:.1}; {target}, measured by demcal on its own rig)",
+        "{}: {} grains on the disc (of at most {} poured), heap {:.1} mm high, angle of repose \
+         {:.1} deg {reading} (flank sectors scatter {:.1}; {target}, measured by demcal {rig})",
         material.name(),
         on_disc,
         heap.count,
         fit.height * 1e3,
-        fit.angle_deg,
+        heap.angle_deg(fit),
         fit.scatter_deg
     )
 }

@@ -4,7 +4,7 @@
 //!
 //! | stage | what | check |
 //! |---|---|---|
-//! | pour | 2000 glass-bead grains (1 cm) onto a 12 d disc in a Bevy app, one rapier step an update, at the material's engine | the context steps at the material's `dt`, grains carry rolling joints that bevy_rapier reads as no entity |
+//! | pour | 2000 glass-bead grains (1 cm) onto a 12 d disc in a Bevy app, one rapier step an update, at the material's engine | the context steps at the material's `dt`, grains carry rolling joints that bevy_rapier reads as their own entity (the one a debug render hides) |
 //! | settle | 1 s after the last grain | heap angle within 3 sigma of demcal's world heap of the same rig and seed |
 #[path = "../examples/bevy_sand.rs"]
 #[allow(dead_code)]
@@ -12,9 +12,8 @@ mod bevy_sand;
 
 mod common;
 
-use bevy::prelude::Entity;
-use bevy_rapier3d::prelude::{RapierContextJoints, RapierContextSimulation};
-use bevy_sand::{heap_of, sand_app, Heap, Sand};
+use bevy_rapier3d::prelude::{RapierContextJoints, RapierContextSimulation, RapierRigidBodyHandle};
+use bevy_sand::{heap_of, sand_app, Heap, RollingJoints, Sand};
 use demcal::scene::Material;
 
 #[test]
@@ -47,11 +46,13 @@ fn a_bevy_app_piles_calibrated_beads_like_demcals_world() {
                     let joints = joint_sets.single(world).expect("one context");
                     let n = joints.impulse_joints.len();
                     assert!(n > 100, "{n} joints");
+                    // bevy_rapier's debug render looks a joint's visibility up on this
+                    // entity: one of its own, none of the grains or the disc.
+                    let owner = sand.joints_entity().expect("spawned at startup");
+                    assert!(world.get::<RollingJoints>(owner).is_some());
+                    assert!(world.get::<RapierRigidBodyHandle>(owner).is_none());
                     for (_, j) in joints.impulse_joints.iter() {
-                        assert_eq!(
-                            RapierContextJoints::entity_from_impulse_joint(j),
-                            Entity::PLACEHOLDER
-                        );
+                        assert_eq!(RapierContextJoints::entity_from_impulse_joint(j), owner);
                     }
                     let mut calibrated = 0;
                     for pair in sim.narrow_phase.contact_pairs() {
