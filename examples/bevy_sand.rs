@@ -99,7 +99,8 @@ impl Sand {
 
     /// Whether the pour and the settling are over.
     pub fn done(&self) -> bool {
-        self.end.settled(&self.heap, self.steps as f32 * self.dt)
+        self.end
+            .settled(&self.heap, self.steps as f64 * self.dt as f64)
     }
 }
 
@@ -246,7 +247,7 @@ fn pour(
     let d_mean = 2.0 * sand.material.radius_at(0.5);
     let poured = &sand.poured;
     sand.end
-        .update(&heap, sand.steps as f32 * dt, poured.len(), || {
+        .update(&heap, sand.steps as f64 * dt as f64, poured.len(), || {
             let lost = |p: Vec3| heap.off_the_base(p.x.hypot(p.z), p.y, d_mean);
             poured
                 .iter()

@@ -19,7 +19,7 @@
 //! restitution as the step's contact hook and carries the rolling resistance (`before_step`
 //! once a step).
 use demcal::measure::{fit_pile, PileFit};
-use demcal::procedures::repose::{FULL_SPILL, FULL_WINDOW_S};
+use demcal::procedures::repose::{heap_spills, riding_height};
 use demcal::scene::{Design, Grains, Material};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -41,7 +41,7 @@ pub struct Heap {
     /// Grains poured (at most).
     pub count: usize,
     /// Stop pouring once the heap is full, as demcal's preset rig does: most of what fell on it
-    /// over the last [`FULL_WINDOW_S`] ran off ([`PourEnd`]).
+    /// over the last [`FULL_WINDOW_S`](demcal::procedures::repose::FULL_WINDOW_S) ran off ([`PourEnd`]).
     pub until_full: bool,
     /// Downward speed at insertion, m/s.
     pub speed: f32,
@@ -116,7 +116,7 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
     let mut pour_z = heap.start_z(d_mean);
     let mut end = PourEnd::default();
     let mut step = 0;
-    while !end.settled(heap, step as f32 * params.dt) {
+    while !end.settled(heap, step as f64 * params.dt as f64) {
         let due = if end.over() {
             0
         } else {
@@ -179,7 +179,7 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
             &(),
         );
         step += 1;
-        end.update(heap, step as f32 * params.dt, poured.len(), || {
+        end.update(heap, step as f64 * params.dt as f64, poured.len(), || {
             let lost = |p: Vector| heap.off_the_base(p.truncate().length(), p.z, d_mean);
             poured
                 .iter()
@@ -201,14 +201,14 @@ pub fn pour_heap(material: &Material, heap: &Heap, seed: u64) -> demcal::Result<
 }
 
 /// When a pour ends: once `count` grains are placed, once the heap is full (an `until_full`
-/// heap: [`FULL_SPILL`] of the grains placed over the last [`FULL_WINDOW_S`] left the base), or
+/// heap: [`FULL_SPILL`](demcal::procedures::repose::FULL_SPILL) of the grains placed over the last [`FULL_WINDOW_S`](demcal::procedures::repose::FULL_WINDOW_S) left the base), or
 /// after three times its nominal time; the heap then settles for `settle` s. demcal's own rule.
 #[derive(Clone, Debug, Default)]
 pub struct PourEnd {
-    /// (time s, grains placed, grains lost) every 0.05 s.
-    history: Vec<(f32, usize, usize)>,
+    /// (time s, grains placed, grains lost) every 0.05 s (f64, as demcal's worlds keep time).
+    history: Vec<(f64, usize, usize)>,
     /// When the pour ended, s.
-    ended: Option<f32>,
+    ended: Option<f64>,
 }
 
 impl PourEnd {
@@ -218,17 +218,18 @@ impl PourEnd {
     }
 
     /// Whether the heap has settled for its time after the pour, at time `t`.
-    pub fn settled(&self, heap: &Heap, t: f32) -> bool {
-        self.ended.is_some_and(|t_end| t >= t_end + heap.settle)
+    pub fn settled(&self, heap: &Heap, t: f64) -> bool {
+        self.ended
+            .is_some_and(|t_end| t >= t_end + heap.settle as f64)
     }
 
     /// After a step to time `t` with `placed` grains placed; `lost` counts the grains that left
     /// the base (asked for every 0.05 s at most).
-    pub fn update(&mut self, heap: &Heap, t: f32, placed: usize, lost: impl FnOnce() -> usize) {
+    pub fn update(&mut self, heap: &Heap, t: f64, placed: usize, lost: impl FnOnce() -> usize) {
         if self.over() {
             return;
         }
-        let nominal = heap.count as f32 / heap.rate;
+        let nominal = heap.count as f64 / heap.rate as f64;
         if placed >= heap.count || t > 3.0 * nominal + 1.0 {
             self.ended = Some(t);
             return;
@@ -237,16 +238,8 @@ impl PourEnd {
             return;
         }
         let now = (t, placed, lost());
-        let window = self
-            .history
-            .iter()
-            .rev()
-            .find(|h| h.0 <= t - FULL_WINDOW_S as f32 + 1e-6);
-        if let (true, Some(&(_, placed0, lost0))) = (heap.until_full, window) {
-            let (placed, lost) = (now.1 - placed0, now.2.saturating_sub(lost0));
-            if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
-                self.ended = Some(t);
-            }
+        if heap.until_full && heap_spills(&self.history, now) {
+            self.ended = Some(t);
         }
         self.history.push(now);
     }
@@ -283,12 +276,9 @@ impl Heap {
         let Some(gap) = self.pour_gap else {
             return z;
         };
-        let slow = (0.5 * 9.81 * d).sqrt();
-        let apex = grains
-            .filter(|&(zc, _, v)| zc < z - d && v < slow)
-            .map(|(zc, r, _)| zc + r)
-            .fold(0.0f32, f32::max);
-        (apex + gap + d).min(self.pour_height).max(z)
+        riding_height(z - d, gap as f64, d as f64, grains)
+            .min(self.pour_height)
+            .max(z)
     }
 
     /// The heap's angle, deg, read as this heap is read.
@@ -302,8 +292,8 @@ impl Heap {
         }
     }
 
-    /// The heap the calibration measured for `material`: the quick preset's repose rig (or the
-    /// spec's fixed-base `[rig.repose]`), settling `settle` s after the pour.
+    /// The heap the calibration measured for `material`: the spec's fixed-base `[rig.repose]`,
+    /// or the quick preset's rig without one, settling `settle` s after the pour.
     pub fn of_calibration(material: &Material, settle: f32) -> demcal::Result<Heap> {
         let opts = demcal::procedures::RunOptions::default();
         let rig = demcal::procedures::repose::resolve_rig(material.spec(), &opts);
@@ -347,29 +337,6 @@ impl Heap {
             pour_gap: None,
             from_height: false,
         }
-    }
-}
-
-impl Heap {
-    /// The heap of a spec's fixed-base `[rig.repose]` (the pour count given), settling `settle`
-    /// s after the last grain; `None` names the first dimension the rig leaves out.
-    pub fn of_rig(
-        rig: &demcal::material::ReposeRigSpec,
-        settle: f32,
-    ) -> Result<Heap, &'static str> {
-        Ok(Heap {
-            base_radius: rig.base_radius.ok_or("base_radius")? as f32,
-            rim_height: rig.rim_height.ok_or("rim_height")? as f32,
-            pour_radius: rig.pour_radius.ok_or("pour_radius")? as f32,
-            pour_height: rig.pour_height.ok_or("pour_height")? as f32,
-            rate: rig.pour_rate.ok_or("pour_rate")? as f32,
-            count: rig.pour_count.ok_or("pour_count")? as usize,
-            until_full: false,
-            speed: rig.pour_speed.ok_or("pour_speed")? as f32,
-            settle,
-            pour_gap: rig.pour_gap.map(|g| g as f32),
-            from_height: rig.reading == Some(demcal::material::ReposeReading::Height),
-        })
     }
 }
 

@@ -19,9 +19,8 @@ use demcal::scene::Material;
 #[test]
 fn a_bevy_app_piles_calibrated_beads_like_demcals_world() {
     let spec = common::heap_beads(0.5, 0.3);
-    let rig = spec.rig.repose.clone().expect("the fixed-base rig");
-    let heap = Heap::of_rig(&rig, 1.0).expect("a whole rig");
     let material = Material::from_spec(spec.clone());
+    let heap = Heap::of_calibration(&material, 1.0).expect("the spec's fixed-base rig");
     let ((fit, on_disc), world) = std::thread::scope(|s| {
         let bevy = s.spawn(|| {
             let mut app = sand_app(&material, heap, 1);

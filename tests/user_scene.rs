@@ -13,9 +13,8 @@ use user_scene::{pour_heap, Heap, PourEnd};
 #[test]
 fn a_user_scene_piles_calibrated_beads_like_demcals_world() {
     let spec = common::heap_beads(0.5, 0.3);
-    let rig = spec.rig.repose.clone().expect("the fixed-base rig");
-    let heap = Heap::of_rig(&rig, 1.0).expect("a whole rig");
     let material = Material::from_spec(spec.clone());
+    let heap = Heap::of_calibration(&material, 1.0).expect("the spec's fixed-base rig");
     let ((fit, on_disc), world) = std::thread::scope(|s| {
         let user = s.spawn(|| pour_heap(&material, &heap, 1).expect("the user's heap"));
         let world = common::world_heap(&spec);
@@ -82,7 +81,7 @@ fn a_pour_ends_when_the_heap_spills_or_the_count_is_placed() {
     assert!(heap.until_full);
     let mut end = PourEnd::default();
     // 20 grains every 0.05 s, none lost for a second: the heap grows.
-    let mut t = 0.0f32;
+    let mut t = 0.0f64;
     let mut placed = 0;
     for _ in 0..20 {
         t += 0.05;

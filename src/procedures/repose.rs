@@ -712,16 +712,9 @@ impl PouredHeap {
             }
             pour.advance(world, t, &mut |_, _| {})?;
             let now = (world.time(), released(world), pour.lost);
-            let window = history
-                .iter()
-                .rev()
-                .find(|h| h.0 <= now.0 - FULL_WINDOW_S + 1e-9);
-            if let (true, Some(&(_, placed0, lost0))) = (rig.until_full, window) {
-                let (placed, lost) = (now.1 - placed0, now.2 - lost0);
-                if placed > 0 && lost as f64 >= FULL_SPILL * placed as f64 {
-                    full = true;
-                    break;
-                }
+            if rig.until_full && heap_spills(&history, now) {
+                full = true;
+                break;
             }
             history.push(now);
         }
@@ -900,14 +893,43 @@ fn duration(table: &[Stage], name: &str) -> f64 {
 /// top of the highest grain centred below the region (a grain just placed is centred inside
 /// it) that is not falling (slower than a fall of a quarter diameter).
 fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
-    let below = region.center.z - region.half.z;
-    let slow = (0.5 * 9.81 * d).sqrt() as f32;
-    let apex = world
+    let grains = world
         .particles()
-        .filter(|p| p.position.z < below && p.velocity.length() < slow)
-        .map(|p| p.position.z + p.radius)
+        .map(|p| (p.position.z, p.radius, p.velocity.length()));
+    riding_height(region.center.z - region.half.z, gap, d, grains)
+}
+
+/// Where a pour region riding `gap` above a heap's apex has its centre, m, for grains of mean
+/// diameter `d` given as (height of the centre, radius, speed): the apex is the top of the
+/// highest grain centred below `bottom` (the region's bottom) that is not falling (slower than
+/// a fall of a quarter diameter).
+pub fn riding_height(
+    bottom: f32,
+    gap: f64,
+    d: f64,
+    grains: impl Iterator<Item = (f32, f32, f32)>,
+) -> f32 {
+    let slow = (0.5 * 9.81 * d).sqrt() as f32;
+    let apex = grains
+        .filter(|&(z, _, v)| z < bottom && v < slow)
+        .map(|(z, r, _)| z + r)
         .fold(0.0f32, f32::max);
     apex + (gap + d) as f32
+}
+
+/// Whether a heap poured until full is full at `now` (time s, grains placed, grains lost), from
+/// the pour's `history` of the same: [`FULL_SPILL`] of the grains placed over the last
+/// [`FULL_WINDOW_S`] have left the base.
+pub fn heap_spills(history: &[(f64, usize, usize)], now: (f64, usize, usize)) -> bool {
+    let Some(&(_, placed0, lost0)) = history
+        .iter()
+        .rev()
+        .find(|h| h.0 <= now.0 - FULL_WINDOW_S + 1e-9)
+    else {
+        return false;
+    };
+    let (placed, lost) = (now.1 - placed0, now.2.saturating_sub(lost0));
+    placed > 0 && lost as f64 >= FULL_SPILL * placed as f64
 }
 
 struct Pour {
