@@ -277,26 +277,34 @@ fn records_of_another_physics_version_are_not_resumed() {
     let first = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("first run");
     let log = dir.join("evaluations.jsonl");
     let text = std::fs::read_to_string(&log).expect("read");
-    let version = format!("\"physics\":{}", demcal::procedures::PHYSICS_VERSION);
-    assert_eq!(text.matches(&version).count(), first.evaluations, "{text}");
+    // Each record carries its own test's version.
+    let versions: std::collections::BTreeSet<String> =
+        [TestKind::Volume, TestKind::Slide, TestKind::Repose]
+            .into_iter()
+            .map(|t| format!("\"physics\":{}", t.physics_version()))
+            .collect();
+    let count: usize = versions
+        .iter()
+        .map(|v| text.matches(v.as_str()).count())
+        .sum();
+    assert_eq!(count, first.evaluations, "{text}");
     // The same log as an older build would have written it: every simulation runs again.
-    let older = text.replace(&version, "\"physics\":0");
+    let older = versions
+        .iter()
+        .fold(text.clone(), |t, v| t.replace(v.as_str(), "\"physics\":0"));
     std::fs::write(&log, older).expect("write");
     let ev = Counting::new();
     let again = calibrate_with(&spec, &options(&dir), &ev).expect("second run");
     // (A run resumes from its own records too: a re-check at the final point of a stage.)
     assert_eq!(again.resumed, first.resumed);
     assert_eq!(ev.total(), first.evaluations, "{:?}", ev.calls());
-    // A record written before the version was kept is version 1.
-    let unversioned = text.replace(&format!("{version},"), "");
+    // A record written before the version was kept is version 1, which no test has now.
+    let unversioned = versions
+        .iter()
+        .fold(text.clone(), |t, v| t.replace(&format!("{v},"), ""));
     std::fs::write(&log, unversioned).expect("write");
     let third = calibrate_with(&spec, &options(&dir), &Counting::new()).expect("third run");
-    assert_eq!(
-        third.resumed > first.resumed,
-        demcal::procedures::PHYSICS_VERSION == 1,
-        "{} resumed",
-        third.resumed
-    );
+    assert_eq!(third.resumed, first.resumed, "{} resumed", third.resumed);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

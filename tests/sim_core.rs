@@ -314,3 +314,69 @@ fn guard_stops_a_run_with_a_deep_overlap() {
     let err = w.step().expect_err("overlap must stop the run");
     assert!(unstable_message(err).contains("overlap"));
 }
+
+/// A press coming down on a ball that lies on a floor: the ball cannot give.
+fn press_on_a_ball(r: f32) -> (World, demcal::sim::FixtureId, [demcal::sim::ParticleId; 2]) {
+    let mut w = world(grain(0.5, 0.3), r as f64);
+    let surface = Surface::new(0.5, 0.0, 0.3);
+    w.add_fixture(FixtureBuilder::new("floor", surface).parts(shapes::plate(0.1, 0.1, 0.004)))
+        .expect("floor");
+    let half = Vector::new(0.01, 0.01, 0.002);
+    let press = w
+        .add_fixture(
+            FixtureBuilder::new("press", surface)
+                .parts([shapes::cuboid(Vector::new(0.0, 0.0, half.z), half)])
+                .pose(Pose::translation(0.0, 0.0, 2.1 * r))
+                .motion(Motion::fixed().then(Curve::ramp(
+                    Vector::new(0.0, 0.0, -1.5 * r),
+                    0.0,
+                    0.1,
+                ))),
+        )
+        .expect("press");
+    // One ball under the press, one beside it on the floor.
+    let under = w.add_particle(Vector::new(0.0, 0.0, r), r);
+    let aside = w.add_particle(Vector::new(0.03, 0.0, r), r);
+    (w, press, [under, aside])
+}
+
+#[test]
+fn a_grain_a_moving_fixture_squeezes_is_named_before_the_guard_halts_and_can_be_let_through() {
+    let r = 0.002;
+    let (mut halted, ..) = press_on_a_ball(r);
+    let err = halted
+        .run_until(0.2)
+        .expect_err("the press must crush the ball");
+    assert!(unstable_message(err).contains("overlap"));
+    let t_halt = halted.time();
+
+    let (mut w, press, [under, aside]) = press_on_a_ball(r);
+    let mut named = None;
+    while named.is_none() {
+        w.step().expect("named before the halt");
+        assert!(w.time() < t_halt);
+        let pressed = w.pressed_by(press);
+        assert!(pressed.iter().all(|&(id, _)| id != aside), "{pressed:?}");
+        let squeezed: Vec<_> = pressed
+            .into_iter()
+            .filter(|&(_, depth)| depth > 0.3 * r)
+            .map(|(id, _)| id)
+            .collect();
+        if !squeezed.is_empty() {
+            named = Some((squeezed, w.time()));
+        }
+    }
+    let (squeezed, t) = named.expect("named");
+    assert_eq!(squeezed, vec![under]);
+    assert!(w.max_overlap() > 0.3 * r && w.max_overlap() < 0.5 * r);
+    // Let through, it stays on the floor and the press passes over it; the ball beside the
+    // press still lies on the floor it shares with it.
+    w.let_pass_through(press, under);
+    w.run_until(0.2).expect("nothing left to crush");
+    assert_eq!(w.particle_count(), 2);
+    for id in [under, aside] {
+        let z = w.particle(id).expect("kept").position.z;
+        assert!((z - r).abs() < 0.1 * r, "{z}");
+    }
+    println!("squeezed 30 % deep at t = {t:.4} s; the guard halted at {t_halt:.4} s");
+}

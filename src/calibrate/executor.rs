@@ -14,7 +14,7 @@ use super::store::{calibrated_parameters, now_unix, EvalKey, EvaluationRecord, H
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
 use crate::procedures::tuning::Tuning;
-use crate::procedures::{Fidelity, Measurement, RunOptions, TestKind, PHYSICS_VERSION};
+use crate::procedures::{Fidelity, Measurement, RunOptions, TestKind};
 
 /// One run of a test, as the studies (`tradeoff`, `transfer`) hand their runs to an executor.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -159,7 +159,7 @@ impl Task {
             self.seed,
             self.fidelity,
             &self.material,
-            PHYSICS_VERSION,
+            self.test.physics_version(),
         )
     }
 
@@ -261,7 +261,7 @@ fn record_of(task: &Task, m: &Measurement) -> EvaluationRecord {
         seed: task.seed,
         fidelity: task.fidelity,
         material: task.material.clone(),
-        physics: PHYSICS_VERSION,
+        physics: task.test.physics_version(),
         measurement: m.value,
         unit: m.unit.clone(),
         scatter: m.scatter,

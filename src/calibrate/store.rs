@@ -3,7 +3,7 @@
 //!
 //! Every record carries the key that identifies a simulation (test, stage, parameters, seed,
 //! fidelity, a fingerprint of the fixed part of the material and the physics version of the
-//! build, [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION)) and what it measured. A rerun
+//! test, [`TestKind::physics_version`](crate::procedures::TestKind::physics_version)) and what it measured. A rerun
 //! with the same output directory looks each simulation up before running it. Floats are written
 //! twice: as numbers for people and tools, and as IEEE-754 bit patterns (`bits`) so a resumed run
 //! sees exactly the values the first run computed and takes exactly the same solver steps.
@@ -162,7 +162,8 @@ pub struct EvaluationRecord {
     pub fidelity: Fidelity,
     /// Fingerprint of the material's fixed (not calibrated) properties.
     pub material: String,
-    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the build that ran it (1 in records written before it was kept).
+    /// The test's [physics version](crate::procedures::TestKind::physics_version) in the build
+    /// that ran it (1 in records written before it was kept).
     #[serde(default = "first_physics")]
     pub physics: u32,
     /// The measured value.
@@ -249,7 +250,8 @@ pub struct HaltRecord {
     pub fidelity: Fidelity,
     /// Fingerprint of the material's fixed properties.
     pub material: String,
-    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the build that ran it.
+    /// The test's [physics version](crate::procedures::TestKind::physics_version) in the build
+    /// that ran it.
     pub physics: u32,
     /// Simulated time at which the last attempt halted, s.
     pub time: f64,
@@ -367,7 +369,7 @@ pub struct EvalKey {
     pub fidelity: Fidelity,
     /// Fingerprint of the fixed material properties.
     pub material: String,
-    /// [`PHYSICS_VERSION`](crate::procedures::PHYSICS_VERSION) of the run.
+    /// The test's [physics version](crate::procedures::TestKind::physics_version).
     pub physics: u32,
 }
 
@@ -801,7 +803,7 @@ mod tests {
             seed,
             fidelity: Fidelity::Quick,
             material: "abc".into(),
-            physics: crate::procedures::PHYSICS_VERSION,
+            physics: TestKind::Volume.physics_version(),
             time: 2.45,
             step: 2365,
             what: "overlap".into(),
@@ -848,7 +850,7 @@ mod tests {
             seed,
             fidelity: Fidelity::Quick,
             material: "abc".into(),
-            physics: crate::procedures::PHYSICS_VERSION,
+            physics: TestKind::Slide.physics_version(),
             measurement: 20.0 / 3.0,
             unit: "deg".into(),
             scatter: 0.1,

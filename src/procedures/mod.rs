@@ -19,12 +19,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-/// Version of what a test measures for a given spec, seed and preset: the rapier settings, the
-/// contact and rolling rules, the rigs, their stage tables and readings. Bump it with any change
-/// that can move a measurement: a calibration's evaluation log keys its records by it, so a
-/// resumed calibration never mixes runs of two versions (records written before the key had
-/// it are version 1). Version 2: four PGS iterations instead of two.
-pub const PHYSICS_VERSION: u32 = 2;
+/// Version of demcal's physics: the newest of the tests' own versions
+/// ([`TestKind::physics_version`]). Version 2: four PGS iterations instead of two. Version 3:
+/// the volume test's scraper lifts out a grain it squeezes into the bulk.
+pub const PHYSICS_VERSION: u32 = 3;
 
 /// The tests demcal can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -51,6 +49,19 @@ impl TestKind {
             TestKind::Repose => "repose",
             TestKind::Drum => "drum",
             TestKind::Shear => "shear",
+        }
+    }
+
+    /// Version of what this test measures for a given spec, seed and preset: the rapier
+    /// settings, the contact and rolling rules, its rig, stage table and reading. Bump it with
+    /// any change that can move its measurement: a calibration's evaluation log keys its
+    /// records by it, so a resumed calibration never mixes runs of two versions (records
+    /// written before the key had it are version 1), and a change to one rig leaves the other
+    /// tests' records valid.
+    pub fn physics_version(self) -> u32 {
+        match self {
+            TestKind::Volume => 3,
+            TestKind::Slide | TestKind::Repose | TestKind::Drum | TestKind::Shear => 2,
         }
     }
 

@@ -1,9 +1,10 @@
 //! Volume test: bulk density (Jensen, Fraser & Laird 2014, stage 1).
 //!
 //! A box is filled by injection while it vibrates gently (to minimise the energy state, not to
-//! compact), the bulk settles, a kinematic scraper levels it at the rim, and the bulk density is
-//! the mass inside the box over the box volume. Spheres cut by the rim count with the volume of
-//! the part below it (sphere minus spherical cap), exactly.
+//! compact), the bulk settles, a kinematic scraper levels it at the rim (riding over a grain it
+//! would crush, [`SQUEEZE_PASS`]), and the bulk density is the mass inside the box over the box
+//! volume. Spheres cut by the rim count with the volume of the part below it (sphere minus
+//! spherical cap), exactly.
 //!
 //! | stage      | paper (s) | quick (s) |
 //! |------------|-----------|-----------|
@@ -19,7 +20,8 @@ use crate::error::Result;
 use crate::fixture::{shapes, Curve, FixtureBuilder, Motion, Surface};
 use crate::material::MaterialSpec;
 use crate::sim::engine::Design;
-use crate::sim::{GuardSettings, Pose, Region, Vector, World};
+use crate::sim::{FixtureId, GuardSettings, ParticleId, Pose, Region, Vector, World};
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 /// The stage table of a preset (times in s).
@@ -53,6 +55,13 @@ pub fn box_size(f: Fidelity) -> (f64, f64) {
 /// crushed between the kinematic blade and the bed; at 0.8 radii a grain was left lying on
 /// the rim.
 pub const SCRAPER_EDGE_RADII: f64 = 0.5;
+
+/// Overlap, in smallest radii, at which the scraper rides over a grain it squeezes into the
+/// bulk: the grain stays where it is and the blade passes through it. The blade is kinematic
+/// and the bed under a pinched grain cannot give, so the overlap grew until the guard's 50 %
+/// halted the fill (dry sand: 8 of 12 quick fills halted at least once). Each grain ridden
+/// over is counted in the run's warnings.
+pub const SQUEEZE_PASS: f64 = 0.3;
 
 /// The contacts of a poured bed are designed for this many times its depth: the fill stands
 /// above the box's rim before the scrape, and a poured bed is loaded deeper while it lands.
@@ -129,35 +138,31 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             .velocity(Vector::new(0.0, 0.0, -0.3)),
     );
 
-    let mut trace = Trace::default();
-    let volume = w * w * h;
-    let half = 0.5 * w;
-    let mut lost = 0;
-    let step_to = |world: &mut World, t: f64, trace: &mut Trace, lost: &mut usize| -> Result<()> {
-        while world.time() + 0.5 * world.dt() < t {
-            world.run_until((world.time() + 0.02).min(t))?;
-            // A particle outside the footprint below the rim has left the box for good.
-            *lost += world.remove_particles_where(|p| {
-                (p.position.x.abs() as f64 > half + d || p.position.y.abs() as f64 > half + d)
-                    && (p.position.z as f64) < h
-            });
-            trace.series[0]
-                .1
-                .push((world.time(), mass_inside(world, h) / volume));
-        }
-        Ok(())
+    let mut fill = Fill {
+        half: 0.5 * w,
+        d,
+        h,
+        volume: w * w * h,
+        blade: None,
+        pass_depth: (SQUEEZE_PASS * sz.r_min) as f32,
+        limit: world.guard().max_overlap_fraction * sz.r_min as f32,
+        pressed: BTreeMap::new(),
+        lost: 0,
+        passed: 0,
+        trace: Trace::default(),
     };
-    trace.series.push(("bulk density".into(), Vec::new()));
+    let half = fill.half;
+    fill.trace.series.push(("bulk density".into(), Vec::new()));
 
     common::dump(&world, opts, TestKind::Volume, "start")?;
     let settle = common::find(&table, "settling");
-    step_to(&mut world, settle.start.max(vib.end), &mut trace, &mut lost)?;
+    fill.step_to(&mut world, settle.start.max(vib.end))?;
     common::dump(&world, opts, TestKind::Volume, "filled")?;
     // Settling: until at rest, at most to the table's end.
     let v_rest = common::settle_speed(d) * opts.tuning.settle as f32;
     while world.time() < settle.end && !common::settled(&world, v_rest) {
         let t = world.time() + 0.05;
-        step_to(&mut world, t, &mut trace, &mut lost)?;
+        fill.step_to(&mut world, t)?;
     }
     if world.time() < settle.end {
         warnings.push(format!("settled early at t = {:.2} s", world.time()));
@@ -193,13 +198,26 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             t0,
             t0 + 0.85 * duration,
         )));
-    world.add_fixture(blade)?;
-    step_to(&mut world, t0 + duration, &mut trace, &mut lost)?;
+    fill.blade = Some(world.add_fixture(blade)?);
+
+    fill.step_to(&mut world, t0 + duration)?;
     common::dump(&world, opts, TestKind::Volume, "scraped")?;
 
+    let Fill {
+        lost,
+        passed,
+        volume,
+        mut trace,
+        ..
+    } = fill;
     if lost > 0 {
         warnings.push(format!(
             "{lost} particle(s) left the box (bounced out while filling, or scraped off)"
+        ));
+    }
+    if passed > 0 {
+        warnings.push(format!(
+            "the scraper rode over {passed} grain(s) it squeezed into the bulk"
         ));
     }
     // Grains wholly above the rim over the levelled part of the opening (behind the blade).
@@ -232,6 +250,74 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         warnings,
         trace,
     ))
+}
+
+/// A fill's bookkeeping while it steps: the grains lost over the walls, the grains the
+/// scraper rode over, and the density trace.
+struct Fill {
+    half: f64,
+    d: f64,
+    h: f64,
+    volume: f64,
+    /// The scraper, once it sweeps.
+    blade: Option<FixtureId>,
+    /// Overlap at which the blade rides over a grain it squeezes, m.
+    pass_depth: f32,
+    /// The guard's deepest allowed overlap, m.
+    limit: f32,
+    /// How deep each grain the blade touched at the last step was pressed, m.
+    pressed: BTreeMap<ParticleId, f32>,
+    lost: usize,
+    passed: usize,
+    trace: Trace,
+}
+
+impl Fill {
+    /// Steps to `t`, tracing the density every 0.02 s.
+    fn step_to(&mut self, world: &mut World, t: f64) -> Result<()> {
+        let (half, d, h) = (self.half, self.d, self.h);
+        while world.time() + 0.5 * world.dt() < t {
+            let next = (world.time() + 0.02).min(t);
+            match self.blade {
+                None => world.run_until(next)?,
+                // Checked every step: a squeeze deepens by a few % of a radius a step.
+                Some(blade) => {
+                    while world.time() + 0.5 * world.dt() < next {
+                        world.step()?;
+                        self.ride_over_squeezed(world, blade);
+                    }
+                }
+            }
+            // A particle outside the footprint below the rim has left the box for good.
+            self.lost += world.remove_particles_where(|p| {
+                (p.position.x.abs() as f64 > half + d || p.position.y.abs() as f64 > half + d)
+                    && (p.position.z as f64) < h
+            });
+            self.trace.series[0]
+                .1
+                .push((world.time(), mass_inside(world, h) / self.volume));
+        }
+        Ok(())
+    }
+}
+
+impl Fill {
+    /// Rides over the grains the blade squeezes: pressed deeper than [`SQUEEZE_PASS`], or
+    /// deepening fast enough to pass the guard's limit by the next check (at a game's 1/90 s
+    /// the blade moves a fifth of a radius a step, and a squeeze jumped from under 30 % to
+    /// 53 % in one).
+    fn ride_over_squeezed(&mut self, world: &mut World, blade: FixtureId) {
+        let pressed = world.pressed_by(blade);
+        for &(id, depth) in &pressed {
+            let before = self.pressed.get(&id).copied().unwrap_or(depth);
+            let next = depth + 2.0 * (depth - before).max(0.0);
+            if depth > self.pass_depth || next > self.limit {
+                world.let_pass_through(blade, id);
+                self.passed += 1;
+            }
+        }
+        self.pressed = pressed.into_iter().collect();
+    }
 }
 
 /// Mass of the particles below height `h`, counting a sphere cut by the plane `z = h` with the

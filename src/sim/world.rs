@@ -437,6 +437,71 @@ impl World {
         impulse / self.settings.dt as f32
     }
 
+    /// Every particle touching fixture `id`, with the deepest overlap it has, to the fixture or
+    /// to a neighbour (m): how hard a moving fixture presses each grain it meets. In id order.
+    pub fn pressed_by(&self, id: FixtureId) -> Vec<(ParticleId, f32)> {
+        let Some(fixture) = self.fixtures.get(id.0 as usize) else {
+            return Vec::new();
+        };
+        let contacts = &self.physics.narrow_phase;
+        let deepest = |c: ColliderHandle| {
+            contacts
+                .contact_pairs_with(c)
+                .flat_map(|pair| pair.solver_manifolds())
+                .flat_map(|m| m.points.iter())
+                .fold(0.0f32, |d, pt| d.max(-pt.dist))
+        };
+        let mut pressed = Vec::new();
+        for &part in self.physics.bodies[fixture.body].colliders() {
+            for pair in contacts.contact_pairs_with(part) {
+                let other = if pair.collider1 == part {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                if let Some(Ok(i)) = self.owner(other) {
+                    if pair.has_any_active_contact() {
+                        pressed.push((ParticleId(i as u32), deepest(other)));
+                    }
+                }
+            }
+        }
+        pressed.sort_unstable_by_key(|&(id, _)| id);
+        pressed.dedup_by_key(|&mut (id, _)| id);
+        pressed
+    }
+
+    /// Lets particle `id` pass through fixture `fixture` from now on, as a grain a blade rides
+    /// over; every other contact of both stays. The fixture takes a collision group of its
+    /// own for it (bits 3-32, by its index; a loaded lid keeps its group and is left alone).
+    pub fn let_pass_through(&mut self, fixture: FixtureId, id: ParticleId) {
+        let (Some(f), Some(Some(p))) = (
+            self.fixtures.get(fixture.0 as usize),
+            self.particles.get(id.0 as usize),
+        ) else {
+            return;
+        };
+        if f.load.is_some() {
+            return;
+        }
+        let own = Group::from_bits_retain(1 << (2 + fixture.0 % 30));
+        for &c in self.physics.bodies[f.body].colliders() {
+            let filter = self.physics.colliders[c].collision_groups().filter;
+            self.physics.colliders[c].set_collision_groups(InteractionGroups::new(
+                own,
+                filter,
+                InteractionTestMode::And,
+            ));
+        }
+        let grain = &mut self.physics.colliders[p.collider];
+        let g = grain.collision_groups();
+        grain.set_collision_groups(InteractionGroups::new(
+            g.memberships,
+            g.filter.difference(own),
+            InteractionTestMode::And,
+        ));
+    }
+
     /// Attaches a fixture's parts to `body` and records the fixture.
     fn attach_fixture(
         &mut self,
