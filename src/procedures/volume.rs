@@ -199,7 +199,6 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             t0 + 0.85 * duration,
         )));
     fill.blade = Some(world.add_fixture(blade)?);
-
     fill.step_to(&mut world, t0 + duration)?;
     common::dump(&world, opts, TestKind::Volume, "scraped")?;
 
@@ -299,9 +298,7 @@ impl Fill {
         }
         Ok(())
     }
-}
 
-impl Fill {
     /// Rides over the grains the blade squeezes: pressed deeper than [`SQUEEZE_PASS`], or
     /// deepening fast enough to pass the guard's limit by the next check (at a game's 1/90 s
     /// the blade moves a fifth of a radius a step, and a squeeze jumped from under 30 % to
