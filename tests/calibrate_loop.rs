@@ -271,6 +271,19 @@ fn rerun_with_same_out_dir_resumes_without_new_simulations() {
 }
 
 #[test]
+fn the_builds_physics_version_is_the_newest_of_its_tests() {
+    let tests = [
+        TestKind::Volume,
+        TestKind::Slide,
+        TestKind::Repose,
+        TestKind::Drum,
+        TestKind::Shear,
+    ];
+    let newest = tests.map(TestKind::physics_version).into_iter().max();
+    assert_eq!(newest, Some(demcal::procedures::PHYSICS_VERSION));
+}
+
+#[test]
 fn records_of_another_physics_version_are_not_resumed() {
     let spec = fixture("plastic_pellets");
     let dir = temp_dir("physics");

@@ -21,7 +21,7 @@ use std::path::PathBuf;
 
 /// Version of demcal's physics: the newest of the tests' own versions
 /// ([`TestKind::physics_version`]). Version 2: four PGS iterations instead of two. Version 3:
-/// the volume test's scraper lifts out a grain it squeezes into the bulk.
+/// the volume test's scraper rides over a grain it would crush.
 pub const PHYSICS_VERSION: u32 = 3;
 
 /// The tests demcal can run.
