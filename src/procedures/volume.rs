@@ -279,7 +279,7 @@ impl Fill {
             let next = (world.time() + 0.02).min(t);
             match self.blade {
                 None => world.run_until(next)?,
-                // Checked every step: a squeeze deepens by a few % of a radius a step.
+                // Checked every step: at a game's step a squeeze deepens a fifth of a radius in one.
                 Some(blade) => {
                     while world.time() + 0.5 * world.dt() < next {
                         world.step()?;
