@@ -198,3 +198,31 @@ pub fn side_slab(world: &World, d: f64) -> Vec<(f64, f64, f64)> {
         .map(|p| (p.position.x as f64, p.position.z as f64, p.radius as f64))
         .collect()
 }
+
+/// Where a pour region riding `gap` above the heap's (or a bed's) apex has its centre, m: the apex is the
+/// top of the highest grain centred below the region (a grain just placed is centred inside
+/// it) that is not falling (slower than a fall of a quarter diameter).
+pub fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
+    let grains = world
+        .particles()
+        .map(|p| (p.position.z, p.radius, p.velocity.length()));
+    riding_height(region.center.z - region.half.z, gap, d, grains)
+}
+
+/// Where a pour region riding `gap` above a heap's apex has its centre, m, for grains of mean
+/// diameter `d` given as (height of the centre, radius, speed): the apex is the top of the
+/// highest grain centred below `bottom` (the region's bottom) that is not falling (slower than
+/// a fall of a quarter diameter).
+pub fn riding_height(
+    bottom: f32,
+    gap: f64,
+    d: f64,
+    grains: impl Iterator<Item = (f32, f32, f32)>,
+) -> f32 {
+    let slow = (0.5 * 9.81 * d).sqrt() as f32;
+    let apex = grains
+        .filter(|&(z, _, v)| z < bottom && v < slow)
+        .map(|(z, r, _)| z + r)
+        .fold(0.0f32, f32::max);
+    apex + (gap + d) as f32
+}

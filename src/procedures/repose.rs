@@ -45,7 +45,8 @@
 //! Sizing rules: a funnel opening at least 8 diameters wide, a funnel pile at least 15 diameters
 //! high at the standard preset (the quick one is lower, and says so); a fixed-base heap is
 //! sized by [`preset_heap_height`].
-use super::common::{self, stage, Sizes, Stage};
+pub use super::common::riding_height;
+use super::common::{self, ride_apex, stage, Sizes, Stage};
 use super::{Fidelity, FitLine, Measurement, RunOptions, TestKind, Trace};
 use crate::error::Result;
 use crate::fixture::{shapes, BaseShape, Curve, FixtureBuilder, Motion, ReposeRig, Surface};
@@ -887,36 +888,6 @@ fn duration(table: &[Stage], name: &str) -> f64 {
     s.end - s.start
 }
 
-/// Stepping in 0.05 s chunks, removing the grains that left the base (fell below it, or were
-/// thrown sideways past its edge: neither comes back), recording the kinetic energy.
-/// Where a pour region riding `gap` above the heap's apex has its centre, m: the apex is the
-/// top of the highest grain centred below the region (a grain just placed is centred inside
-/// it) that is not falling (slower than a fall of a quarter diameter).
-fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
-    let grains = world
-        .particles()
-        .map(|p| (p.position.z, p.radius, p.velocity.length()));
-    riding_height(region.center.z - region.half.z, gap, d, grains)
-}
-
-/// Where a pour region riding `gap` above a heap's apex has its centre, m, for grains of mean
-/// diameter `d` given as (height of the centre, radius, speed): the apex is the top of the
-/// highest grain centred below `bottom` (the region's bottom) that is not falling (slower than
-/// a fall of a quarter diameter).
-pub fn riding_height(
-    bottom: f32,
-    gap: f64,
-    d: f64,
-    grains: impl Iterator<Item = (f32, f32, f32)>,
-) -> f32 {
-    let slow = (0.5 * 9.81 * d).sqrt() as f32;
-    let apex = grains
-        .filter(|&(z, _, v)| z < bottom && v < slow)
-        .map(|(z, r, _)| z + r)
-        .fold(0.0f32, f32::max);
-    apex + (gap + d) as f32
-}
-
 /// Whether a heap poured until full is full at `now` (time s, grains placed, grains lost), from
 /// the pour's `history` of the same: [`FULL_SPILL`] of the grains placed over the last
 /// [`FULL_WINDOW_S`] have left the base.
@@ -932,6 +903,8 @@ pub fn heap_spills(history: &[(f64, usize, usize)], now: (f64, usize, usize)) ->
     placed > 0 && lost as f64 >= FULL_SPILL * placed as f64
 }
 
+/// Stepping in 0.05 s chunks, removing the grains that left the base (fell below it, or were
+/// thrown sideways past its edge: neither comes back), recording the kinetic energy.
 struct Pour {
     floor: f32,
     /// Horizontal distance from the axis beyond which a grain has left the base.
