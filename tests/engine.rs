@@ -7,6 +7,8 @@
 //! |                        | the least change it names holds, and the guard agrees            |
 //! | the scene              | a user's scene gets the rapier parameters every test ran at      |
 //! | the calibrated file    | `calibrated.toml` round-trips its engine                         |
+//! | a game's box fill      | the game sand's fills hold at its 1/90 s, where grains poured    |
+//! |                        | from above the rim sank half a radius into the bare floor        |
 use demcal::calibrate::{calibrate_with, AnalyticEvaluator, CalibrateOptions};
 use demcal::procedures::{self, engine_plan, Fidelity, RunOptions, TestKind};
 use demcal::sim::engine::{EngineSpec, Profile};
@@ -250,4 +252,34 @@ fn calibrated_toml_round_trips_its_engine() {
     );
     assert_eq!(back.integration_parameters(), spec.integration_parameters());
     std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn the_game_sands_box_fill_holds_at_its_game_step() {
+    // At rapier's soft default contacts and 1/90 s, grains poured from above the rim landed on
+    // the bare floor at 1.5 m/s and sank 52 % of a radius in one step: seeds 3 and 13 halted
+    // at t = 0.18 s. The pour now rides the bulk and they land at about half that speed.
+    let text = std::fs::read_to_string("fixtures/materials/dry_sand_game.toml").expect("spec");
+    let spec = MaterialSpec::from_toml_str(&text, "dry_sand_game.toml", &[]).expect("valid");
+    let fill = |seed: u64| {
+        let opts = RunOptions {
+            fidelity: Fidelity::Quick,
+            seed,
+            ..RunOptions::default()
+        };
+        procedures::run(TestKind::Volume, &spec, &opts)
+    };
+    let (three, thirteen) = std::thread::scope(|s| {
+        let other = s.spawn(|| fill(13));
+        (fill(3), other.join().expect("thread"))
+    });
+    for (seed, m) in [(3, three), (13, thirteen)] {
+        let m = m.unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        // A poured bulk of frictional spheres: solid fraction 0.54-0.62 (see tests/procedures.rs).
+        let phi = m.value / spec.particle.density;
+        assert!(
+            (0.54..=0.62).contains(&phi),
+            "seed {seed}: solid fraction {phi}"
+        );
+    }
 }

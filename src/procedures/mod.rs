@@ -21,8 +21,9 @@ use std::path::PathBuf;
 
 /// Version of demcal's physics: the newest of the tests' own versions
 /// ([`TestKind::physics_version`]). Version 2: four PGS iterations instead of two. Version 3:
-/// the volume test's scraper rides over a grain it would crush.
-pub const PHYSICS_VERSION: u32 = 3;
+/// the volume test's scraper rides over a grain it would crush. Version 4: the volume test pours
+/// from a region riding the bulk, not from above the rim.
+pub const PHYSICS_VERSION: u32 = 4;
 
 /// The tests demcal can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -60,7 +61,7 @@ impl TestKind {
     /// tests' records valid.
     pub fn physics_version(self) -> u32 {
         match self {
-            TestKind::Volume => 3,
+            TestKind::Volume => 4,
             TestKind::Slide | TestKind::Repose | TestKind::Drum | TestKind::Shear => 2,
         }
     }

@@ -1,7 +1,8 @@
 //! Volume test: bulk density (Jensen, Fraser & Laird 2014, stage 1).
 //!
 //! A box is filled by injection while it vibrates gently (to minimise the energy state, not to
-//! compact), the bulk settles, a kinematic scraper levels it at the rim (riding over a grain it
+//! compact), from above the rim once the floor is cushioned ([`FLOOR_CUSHION_D`]), the bulk
+//! settles, a kinematic scraper levels it at the rim (riding over a grain it
 //! would crush, [`SQUEEZE_PASS`]), and the bulk density is the mass inside the box over the box
 //! volume. Spheres cut by the rim count with the volume of the part below it (sphere minus
 //! spherical cap), exactly.
@@ -63,6 +64,24 @@ pub const SCRAPER_EDGE_RADII: f64 = 0.5;
 /// over is counted in the run's warnings.
 pub const SQUEEZE_PASS: f64 = 0.3;
 
+/// Height of the pour region above the rim, in diameters.
+pub const POUR_HEIGHT_D: f64 = 3.0;
+
+/// The floor's first layers are poured from low: the pour region rides [`POUR_GAP_D`] above
+/// the bulk until it has released this many diameters of the box at a loose packing, then
+/// pours from [`POUR_HEIGHT_D`] above the rim. Poured from there from the start, the first
+/// grains fell 9 diameters onto the bare floor and landed at 1.5 m/s: at a game's soft
+/// contacts (rapier's defaults, 1/90 s) they sank 52-58 % of a radius into it and halted 2 of
+/// 16 quick fills of the game sand. Later grains land on a bed that gives. A whole fill poured
+/// from low packs differently (dry sand, six fills: +1.3 %); the cushion alone does not.
+pub const FLOOR_CUSHION_D: f64 = 2.0;
+
+/// Gap between the cushion's pour region and the top of the bulk below it, in diameters.
+pub const POUR_GAP_D: f64 = 2.0;
+
+/// Solid fraction of a loose packing, for the injected mass.
+const LOOSE_PACKING: f64 = 0.62;
+
 /// The contacts of a poured bed are designed for this many times its depth: the fill stands
 /// above the box's rim before the scrape, and a poured bed is loaded deeper while it lands.
 pub const CONTACT_DESIGN_DEPTH: f64 = 1.3;
@@ -93,7 +112,7 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
     let mut warnings = Vec::new();
     common::check_opening(&mut warnings, "box width", w, d);
 
-    let drop = h + 3.0 * d;
+    let drop = h + POUR_HEIGHT_D * d;
     let settings = common::settings(spec, opts, design(spec, opts));
     let mut world = World::new(common::grain(spec), settings);
     world.set_guard(GuardSettings {
@@ -122,10 +141,11 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             .motion(motion),
     )?;
 
-    // Inject 25 % more than a loose packing (solid fraction 0.62) fills.
+    // Inject 25 % more than a loose packing fills.
     let inj = common::find(&table, "injection");
-    let fill_mass = 1.25 * 0.62 * w * w * h * spec.particle.density;
-    let region = Region {
+    let layer_mass = LOOSE_PACKING * w * w * d * spec.particle.density;
+    let fill_mass = 1.25 * hn * layer_mass;
+    let mut region = Region {
         center: Vector::new(0.0, 0.0, drop as f32),
         half: Vector::new(
             (0.5 * w - sz.r_max) as f32,
@@ -133,7 +153,8 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
             0.0,
         ),
     };
-    world.add_injector(
+    region.center.z = common::ride_apex(&world, &region, POUR_GAP_D * d, d).min(drop as f32);
+    let injector = world.add_injector(
         common::injector(spec, &sz, region, inj, fill_mass, opts.seed)
             .velocity(Vector::new(0.0, 0.0, -0.3)),
     );
@@ -143,6 +164,12 @@ pub fn run(spec: &MaterialSpec, opts: &RunOptions) -> Result<Measurement> {
         d,
         h,
         volume: w * w * h,
+        pour: Some(Pour {
+            injector,
+            region,
+            top: drop as f32,
+            cushion: FLOOR_CUSHION_D * layer_mass,
+        }),
         blade: None,
         pass_depth: (SQUEEZE_PASS * sz.r_min) as f32,
         limit: world.guard().max_overlap_fraction * sz.r_min as f32,
@@ -258,6 +285,8 @@ struct Fill {
     d: f64,
     h: f64,
     volume: f64,
+    /// The pour, while it rides the bulk.
+    pour: Option<Pour>,
     /// The scraper, once it sweeps.
     blade: Option<FixtureId>,
     /// Overlap at which the blade rides over a grain it squeezes, m.
@@ -271,12 +300,23 @@ struct Fill {
     trace: Trace,
 }
 
+/// The fill's pour region while it cushions the floor: riding [`POUR_GAP_D`] above the bulk
+/// until `cushion` kg are released, then at `top`.
+#[derive(Clone, Copy)]
+struct Pour {
+    injector: usize,
+    region: Region,
+    top: f32,
+    cushion: f64,
+}
+
 impl Fill {
     /// Steps to `t`, tracing the density every 0.02 s.
     fn step_to(&mut self, world: &mut World, t: f64) -> Result<()> {
         let (half, d, h) = (self.half, self.d, self.h);
         while world.time() + 0.5 * world.dt() < t {
             let next = (world.time() + 0.02).min(t);
+            self.raise_pour(world);
             match self.blade {
                 None => world.run_until(next)?,
                 // Checked every step: at a game's step a squeeze deepens a fifth of a radius in one.
@@ -299,6 +339,29 @@ impl Fill {
         Ok(())
     }
 
+    /// Raises the pour region with the bulk (never lowers it) until the floor is cushioned,
+    /// then moves it to its height above the rim for the rest of the fill.
+    fn raise_pour(&mut self, world: &mut World) {
+        let Some(mut pour) = self.pour else {
+            return;
+        };
+        let released = world
+            .injectors()
+            .get(pour.injector)
+            .map_or(f64::INFINITY, |i| i.released_mass());
+        let cushioned = released >= pour.cushion;
+        let z = if cushioned {
+            pour.top
+        } else {
+            common::ride_apex(world, &pour.region, POUR_GAP_D * self.d, self.d).min(pour.top)
+        };
+        if z > pour.region.center.z {
+            pour.region.center.z = z;
+            world.set_injector_region(pour.injector, pour.region);
+        }
+        self.pour = (!cushioned).then_some(pour);
+    }
+
     /// Rides over the grains the blade squeezes: pressed deeper than [`SQUEEZE_PASS`], or
     /// deepening fast enough to pass the guard's limit by the next check (at a game's 1/90 s
     /// the blade moves a fifth of a radius a step, and a squeeze jumped from under 30 % to
@@ -306,7 +369,8 @@ impl Fill {
     fn ride_over_squeezed(&mut self, world: &mut World, blade: FixtureId) {
         let pressed = world.pressed_by(blade);
         for &(id, depth) in &pressed {
-            let before = self.pressed.get(&id).copied().unwrap_or(depth);
+            // A grain the blade did not touch at the last step was pressed from nothing.
+            let before = self.pressed.get(&id).copied().unwrap_or(0.0);
             let next = depth + 2.0 * (depth - before).max(0.0);
             if depth > self.pass_depth || next > self.limit {
                 world.let_pass_through(blade, id);
