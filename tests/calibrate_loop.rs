@@ -567,15 +567,18 @@ fn several_seeds_per_step_run_in_parallel_and_report_their_scatter() {
     };
     let cal = calibrate_with(&spec, &opts, &ev).expect("calibrates");
     for st in &cal.stages {
+        // The volume stage takes the fills its test's known scatter needs: six.
+        let n = if st.stage == "volume" { 6 } else { 3 };
         for step in &st.steps {
-            assert_eq!(step.seeds, vec![1, 2, 3]);
-            let mean = step.values.iter().sum::<f64>() / 3.0;
-            let sd = (step.values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 2.0).sqrt();
+            assert_eq!(step.seeds, (1..=n).collect::<Vec<u64>>(), "{}", st.stage);
+            let mean = step.values.iter().sum::<f64>() / n as f64;
+            let var = step.values.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
+            let sd = (var / (n - 1) as f64).sqrt();
             assert!((step.value - mean).abs() < 1e-12);
             assert!((step.scatter - sd).abs() < 1e-12 && sd > 0.0);
         }
     }
-    assert_eq!(cal.evaluations % 3, 0);
+    assert_eq!((cal.evaluations - 6) % 3, 0);
     let p = &cal.spec.particle;
     assert!((p.rolling_friction - 0.5 * p.friction).abs() < 1e-12);
     let _ = std::fs::remove_dir_all(&dir);
@@ -850,6 +853,32 @@ fn a_noisy_packing_fraction_is_pooled_over_the_runs_before_the_density_is_scaled
     // The calibrated density packs to the target with the true (noise-free) packing fraction.
     let truth = stand_in.packing * cal.spec.particle.density;
     assert!((truth / target - 1.0).abs() <= 0.005, "{truth}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn three_fills_that_happen_to_agree_do_not_end_the_volume_stage() {
+    // The first three fills read the same bulk density; the later ones scatter 0.8 %, as quick
+    // fills do. Judged by their own scatter, three would have ended the stage with an error
+    // of 0; the test's known scatter asks for six (0.8 % / sqrt(6) under a third of 1 %).
+    let lucky = Tweaked::new(
+        |kind, _: &MaterialSpec, opts: &RunOptions, mut m: Measurement| {
+            if kind == TestKind::Volume && opts.seed > 3 {
+                let sign = if opts.seed.is_multiple_of(2) {
+                    1.0
+                } else {
+                    -1.0
+                };
+                m.value *= 1.0 + sign * demcal::procedures::volume::FILL_SCATTER;
+            }
+            Ok(m)
+        },
+    );
+    let dir = temp_dir("lucky-fills");
+    let cal = calibrate_with(&volume_only(), &options(&dir), &lucky).expect("calibrates");
+    let step = &cal.stages[0].steps[0];
+    assert_eq!(step.seeds.len(), 6, "{:?}", step.seeds);
+    assert!(cal.stages[0].scatter > 0.0, "{}", cal.stages[0].note);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

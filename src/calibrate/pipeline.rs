@@ -25,7 +25,7 @@ use super::{
 };
 use crate::error::{Error, Result};
 use crate::material::MaterialSpec;
-use crate::procedures::{Input, TestKind};
+use crate::procedures::{volume, Input, TestKind};
 
 /// The mutable state of a run, kept so a failure can still be reported.
 struct Run {
@@ -791,7 +791,8 @@ fn one_measurement(
 /// `phi` times the grain density exactly, and one scaling meets the target; only `phi` is
 /// uncertain. Between fills it scatters more than the tolerance (quick dry sand: 0.527-0.549
 /// over four fills, 1.8 % SD, against 1 %), so the stage fills boxes until the standard error of
-/// their mean `phi` is a third of the tolerance (or the stage has `max_seeds` fills), then
+/// their mean `phi` is a third of the tolerance (or the stage has `max_seeds` fills), and at
+/// least as many as the test's known scatter needs for it ([`volume::FILL_SCATTER`]), then
 /// scales once. The target is met when twice that error is inside the tolerance.
 fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f64) -> Result<()> {
     let stage = "volume";
@@ -811,6 +812,7 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
     };
     let goal = o.density_tolerance / 3.0;
     let cap = o.seed_cap();
+    let floor = ((volume::FILL_SCATTER / goal).powi(2).ceil() as usize).min(cap);
     let measured = session.measure_until(
         TestKind::Volume,
         stage,
@@ -820,8 +822,9 @@ fn volume(session: &Session<'_>, run: &mut Run, o: &CalibrateOptions, target: f6
         density,
         1.0,
         |step| {
+            let n = step.values.len();
             let (phi, se) = pooled(&step.values);
-            more_seeds(step.values.len(), se.map(|se| se / phi), goal, cap)
+            more_seeds(n, se.map(|se| se / phi), goal, cap).max(floor.saturating_sub(n))
         },
     );
     let mut report = empty_report(

@@ -82,6 +82,12 @@ pub const POUR_GAP_D: f64 = 2.0;
 /// Solid fraction of a loose packing, for the injected mass.
 const LOOSE_PACKING: f64 = 0.62;
 
+/// Scatter of the bulk density between quick fills, relative: the largest SD of 16 quick fills
+/// of each shipped material (0.55-0.8 %, the game sand's the largest). A calibration takes at
+/// least the fills this scatter needs: the first three's own scatter can be luckily small (dry
+/// sand's read 0.1 %).
+pub const FILL_SCATTER: f64 = 0.008;
+
 /// The contacts of a poured bed are designed for this many times its depth: the fill stands
 /// above the box's rim before the scrape, and a poured bed is loaded deeper while it lands.
 pub const CONTACT_DESIGN_DEPTH: f64 = 1.3;
