@@ -72,8 +72,8 @@ pub const POUR_HEIGHT_D: f64 = 3.0;
 /// pours from [`POUR_HEIGHT_D`] above the rim. Poured from there from the start, the first
 /// grains fell 9 diameters onto the bare floor and landed at 1.5 m/s: at a game's soft
 /// contacts (rapier's defaults, 1/90 s) they sank 52-58 % of a radius into it and halted 2 of
-/// 16 quick fills of the game sand. Later grains land on a bed that gives. A whole fill poured
-/// from low packs differently (dry sand, six fills: +1.3 %); the cushion alone does not.
+/// 16 quick fills of the game sand. Later grains land on a bed that gives. The rest of the
+/// fill pours from a fixed height above the rim, as a loose bulk density is poured into a cup.
 pub const FLOOR_CUSHION_D: f64 = 2.0;
 
 /// Gap between the cushion's pour region and the top of the bulk below it, in diameters.
