@@ -199,9 +199,9 @@ pub fn side_slab(world: &World, d: f64) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-/// Where a pour region riding `gap` above the heap's (or a bed's) apex has its centre, m: the apex is the
-/// top of the highest grain centred below the region (a grain just placed is centred inside
-/// it) that is not falling (slower than a fall of a quarter diameter).
+/// Where a pour region riding `gap` above a heap's (or a bed's) apex has its centre, m: the
+/// apex is the top of the highest grain centred below the region (a grain just placed is
+/// centred inside it) that is not falling (slower than a fall of a quarter diameter).
 pub fn ride_apex(world: &World, region: &Region, gap: f64, d: f64) -> f32 {
     let grains = world
         .particles()

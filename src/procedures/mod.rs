@@ -21,8 +21,8 @@ use std::path::PathBuf;
 
 /// Version of demcal's physics: the newest of the tests' own versions
 /// ([`TestKind::physics_version`]). Version 2: four PGS iterations instead of two. Version 3:
-/// the volume test's scraper rides over a grain it would crush. Version 4: the volume test pours
-/// from a region riding the bulk, not from above the rim.
+/// the volume test's scraper rides over a grain it would crush. Version 4: the volume test's pour
+/// cushions the floor from low before it pours from above the rim.
 pub const PHYSICS_VERSION: u32 = 4;
 
 /// The tests demcal can run.
