@@ -226,3 +226,12 @@ pub fn riding_height(
         .fold(0.0f32, f32::max);
     apex + (gap + d) as f32
 }
+
+/// Moves injector `injector`'s `region` up to centre height `z`, never down: a pour riding a
+/// growing bed.
+pub fn raise_region(world: &mut World, injector: usize, region: &mut Region, z: f32) {
+    if z > region.center.z {
+        region.center.z = z;
+        world.set_injector_region(injector, *region);
+    }
+}

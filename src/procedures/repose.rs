@@ -706,10 +706,7 @@ impl PouredHeap {
             let t = world.time() + 0.05;
             if let Some(gap) = rig.pour_gap {
                 let z = ride_apex(world, region, gap, d).min(rig.pour_height as f32);
-                if z > region.center.z {
-                    region.center.z = z;
-                    world.set_injector_region(injector, *region);
-                }
+                common::raise_region(world, injector, region, z);
             }
             pour.advance(world, t, &mut |_, _| {})?;
             let now = (world.time(), released(world), pour.lost);

@@ -361,10 +361,7 @@ impl Fill {
         } else {
             common::ride_apex(world, &pour.region, POUR_GAP_D * self.d, self.d).min(pour.top)
         };
-        if z > pour.region.center.z {
-            pour.region.center.z = z;
-            world.set_injector_region(pour.injector, pour.region);
-        }
+        common::raise_region(world, pour.injector, &mut pour.region, z);
         self.pour = (!cushioned).then_some(pour);
     }
 
