@@ -213,7 +213,24 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     assert_eq!(a.particle, b.particle);
     assert_eq!(a.surfaces, b.surfaces);
     ctrl_c_cancels_the_array();
-    // The studies: what each run measured, not what it cost.
+    for dir in [
+        "campaign-local",
+        "campaign-slurm",
+        "local",
+        "slurm",
+        "partition",
+    ] {
+        let _ = std::fs::remove_dir_all(fresh(dir));
+    }
+}
+
+/// The studies on Slurm and locally: what each run measured, not what it cost. A test of its
+/// own, so that it runs beside the calibrations' (their tasks are told apart by directory).
+#[test]
+fn slurm_and_local_studies_agree_row_for_row() {
+    if !cluster() {
+        return;
+    }
     let validate = |executor: &str| {
         let mut cmd = demcal();
         cmd.args(["validate", "--json", "--executor", executor, "--out"])
@@ -268,16 +285,7 @@ fn slurm_and_local_calibrations_agree_record_for_record() {
     let cells = transfer("local");
     assert!(cells[0][0].is_number(), "{cells:?}");
     assert_eq!(cells, transfer("slurm"));
-    for dir in [
-        "campaign-local",
-        "campaign-slurm",
-        "local",
-        "slurm",
-        "validate",
-        "tradeoff",
-        "partition",
-        "transfer",
-    ] {
+    for dir in ["validate", "tradeoff", "transfer"] {
         let _ = std::fs::remove_dir_all(fresh(dir));
     }
 }
@@ -292,7 +300,7 @@ fn slurm_run_with_a_cancelled_task() -> PathBuf {
         .stderr(Stdio::piped());
     let child = cmd.spawn().expect("starts");
     // Two seeds a point: indices 0 and 1.
-    let task = running_task("_1");
+    let task = running_task(&out, "_1");
     let status = Command::new("scancel")
         .arg(&task)
         .status()
@@ -314,22 +322,25 @@ fn slurm_run_with_a_cancelled_task() -> PathBuf {
     out
 }
 
-/// A running array task of a demcal job whose id (`JOB_INDEX`) ends with `suffix`, waiting up
-/// to two minutes.
-fn running_task(suffix: &str) -> String {
+/// A running array task of a demcal job submitted from `out` (its batch script lies there)
+/// whose id (`JOB_INDEX`) ends with `suffix`, waiting up to two minutes.
+fn running_task(out: &Path, suffix: &str) -> String {
     let started = Instant::now();
+    let out = out.display().to_string();
     loop {
         let q = Command::new("squeue")
-            .args(["--noheader", "--format=%i %t", "--name=demcal"])
+            .args(["--noheader", "--format=%i %t %o", "--name=demcal"])
             .output()
             .expect("squeue");
         let text = String::from_utf8_lossy(&q.stdout).into_owned();
-        if let Some((id, _)) = text
-            .lines()
-            .filter_map(|l| l.split_once(' '))
-            .find(|(id, state)| id.ends_with(suffix) && *state == "R")
-        {
-            return id.to_string();
+        let task = text.lines().find_map(|l| {
+            let mut fields = l.split_whitespace();
+            let (id, state, command) = (fields.next()?, fields.next()?, fields.next()?);
+            let ours = id.ends_with(suffix) && state == "R" && command.starts_with(&out);
+            ours.then(|| id.to_string())
+        });
+        if let Some(id) = task {
+            return id;
         }
         assert!(
             started.elapsed() < Duration::from_secs(120),
@@ -346,7 +357,7 @@ fn ctrl_c_cancels_the_array() {
     let mut cmd = calibrate("slurm", &out);
     cmd.stdout(Stdio::null()).stderr(Stdio::piped());
     let child = cmd.spawn().expect("starts");
-    let task = running_task("");
+    let task = running_task(&out, "");
     let job = task.split('_').next().unwrap_or(&task).to_string();
     let sent = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
