@@ -35,7 +35,7 @@ mod cli;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use demcal::material::{MaterialSpec, RollingModel};
+use demcal::material::MaterialSpec;
 use demcal::timestep::{self, CriticalTimesteps, TimestepInputs};
 
 /// Calibrate granular materials (DEM parameters) for the rapier3d physics engine.
@@ -290,10 +290,7 @@ fn check(args: &CheckArgs) -> anyhow::Result<()> {
     outln!(
         "  rolling_friction  {} ({} model)",
         p.rolling_friction,
-        match p.rolling_model {
-            RollingModel::Epsd => "epsd",
-            RollingModel::Constant => "constant",
-        }
+        p.rolling_model.name()
     )?;
     if spec.surfaces.is_empty() {
         outln!("  surfaces          (none)")?;

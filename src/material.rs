@@ -301,6 +301,22 @@ pub enum RollingModel {
     Epsd,
     /// Constant directional torque (type A), clamped so it never reverses the rotation.
     Constant,
+    /// The same elastic-plastic spring (type C), solved by rapier inside every substep (an
+    /// implicit spring) instead of set once a step: its heap moves less with the step, at about
+    /// 1.3x the CPU a step (`docs/physics.md`, "Rolling resistance").
+    #[serde(rename = "epsd_substep")]
+    EpsdSubstep,
+}
+
+impl RollingModel {
+    /// The spec's name of the model (`particle.rolling_model`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Epsd => "epsd",
+            Self::Constant => "constant",
+            Self::EpsdSubstep => "epsd_substep",
+        }
+    }
 }
 
 /// Contact properties between the grains and one named surface.
@@ -1111,6 +1127,11 @@ slide_angle = { steel = 20.0 }
         assert_eq!(s.targets.slide_angle["steel"], 21.0);
         assert_eq!(s.name, "x");
         assert_eq!(s.particle.rolling_model, RollingModel::Constant);
+        let substep = parse(&["particle.rolling_model=epsd_substep"]).expect("valid");
+        assert_eq!(substep.particle.rolling_model, RollingModel::EpsdSubstep);
+        assert_eq!(substep.particle.rolling_model.name(), "epsd_substep");
+        let err = parse(&["particle.rolling_model=spring"]).expect_err("no such model");
+        assert!(err.to_string().contains("rolling_model"), "{err}");
 
         let poly =
             parse(&["particle.radius_min=0.001", "particle.radius_max=0.002"]).expect("poly");

@@ -16,7 +16,7 @@ fn small_heap_flags() -> Vec<String> {
         .collect()
 }
 
-fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
+fn run_json(test: &str, set: &[&str], dir: &std::path::Path) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_demcal"))
         .args([
             "run",
@@ -36,6 +36,7 @@ fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
         } else {
             Vec::new()
         })
+        .args(set.iter().flat_map(|kv| ["--set", kv]))
         .output()
         .expect("run demcal");
     assert!(
@@ -57,12 +58,15 @@ fn run_json(test: &str, dir: &std::path::Path) -> serde_json::Value {
     v
 }
 
-fn same_twice(test: &str) {
-    let tmp =
-        std::env::temp_dir().join(format!("demcal-determinism-{test}-{}", std::process::id()));
+fn same_twice(test: &str, set: &[&str]) {
+    let tmp = std::env::temp_dir().join(format!(
+        "demcal-determinism-{test}{}-{}",
+        set.join("-"),
+        std::process::id()
+    ));
     let (a, b) = std::thread::scope(|s| {
-        let a = s.spawn(|| run_json(test, &tmp.join("a")));
-        let b = run_json(test, &tmp.join("b"));
+        let a = s.spawn(|| run_json(test, set, &tmp.join("a")));
+        let b = run_json(test, set, &tmp.join("b"));
         (a.join().expect("thread"), b)
     });
     let _ = std::fs::remove_dir_all(&tmp);
@@ -77,10 +81,17 @@ fn same_twice(test: &str) {
 
 #[test]
 fn slide_with_one_seed_is_identical_twice() {
-    same_twice("slide");
+    same_twice("slide", &[]);
+}
+
+/// The substep spring keeps its rotation in the joints' frames and re-anchors them in the
+/// pairs' order: the same seed still gives the same bed.
+#[test]
+fn slide_with_the_substep_spring_is_identical_twice() {
+    same_twice("slide", &["particle.rolling_model=epsd_substep"]);
 }
 
 #[test]
 fn repose_with_one_seed_is_identical_twice() {
-    same_twice("repose");
+    same_twice("repose", &[]);
 }

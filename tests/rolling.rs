@@ -45,7 +45,11 @@ fn travel(mu_r: f32, model: RollingModel, theta: f32, t: f64) -> f32 {
 
 #[test]
 fn sphere_on_incline_rests_below_and_rolls_above_tan_theta_equals_mu_r() {
-    for model in [RollingModel::Constant, RollingModel::Epsd] {
+    for model in [
+        RollingModel::Constant,
+        RollingModel::Epsd,
+        RollingModel::EpsdSubstep,
+    ] {
         for mu_r in [0.1f32, 0.3] {
             let below = (0.8 * mu_r).atan();
             let above = (1.25 * mu_r).atan();
@@ -70,7 +74,11 @@ fn sphere_on_incline_rests_below_and_rolls_above_tan_theta_equals_mu_r() {
 
 #[test]
 fn rolling_ball_decelerates_at_five_sevenths_mu_r_g() {
-    for model in [RollingModel::Constant, RollingModel::Epsd] {
+    for model in [
+        RollingModel::Constant,
+        RollingModel::Epsd,
+        RollingModel::EpsdSubstep,
+    ] {
         let mu_r = 0.1;
         let (mut w, id) = world(mu_r, model, 0.0);
         w.run_until(0.05).expect("stable");
@@ -175,7 +183,11 @@ fn a_ball_that_cannot_roll_slides_like_a_block_at_tan_theta_equals_mu() {
 /// and spin about a normal must be resisted, or a resting bed never sleeps).
 #[test]
 fn a_poured_bed_with_rolling_resistance_comes_to_rest_and_sleeps() {
-    for model in [RollingModel::Epsd, RollingModel::Constant] {
+    for model in [
+        RollingModel::Epsd,
+        RollingModel::Constant,
+        RollingModel::EpsdSubstep,
+    ] {
         let grain = Grain {
             rolling_model: model,
             ..demcal::bench::glass_beads()

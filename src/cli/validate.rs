@@ -2,8 +2,18 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use demcal::material::RollingModel;
 use demcal::procedures::tuning::Tuning;
 use demcal::validation;
+
+/// `--spring`: one of demcal's two spring models.
+fn parse_spring(s: &str) -> Result<RollingModel, String> {
+    match s {
+        "epsd" => Ok(RollingModel::Epsd),
+        "epsd_substep" => Ok(RollingModel::EpsdSubstep),
+        _ => Err(format!("'{s}' is not a spring model: epsd or epsd_substep")),
+    }
+}
 
 /// Arguments of `demcal validate`.
 #[derive(Debug, clap::Args)]
@@ -20,6 +30,10 @@ pub struct ValidateArgs {
     /// `--knob damping=0.1` (repeatable; as `demcal run --knob`).
     #[arg(long = "knob", value_name = "NAME=VALUE")]
     pub knob: Vec<String>,
+    /// demcal's rolling model for the reference's spring rows (LIGGGHTS' `epsd2`): `epsd`, the
+    /// default, or `epsd_substep`, the spring solved inside rapier's substeps.
+    #[arg(long, default_value = "epsd", value_parser = parse_spring)]
+    pub spring: RollingModel,
     /// Print exactly one JSON object (the rows) on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -66,7 +80,14 @@ pub fn validate_cmd(args: &ValidateArgs) -> anyhow::Result<()> {
     let tuning = Tuning::from_knobs(&args.knob).map_err(crate::invalid_input)?;
     let progress = |run: &str| note!("validate: {run}");
     let executor = args.executor.executor(false, args.out.join("slurm"))?;
-    let rows = validation::run(&reference, &args.scenes, &tuning, &executor, &progress)?;
+    let rows = validation::run(
+        &reference,
+        &args.scenes,
+        &tuning,
+        args.spring,
+        &executor,
+        &progress,
+    )?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&rows)?)?;
     } else {

@@ -80,10 +80,7 @@ pub fn describe(spec: &MaterialSpec) -> Vec<String> {
     let p = &spec.particle;
     let grain = grain_pair(p);
     let lever = |c: &ContactMapping| {
-        let model = match c.rolling_model {
-            RollingModel::Epsd => "epsd",
-            RollingModel::Constant => "constant",
-        };
+        let model = c.rolling_model.name();
         format!(
             "rolling lever {} R_eff ({model} joint motor)",
             c.rolling_friction

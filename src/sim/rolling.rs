@@ -25,6 +25,15 @@
 //! not roll, and summing its solver noise random-walked the clamps of a resting bed, which then
 //! crept and never slept (1000 grains: awake after 4.5 s; now asleep at 2.0 s).
 //!
+//! [`RollingModel::EpsdSubstep`] is the same spring solved by rapier: the two rolling axes are
+//! force-based position motors of stiffness `k_r` towards the frames' relative rotation,
+//! clamped at `mu_r R_eff F_n`. rapier rebuilds joint rows every substep, so the spring is
+//! implicit there and a new contact's spring starts from its first substep, where `epsd` sets
+//! the clamp once a step from the spins after the last one. The rotation lives in the joint's
+//! frames; before a step, where it passed the plastic limit the anchor slips back to it, and
+//! the frames are re-anchored on the normal when it tilts or twisting winds them up. What it
+//! changes, measured, is in docs/physics.md ("A spring solved inside the substeps").
+//!
 //! Twisting (spin about the normal, `AngX`) is resisted by a third motor with [`TWISTING`] of
 //! the clamp. rapier's Coulomb friction acts at a point and cannot stop a spin about the
 //! normal: with no twisting term (as in LIGGGHTS' `cdt` and `epsd2`) grains of a resting bed
@@ -52,7 +61,8 @@ pub use crate::material::RollingModel;
 use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
 use rapier3d::prelude::{
     ColliderHandle, ColliderSet, GenericJointBuilder, ImpulseJointHandle, ImpulseJointSet,
-    IntegrationParameters, JointAxesMask, JointAxis, NarrowPhase, RigidBodyHandle, RigidBodySet,
+    IntegrationParameters, JointAxesMask, JointAxis, MotorModel, NarrowPhase, RigidBodyHandle,
+    RigidBodySet,
 };
 use rustc_hash::FxHashMap;
 use std::collections::BTreeMap;
@@ -111,6 +121,8 @@ struct ContactJoint {
     max_force: Real,
     /// EPSD: accumulated relative rotation, rad (world axes, tangential).
     theta: Vector,
+    /// `epsd_substep`: the spring's stiffness, N m / rad (its rotation is the joint's frames').
+    k_r: Real,
     /// Step at which the pair was last seen loaded.
     seen: u64,
 }
@@ -231,6 +243,13 @@ fn all_asleep(bodies: &RigidBodySet) -> bool {
 fn key_of(h: ColliderHandle) -> u64 {
     let (i, g) = h.into_raw_parts();
     ((i as u64) << 32) | g as u64
+}
+
+/// The EPSD spring's stiffness of a pair, N m / rad: `k_r = 2.25 k_n mu_r^2 R_eff^2` with
+/// `k_n = m_eff omega^2` of rapier's soft contact (Ai et al. 2011, after Iwashita & Oda).
+fn spring_stiffness(l: &Loaded, params: &IntegrationParameters) -> Real {
+    let omega = std::f32::consts::TAU * params.contact_softness.natural_frequency;
+    2.25 * l.m_eff * omega * omega * (l.mu_r * l.r_eff).powi(2)
 }
 
 /// A rotation whose x axis is `n` and whose y axis is `hint` made orthogonal to it.
@@ -479,10 +498,10 @@ impl RollingResistance {
         let dt = params.dt;
         let limit = l.mu_r * l.r_eff * l.normal_impulse / dt;
         match self.model {
-            RollingModel::Constant => (limit, Vector::ZERO),
+            // The substep spring's clamp is always the limit: its rotation is rapier's.
+            RollingModel::Constant | RollingModel::EpsdSubstep => (limit, Vector::ZERO),
             RollingModel::Epsd => {
-                let omega = std::f32::consts::TAU * params.contact_softness.natural_frequency;
-                let k_r = 2.25 * l.m_eff * omega * omega * (l.mu_r * l.r_eff).powi(2);
+                let k_r = spring_stiffness(l, params);
                 if k_r <= 0.0 {
                     return (limit, Vector::ZERO);
                 }
@@ -559,6 +578,26 @@ impl RollingResistance {
                 }
             }
             let existing = self.contacts.get(&l.key).copied();
+            if self.model == RollingModel::EpsdSubstep {
+                let limit = l.mu_r * l.r_eff * l.normal_impulse / params.dt;
+                match existing {
+                    None => {
+                        let pair = PairState {
+                            q1,
+                            q2: *b2.rotation(),
+                            rolling_dir,
+                            force: limit,
+                            theta: Vector::ZERO,
+                            used: 0.0,
+                            binding: false,
+                        };
+                        let k_r = spring_stiffness(&l, params);
+                        self.create_joint(&l, &pair, k_r, step, joints);
+                    }
+                    Some(c) => self.update_spring(&l, c, (q1, *b2.rotation()), limit, joints),
+                }
+                continue;
+            }
             // The torque the motors applied in the last substep, per axis, N m: the clamp
             // matters only where it binds, so a contact held below its clamp (a resting heap)
             // needs no new clamp and no new axes.
@@ -592,7 +631,7 @@ impl RollingResistance {
                 binding,
             };
             match existing {
-                None => self.create_joint(&l, &pair, step, joints),
+                None => self.create_joint(&l, &pair, 0.0, step, joints),
                 Some(c) => self.update_joint(&l, c, &pair, params.dt, joints),
             }
         }
@@ -612,21 +651,37 @@ impl RollingResistance {
     }
 
     /// A joint for a pair that began to carry load, its frame on the contact normal and its
-    /// first rolling axis along the rolling direction.
-    fn create_joint(&mut self, l: &Loaded, p: &PairState, step: u64, joints: &mut ImpulseJointSet) {
+    /// first rolling axis along the rolling direction. With `k_r` > 0 (`epsd_substep`) the two
+    /// rolling axes are force-based position motors of that stiffness towards the frames'
+    /// relative rotation at creation (none), clamped at the rolling limit: rapier rebuilds
+    /// their rows every substep, so the spring is implicit there. Otherwise they are rigid
+    /// velocity rows; twisting is one in both.
+    fn create_joint(
+        &mut self,
+        l: &Loaded,
+        p: &PairState,
+        k_r: Real,
+        step: u64,
+        joints: &mut ImpulseJointSet,
+    ) {
         let basis = frame(l.normal, p.rolling_dir);
         let local_rot1 = p.q1.inverse() * basis;
-        let local_rot2 = p.q2.inverse() * basis;
+        let rolling = |b: GenericJointBuilder, axis| {
+            let b = if k_r > 0.0 {
+                b.motor_position(axis, 0.0, k_r, 0.0)
+                    .motor_model(axis, MotorModel::ForceBased)
+            } else {
+                b.motor_velocity(axis, 0.0, 0.0)
+            };
+            b.motor_max_force(axis, p.force)
+        };
         let joint = GenericJointBuilder::new(JointAxesMask::empty())
             .contacts_enabled(true)
             .local_frame1(Pose::from_rotation(local_rot1))
-            .local_frame2(Pose::from_rotation(local_rot2))
+            .local_frame2(Pose::from_rotation(p.q2.inverse() * basis))
             .motor_velocity(JointAxis::AngX, 0.0, 0.0)
-            .motor_velocity(JointAxis::AngY, 0.0, 0.0)
-            .motor_velocity(JointAxis::AngZ, 0.0, 0.0)
-            .motor_max_force(JointAxis::AngX, TWISTING * p.force)
-            .motor_max_force(JointAxis::AngY, p.force)
-            .motor_max_force(JointAxis::AngZ, p.force)
+            .motor_max_force(JointAxis::AngX, TWISTING * p.force);
+        let joint = rolling(rolling(joint, JointAxis::AngY), JointAxis::AngZ)
             .user_data(self.joint_tag)
             .build();
         let joint = joints.insert(l.body1, l.body2, joint, false);
@@ -640,9 +695,82 @@ impl RollingResistance {
                 local_rot1,
                 max_force: p.force,
                 theta: p.theta,
+                k_r,
                 seen: step,
             },
         );
+    }
+
+    /// `epsd_substep`: reads the spring's rotation off the joint's frames and re-anchors them
+    /// where the rotation passed the plastic limit (the anchor slips back to it), the frame
+    /// left the contact normal, twisting wound up the frames or the clamp binds off the rolling
+    /// direction; re-clamps as the other models do. A resting contact touches nothing.
+    fn update_spring(
+        &mut self,
+        l: &Loaded,
+        c: ContactJoint,
+        (q1, q2): (Rotation, Rotation),
+        limit: Real,
+        joints: &mut ImpulseJointSet,
+    ) {
+        // Read first: `get_mut` marks a joint modified, and a resting contact must not be.
+        let Some(j) = joints.get(c.joint) else {
+            return;
+        };
+        let f1 = q1 * c.local_rot1;
+        let f2 = q2 * j.data.local_frame2.rotation;
+        let (iy, iz) = (
+            j.data.motors[JointAxis::AngY as usize].impulse,
+            j.data.motors[JointAxis::AngZ as usize].impulse,
+        );
+        // The relative rotation in frame 1's axes: x is twisting, y and z the spring's.
+        let rotation = (f1.inverse() * f2).to_scaled_axis();
+        let theta = f1 * Vector::new(0.0, rotation.y, rotation.z);
+        let theta = theta - l.normal * theta.dot(l.normal);
+        let cap = limit / c.k_r;
+        let torque = c.k_r * theta.length();
+        let binding = torque >= 0.9 * c.max_force.min(limit);
+        let (y_now, z_now) = (f1 * Vector::Y, f1 * Vector::Z);
+        let tilted = (f1 * Vector::X).dot(l.normal) < FRAME_TOLERANCE.cos();
+        let twisted = rotation.x.abs() > FRAME_TOLERANCE;
+        let slipped = theta.length() > cap * (1.0 + FORCE_TOLERANCE);
+        let turned = binding
+            && theta.length() > 0.0
+            && theta.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
+        let off = (limit - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
+        let reforce = off && (binding || torque > limit)
+            || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&limit);
+        let reanchor = tilted || twisted || slipped || turned;
+        if !(reanchor || reforce) {
+            return;
+        }
+        let Some(j) = joints.get_mut(c.joint, false) else {
+            return;
+        };
+        let entry = self.contacts.get_mut(&l.key).expect("looked up above");
+        if reanchor {
+            self.changes.realigned += 1;
+            let hint = if theta.length() > 0.0 { theta } else { y_now };
+            let basis = frame(l.normal, hint);
+            let theta = theta * (cap / theta.length()).min(1.0);
+            let impulse = y_now * iy + z_now * iz;
+            entry.local_rot1 = q1.inverse() * basis;
+            j.data
+                .set_local_frame1(Pose::from_rotation(entry.local_rot1))
+                .set_local_frame2(Pose::from_rotation(
+                    q2.inverse() * Rotation::from_scaled_axis(theta) * basis,
+                ));
+            j.data.motors[JointAxis::AngY as usize].impulse = impulse.dot(basis * Vector::Y);
+            j.data.motors[JointAxis::AngZ as usize].impulse = impulse.dot(basis * Vector::Z);
+        }
+        if reforce {
+            self.changes.reforced += 1;
+            entry.max_force = limit;
+            j.data
+                .set_motor_max_force(JointAxis::AngX, TWISTING * limit)
+                .set_motor_max_force(JointAxis::AngY, limit)
+                .set_motor_max_force(JointAxis::AngZ, limit);
+        }
     }
 
     /// Re-aligns or re-clamps the joint `c` of a pair still loaded, where it binds and is off by

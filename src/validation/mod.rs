@@ -154,14 +154,15 @@ pub fn heap_spec(mu: f64, mur: f64) -> Result<MaterialSpec> {
     Ok(spec)
 }
 
-/// demcal's rolling model for a LIGGGHTS run (`vars.rmodel`, `cdt` when absent).
-fn rolling_model(run: &Value) -> RollingModel {
+/// demcal's rolling model for a LIGGGHTS run (`vars.rmodel`, `cdt` when absent): type A for
+/// `cdt`, `spring` (one of demcal's two springs) for `epsd2`.
+fn rolling_model(run: &Value, spring: RollingModel) -> RollingModel {
     match run
         .get("vars")
         .and_then(|v| v.get("rmodel"))
         .and_then(Value::as_str)
     {
-        Some("epsd2") => RollingModel::Epsd,
+        Some("epsd2") => spring,
         _ => RollingModel::Constant,
     }
 }
@@ -217,11 +218,17 @@ fn binary_row(run: &Value, mut row: Row) -> Result<Row> {
 }
 
 /// The heap row of one LIGGGHTS run (`vars.mu`, `vars.mur`); `seed` is demcal's.
-fn heap_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
+fn heap_row(
+    run: &Value,
+    mut row: Row,
+    seed: u64,
+    tuning: &Tuning,
+    spring: RollingModel,
+) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let mur = var(run, "mur").ok_or_else(|| bad(&row.run, "vars.mur"))?;
     let mut spec = heap_spec(mu, mur)?;
-    spec.particle.rolling_model = rolling_model(run);
+    spec.particle.rolling_model = rolling_model(run, spring);
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
         seed,
@@ -271,10 +278,16 @@ fn headline(run: &Value) -> String {
 
 /// The drum row: `in.drum`'s drum (diameter 40 d, length 10 d, 40 % fill, Fr 3e-3; grains
 /// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
-fn drum_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
+fn drum_row(
+    run: &Value,
+    mut row: Row,
+    seed: u64,
+    tuning: &Tuning,
+    spring: RollingModel,
+) -> Result<Row> {
     use crate::procedures::drum::{self, DrumConfig};
     let mut spec = grains(0.5, 0.1, 0.5)?;
-    spec.particle.rolling_model = rolling_model(run);
+    spec.particle.rolling_model = rolling_model(run, spring);
     let cfg = DrumConfig::preset(Fidelity::Standard)
         .diameter(40.0)
         .length(10.0)
@@ -336,11 +349,17 @@ fn packing_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<
 }
 
 /// The tilted-bed row (`vars.mu` grains, `vars.muw` plate, `vars.mur` both).
-fn tilt_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
+fn tilt_row(
+    run: &Value,
+    mut row: Row,
+    seed: u64,
+    tuning: &Tuning,
+    spring: RollingModel,
+) -> Result<Row> {
     let get = |k: &str| var(run, k).ok_or_else(|| bad(&row.run, &format!("vars.{k}")));
     let (mu, muw, mur) = (get("mu")?, get("muw")?, get("mur")?);
     let mut spec = grains(mu, mur, 0.5)?;
-    spec.particle.rolling_model = rolling_model(run);
+    spec.particle.rolling_model = rolling_model(run, spring);
     let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, seed, tuning));
     let t = t?;
     let theirs = num(run, "onset_deg_mean_all");
@@ -401,11 +420,13 @@ fn demcal_seed(earlier: &[Value], run: &Value) -> u64 {
 /// starts and its result when it ends; the scenes run in parallel on `executor`. Scenes demcal
 /// does not build yet get a row that says so.
 /// `tuning` turns demcal's settings for every scene but the binary impacts (`demcal validate
-/// --knob`: does a knob close a gap?).
+/// --knob`: does a knob close a gap?); `spring` is demcal's model for LIGGGHTS' `epsd2` rows
+/// (`demcal validate --spring`).
 pub fn run(
     reference: &Value,
     scenes: &[String],
     tuning: &Tuning,
+    spring: RollingModel,
     executor: &Executor,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Vec<Row>> {
@@ -423,7 +444,7 @@ pub fn run(
     match executor {
         Executor::Local => Ok(wanted
             .par_iter()
-            .map(|&(r, seed)| one_row(r, seed, tuning, progress))
+            .map(|&(r, seed)| one_row(r, seed, tuning, spring, progress))
             .collect()),
         Executor::Slurm(slurm) => {
             let jobs: Vec<SceneJob> = wanted
@@ -432,6 +453,7 @@ pub fn run(
                     run: r.clone(),
                     seed,
                     tuning: *tuning,
+                    spring,
                 })
                 .collect();
             let rows = slurm.map_jobs(SCENE_JOBS, &jobs, &|i,
@@ -468,11 +490,14 @@ pub struct SceneJob {
     pub seed: u64,
     /// demcal's knobs.
     pub tuning: Tuning,
+    /// demcal's model for LIGGGHTS' `epsd2` rolling spring.
+    #[serde(default)]
+    pub spring: RollingModel,
 }
 
 /// Runs one scene job: its row of the table.
 pub fn run_job(job: &SceneJob) -> Row {
-    one_row(&job.run, job.seed, &job.tuning, &|_| {})
+    one_row(&job.run, job.seed, &job.tuning, job.spring, &|_| {})
 }
 
 /// The row of a scene whose array task left no result.
@@ -498,7 +523,13 @@ fn lost_row(r: &Value, why: String) -> Row {
 }
 
 /// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
-fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Sync)) -> Row {
+fn one_row(
+    r: &Value,
+    seed: u64,
+    tuning: &Tuning,
+    spring: RollingModel,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Row {
     let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
     let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
     let row = Row {
@@ -520,12 +551,14 @@ fn one_row(r: &Value, seed: u64, tuning: &Tuning, progress: &(dyn Fn(&str) + Syn
     let result = match scene {
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
-        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning),
+        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning, spring),
         "drum" | "drum_seeds" | "drum_epsd2" | "drum_epsd2_seeds" => {
-            drum_row(r, row.clone(), seed, tuning)
+            drum_row(r, row.clone(), seed, tuning, spring)
         }
         "packing" | "packing_seeds" => packing_row(r, row.clone(), seed, tuning),
-        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), seed, tuning),
+        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => {
+            tilt_row(r, row.clone(), seed, tuning, spring)
+        }
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
         "heap_stiff" => Ok(Row {
             liggghts: format!(
@@ -627,6 +660,7 @@ mod tests {
                 reference,
                 &[wanted.to_string()],
                 &Tuning::default(),
+                RollingModel::Epsd,
                 &Executor::Local,
                 &|_| {},
             )
