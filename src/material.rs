@@ -302,8 +302,8 @@ pub enum RollingModel {
     /// Constant directional torque (type A), clamped so it never reverses the rotation.
     Constant,
     /// The same elastic-plastic spring (type C), solved by rapier inside every substep (an
-    /// implicit spring) instead of set once a step: its heap moves less with the step, at about
-    /// 1.3x the CPU a step (`docs/physics.md`, "Rolling resistance").
+    /// implicit spring) instead of set once a step, at the same cost a step (`docs/physics.md`,
+    /// "A spring solved inside the substeps").
     #[serde(rename = "epsd_substep")]
     EpsdSubstep,
 }
