@@ -60,9 +60,9 @@
 pub use crate::material::RollingModel;
 use rapier3d::math::{Matrix, Pose, Real, Rotation, Vector};
 use rapier3d::prelude::{
-    ColliderHandle, ColliderSet, GenericJointBuilder, ImpulseJointHandle, ImpulseJointSet,
-    IntegrationParameters, JointAxesMask, JointAxis, MotorModel, NarrowPhase, RigidBodyHandle,
-    RigidBodySet,
+    ColliderHandle, ColliderSet, GenericJoint, GenericJointBuilder, ImpulseJointHandle,
+    ImpulseJointSet, IntegrationParameters, JointAxesMask, JointAxis, MotorModel, NarrowPhase,
+    RigidBodyHandle, RigidBodySet,
 };
 use rustc_hash::FxHashMap;
 use std::collections::BTreeMap;
@@ -250,6 +250,43 @@ fn key_of(h: ColliderHandle) -> u64 {
 fn spring_stiffness(l: &Loaded, params: &IntegrationParameters) -> Real {
     let omega = std::f32::consts::TAU * params.contact_softness.natural_frequency;
     2.25 * l.m_eff * omega * omega * (l.mu_r * l.r_eff).powi(2)
+}
+
+/// Whether a joint clamped at `current` N m is re-clamped to `wanted`: where it binds (or uses
+/// more torque than `wanted`) and is off by more than [`FORCE_TOLERANCE`], or anywhere once
+/// `wanted` leaves [0.5, 2] of it.
+fn needs_new_clamp(current: Real, wanted: Real, used: Real, binding: bool) -> bool {
+    let off = (wanted - current).abs() > FORCE_TOLERANCE * current;
+    off && (binding || used > wanted) || !(0.5 * current..=2.0 * current).contains(&wanted)
+}
+
+/// Sets a joint's clamp: `force` on the rolling axes, [`TWISTING`] of it on twisting.
+fn set_clamp(joint: &mut GenericJoint, force: Real) {
+    joint
+        .set_motor_max_force(JointAxis::AngX, TWISTING * force)
+        .set_motor_max_force(JointAxis::AngY, force)
+        .set_motor_max_force(JointAxis::AngZ, force);
+}
+
+/// Moves a joint's frames to `local1` and `local2` (`basis` in world axes), carrying the
+/// warm-start impulses of its rolling axes, which were `y_now` and `z_now`, into the new ones.
+fn set_frames(
+    joint: &mut GenericJoint,
+    (y_now, z_now): (Vector, Vector),
+    basis: Rotation,
+    local1: Rotation,
+    local2: Rotation,
+) {
+    let (iy, iz) = (
+        joint.motors[JointAxis::AngY as usize].impulse,
+        joint.motors[JointAxis::AngZ as usize].impulse,
+    );
+    let torque = y_now * iy + z_now * iz;
+    joint
+        .set_local_frame1(Pose::from_rotation(local1))
+        .set_local_frame2(Pose::from_rotation(local2));
+    joint.motors[JointAxis::AngY as usize].impulse = torque.dot(basis * Vector::Y);
+    joint.motors[JointAxis::AngZ as usize].impulse = torque.dot(basis * Vector::Z);
 }
 
 /// A rotation whose x axis is `n` and whose y axis is `hint` made orthogonal to it.
@@ -579,7 +616,7 @@ impl RollingResistance {
             }
             let existing = self.contacts.get(&l.key).copied();
             if self.model == RollingModel::EpsdSubstep {
-                let limit = l.mu_r * l.r_eff * l.normal_impulse / params.dt;
+                let (limit, _) = self.wanted_force(&l, Vector::ZERO, Vector::ZERO, params);
                 match existing {
                     None => {
                         let pair = PairState {
@@ -719,10 +756,6 @@ impl RollingResistance {
         };
         let f1 = q1 * c.local_rot1;
         let f2 = q2 * j.data.local_frame2.rotation;
-        let (iy, iz) = (
-            j.data.motors[JointAxis::AngY as usize].impulse,
-            j.data.motors[JointAxis::AngZ as usize].impulse,
-        );
         // The relative rotation in frame 1's axes: x is twisting, y and z the spring's.
         let rotation = (f1.inverse() * f2).to_scaled_axis();
         let theta = f1 * Vector::new(0.0, rotation.y, rotation.z);
@@ -737,9 +770,7 @@ impl RollingResistance {
         let turned = binding
             && theta.length() > 0.0
             && theta.normalize().dot(y_now).abs() < FRAME_TOLERANCE.cos();
-        let off = (limit - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
-        let reforce = off && (binding || torque > limit)
-            || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&limit);
+        let reforce = needs_new_clamp(c.max_force, limit, torque, binding);
         let reanchor = tilted || twisted || slipped || turned;
         if !(reanchor || reforce) {
             return;
@@ -753,23 +784,14 @@ impl RollingResistance {
             let hint = if theta.length() > 0.0 { theta } else { y_now };
             let basis = frame(l.normal, hint);
             let theta = theta * (cap / theta.length()).min(1.0);
-            let impulse = y_now * iy + z_now * iz;
             entry.local_rot1 = q1.inverse() * basis;
-            j.data
-                .set_local_frame1(Pose::from_rotation(entry.local_rot1))
-                .set_local_frame2(Pose::from_rotation(
-                    q2.inverse() * Rotation::from_scaled_axis(theta) * basis,
-                ));
-            j.data.motors[JointAxis::AngY as usize].impulse = impulse.dot(basis * Vector::Y);
-            j.data.motors[JointAxis::AngZ as usize].impulse = impulse.dot(basis * Vector::Z);
+            let local2 = q2.inverse() * Rotation::from_scaled_axis(theta) * basis;
+            set_frames(&mut j.data, (y_now, z_now), basis, entry.local_rot1, local2);
         }
         if reforce {
             self.changes.reforced += 1;
             entry.max_force = limit;
-            j.data
-                .set_motor_max_force(JointAxis::AngX, TWISTING * limit)
-                .set_motor_max_force(JointAxis::AngY, limit)
-                .set_motor_max_force(JointAxis::AngZ, limit);
+            set_clamp(&mut j.data, limit);
         }
     }
 
@@ -790,9 +812,7 @@ impl RollingResistance {
         // The three rows share one clamp, so a frame off the normal only turns the
         // clamp's box: it matters only where the clamp binds.
         let drifted = tilted && p.binding;
-        let off = (p.force - c.max_force).abs() > FORCE_TOLERANCE * c.max_force;
-        let reforce = off && (p.binding || p.used > p.force)
-            || !(0.5 * c.max_force..=2.0 * c.max_force).contains(&p.force);
+        let reforce = needs_new_clamp(c.max_force, p.force, p.used, p.binding);
         // Keep the first rolling axis along the rolling direction while the clamp
         // binds (it is a box per axis, sqrt(2) wider along a diagonal).
         let turned = p.binding
@@ -814,26 +834,15 @@ impl RollingResistance {
                 y_now
             };
             let basis = frame(l.normal, hint);
-            // Carry the warm-start impulses into the new axes.
-            let (iy, iz) = (
-                j.data.motors[JointAxis::AngY as usize].impulse,
-                j.data.motors[JointAxis::AngZ as usize].impulse,
-            );
-            let torque = y_now * iy + (basis_now * Vector::Z) * iz;
             entry.local_rot1 = p.q1.inverse() * basis;
-            j.data
-                .set_local_frame1(Pose::from_rotation(entry.local_rot1))
-                .set_local_frame2(Pose::from_rotation(p.q2.inverse() * basis));
-            j.data.motors[JointAxis::AngY as usize].impulse = torque.dot(basis * Vector::Y);
-            j.data.motors[JointAxis::AngZ as usize].impulse = torque.dot(basis * Vector::Z);
+            let z_now = basis_now * Vector::Z;
+            let local2 = p.q2.inverse() * basis;
+            set_frames(&mut j.data, (y_now, z_now), basis, entry.local_rot1, local2);
         }
         if reforce {
             self.changes.reforced += 1;
             entry.max_force = p.force;
-            j.data
-                .set_motor_max_force(JointAxis::AngX, TWISTING * p.force)
-                .set_motor_max_force(JointAxis::AngY, p.force)
-                .set_motor_max_force(JointAxis::AngZ, p.force);
+            set_clamp(&mut j.data, p.force);
         }
     }
 }
