@@ -217,22 +217,16 @@ fn binary_row(run: &Value, mut row: Row) -> Result<Row> {
     Ok(row)
 }
 
-/// The heap row of one LIGGGHTS run (`vars.mu`, `vars.mur`); `seed` is demcal's.
-fn heap_row(
-    run: &Value,
-    mut row: Row,
-    seed: u64,
-    tuning: &Tuning,
-    spring: RollingModel,
-) -> Result<Row> {
+/// The heap row of one LIGGGHTS run (`vars.mu`, `vars.mur`).
+fn heap_row(run: &Value, mut row: Row, ours: &Ours) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let mur = var(run, "mur").ok_or_else(|| bad(&row.run, "vars.mur"))?;
     let mut spec = heap_spec(mu, mur)?;
-    spec.particle.rolling_model = rolling_model(run, spring);
+    spec.particle.rolling_model = rolling_model(run, ours.spring);
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
-        seed,
-        tuning: *tuning,
+        seed: ours.seed,
+        tuning: *ours.tuning,
         ..RunOptions::default()
     };
     let m = procedures::run(TestKind::Repose, &spec, &opts)?;
@@ -278,16 +272,10 @@ fn headline(run: &Value) -> String {
 
 /// The drum row: `in.drum`'s drum (diameter 40 d, length 10 d, 40 % fill, Fr 3e-3; grains
 /// mu 0.5, mu_r 0.1) at the standard preset's stages; demcal's shell is its own rough one.
-fn drum_row(
-    run: &Value,
-    mut row: Row,
-    seed: u64,
-    tuning: &Tuning,
-    spring: RollingModel,
-) -> Result<Row> {
+fn drum_row(run: &Value, mut row: Row, ours: &Ours) -> Result<Row> {
     use crate::procedures::drum::{self, DrumConfig};
     let mut spec = grains(0.5, 0.1, 0.5)?;
-    spec.particle.rolling_model = rolling_model(run, spring);
+    spec.particle.rolling_model = rolling_model(run, ours.spring);
     let cfg = DrumConfig::preset(Fidelity::Standard)
         .diameter(40.0)
         .length(10.0)
@@ -295,8 +283,8 @@ fn drum_row(
         .froude(3e-3);
     let opts = RunOptions {
         fidelity: Fidelity::Standard,
-        seed,
-        tuning: *tuning,
+        seed: ours.seed,
+        tuning: *ours.tuning,
         ..RunOptions::default()
     };
     let (m, cpu) = cpu::timed(|| drum::run_with(&spec, &opts, &cfg));
@@ -315,11 +303,11 @@ fn drum_row(
     Ok(row)
 }
 
-/// The packing row (`vars.mu`: grains and walls); `seed` is demcal's.
-fn packing_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<Row> {
+/// The packing row (`vars.mu`: grains and walls).
+fn packing_row(run: &Value, mut row: Row, ours: &Ours) -> Result<Row> {
     let mu = var(run, "mu").ok_or_else(|| bad(&row.run, "vars.mu"))?;
     let spec = grains(mu, 0.0, 0.5)?;
-    let (p, cpu) = cpu::timed(|| beds::packing(&spec, seed, tuning));
+    let (p, cpu) = cpu::timed(|| beds::packing(&spec, ours.seed, ours.tuning));
     let p = p?;
     let theirs = num(run, "solid_fraction").unwrap_or(f64::NAN);
     let contacts = |per_grain: Option<f64>, overlap: Option<f64>| match (per_grain, overlap) {
@@ -349,18 +337,12 @@ fn packing_row(run: &Value, mut row: Row, seed: u64, tuning: &Tuning) -> Result<
 }
 
 /// The tilted-bed row (`vars.mu` grains, `vars.muw` plate, `vars.mur` both).
-fn tilt_row(
-    run: &Value,
-    mut row: Row,
-    seed: u64,
-    tuning: &Tuning,
-    spring: RollingModel,
-) -> Result<Row> {
+fn tilt_row(run: &Value, mut row: Row, ours: &Ours) -> Result<Row> {
     let get = |k: &str| var(run, k).ok_or_else(|| bad(&row.run, &format!("vars.{k}")));
     let (mu, muw, mur) = (get("mu")?, get("muw")?, get("mur")?);
     let mut spec = grains(mu, mur, 0.5)?;
-    spec.particle.rolling_model = rolling_model(run, spring);
-    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, seed, tuning));
+    spec.particle.rolling_model = rolling_model(run, ours.spring);
+    let (t, cpu) = cpu::timed(|| beds::tilt(&spec, muw, mur, ours.seed, ours.tuning));
     let t = t?;
     let theirs = num(run, "onset_deg_mean_all");
     let onset = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.1} deg"));
@@ -444,7 +426,14 @@ pub fn run(
     match executor {
         Executor::Local => Ok(wanted
             .par_iter()
-            .map(|&(r, seed)| one_row(r, seed, tuning, spring, progress))
+            .map(|&(r, seed)| {
+                let ours = Ours {
+                    seed,
+                    tuning,
+                    spring,
+                };
+                one_row(r, &ours, progress)
+            })
             .collect()),
         Executor::Slurm(slurm) => {
             let jobs: Vec<SceneJob> = wanted
@@ -497,7 +486,12 @@ pub struct SceneJob {
 
 /// Runs one scene job: its row of the table.
 pub fn run_job(job: &SceneJob) -> Row {
-    one_row(&job.run, job.seed, &job.tuning, job.spring, &|_| {})
+    let ours = Ours {
+        seed: job.seed,
+        tuning: &job.tuning,
+        spring: job.spring,
+    };
+    one_row(&job.run, &ours, &|_| {})
 }
 
 /// The row of a scene whose array task left no result.
@@ -522,14 +516,16 @@ fn lost_row(r: &Value, why: String) -> Row {
     }
 }
 
-/// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
-fn one_row(
-    r: &Value,
+/// How demcal runs its side of a LIGGGHTS run: its seed, its knobs and its model for the
+/// `epsd2` spring.
+struct Ours<'a> {
     seed: u64,
-    tuning: &Tuning,
+    tuning: &'a Tuning,
     spring: RollingModel,
-    progress: &(dyn Fn(&str) + Sync),
-) -> Row {
+}
+
+/// demcal's side of one LIGGGHTS run; a scene that fails is a row that says why.
+fn one_row(r: &Value, ours: &Ours, progress: &(dyn Fn(&str) + Sync)) -> Row {
     let name = r.get("run").and_then(Value::as_str).unwrap_or("?");
     let scene = r.get("scene").and_then(Value::as_str).unwrap_or("?");
     let row = Row {
@@ -551,14 +547,10 @@ fn one_row(
     let result = match scene {
         // LIGGGHTS' dt variant: demcal's side is the same impact.
         "binary" | "binary_dt" => binary_row(r, row.clone()),
-        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), seed, tuning, spring),
-        "drum" | "drum_seeds" | "drum_epsd2" | "drum_epsd2_seeds" => {
-            drum_row(r, row.clone(), seed, tuning, spring)
-        }
-        "packing" | "packing_seeds" => packing_row(r, row.clone(), seed, tuning),
-        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => {
-            tilt_row(r, row.clone(), seed, tuning, spring)
-        }
+        "heap" | "heap_seeds" | "heap_epsd2" => heap_row(r, row.clone(), ours),
+        "drum" | "drum_seeds" | "drum_epsd2" | "drum_epsd2_seeds" => drum_row(r, row.clone(), ours),
+        "packing" | "packing_seeds" => packing_row(r, row.clone(), ours),
+        "tilt" | "tilt_epsd2" | "tilt_epsd2_seeds" => tilt_row(r, row.clone(), ours),
         // Young's modulus does not enter demcal's contacts: its side is the heap at E 5 MPa.
         "heap_stiff" => Ok(Row {
             liggghts: format!(
