@@ -128,7 +128,7 @@ fn the_guard_agrees_with_the_refusal() {
     // A game's 1/60 s: the heap's pour travels 5.4 radii a step and halts (at its 4th step).
     let game = coarse_sand(&["engine.profile=\"game\""]);
     halts(&game, TestKind::Repose);
-    // rapier's defaults: 30 Hz contacts cannot carry the slide's bed (2.5 layers).
+    // rapier's defaults: 30 Hz contacts cannot carry the slide's bed (1.5 layers).
     halts(
         &coarse_sand(&["engine.profile=\"rapier-default\""]),
         TestKind::Slide,

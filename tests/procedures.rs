@@ -142,7 +142,9 @@ fn when_grains_cannot_roll_the_bed_slides_at_atan_mu_like_a_block() {
 fn a_weak_bed_on_a_rough_surface_fails_inside_the_bulk_and_says_so() {
     // Grains that barely resist each other (friction 0.1, free rolling) on a surface that
     // holds them (friction 0.9, rolling 0.9): the bulk shears over its base layer, which stays
-    // on the floor, long before atan(0.9) = 42 deg.
+    // on the floor, long before atan(0.9) = 42 deg. The base layer is the grains within a
+    // diameter of the floor, so the bed is 2.5 d deep (0.025 m), not the quick preset's 1.5 d:
+    // a bulk to shear needs layers above the base (at 1.5 d the base moved 0.2 of the bulk).
     let m = run(
         TestKind::Slide,
         &beads(&[
@@ -150,6 +152,7 @@ fn a_weak_bed_on_a_rough_surface_fails_inside_the_bulk_and_says_so() {
             "particle.rolling_friction=0.0",
             "surfaces.steel.friction=0.9",
             "surfaces.steel.rolling_friction=0.9",
+            "rig.slide.depth=0.025",
         ]),
     );
     assert_eq!(m.extra["failure_mode"], "internal", "{:?}", m.extra);

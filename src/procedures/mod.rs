@@ -22,8 +22,10 @@ use std::path::PathBuf;
 /// Version of demcal's physics: the newest of the tests' own versions
 /// ([`TestKind::physics_version`]). Version 2: four PGS iterations instead of two. Version 3:
 /// the volume test's scraper rides over a grain it would crush. Version 4: the volume test's pour
-/// cushions the floor from low before it pours from above the rim.
-pub const PHYSICS_VERSION: u32 = 4;
+/// cushions the floor from low before it pours from above the rim. Version 5: the quick slide
+/// bed is 1.5 mean diameters deep, not 2.5 (the same standard error of the onset for a third of
+/// the CPU).
+pub const PHYSICS_VERSION: u32 = 5;
 
 /// The tests demcal can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -62,7 +64,8 @@ impl TestKind {
     pub fn physics_version(self) -> u32 {
         match self {
             TestKind::Volume => 4,
-            TestKind::Slide | TestKind::Repose | TestKind::Drum | TestKind::Shear => 2,
+            TestKind::Slide => 5,
+            TestKind::Repose | TestKind::Drum | TestKind::Shear => 2,
         }
     }
 

@@ -80,15 +80,15 @@ pub fn tipping_rate_deg(f: Fidelity) -> f64 {
 /// - the depth is: a 1.5 d bed costs 0.37-0.44 of the 2.5 d bed's CPU (fewer grains, softer
 ///   contacts) and scattered no more (dry sand SD 1.25 against 1.49 deg, wheat 0.72 against
 ///   1.05, 16 seeds each): 0.29 and 0.18 of the preset's cost (95 %: 0.11-0.81, 0.06-0.48); a
-///   4 d bed cost 1.8x. So the quick bed should be 1.5 d deep: 2.3-2.7x cheaper from the CPU
-///   alone, 3.4x and 5.7x as measured. It is not changed here: the shallower bed slides 1.2-2.2 deg
-///   later (more of it slides on the surface as a block), so every shipped calibration would
-///   have to be rerun with it.
+///   4 d bed cost 1.8x. So the quick bed is 1.5 d deep (slide physics version 5): 2.3-2.7x
+///   cheaper from the CPU alone, 3.4x and 5.7x as measured. It slides 1.2-2.2 deg later than the
+///   2.5 d bed (more of it slides on the surface as a block), so a calibration on it finds a
+///   lower surface friction; the shipped materials were recalibrated on it.
 pub fn chute_size(f: Fidelity) -> (f64, f64, f64, f64) {
     common::pick(
         f,
         (
-            (30.0, 10.0, 12.0, 2.5),
+            (30.0, 10.0, 12.0, 1.5),
             (40.0, 12.0, 16.0, 3.0),
             (60.0, 16.0, 24.0, 3.0),
         ),
