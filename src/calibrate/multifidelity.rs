@@ -278,6 +278,7 @@ fn confirmations(
             parameter.short()
         ));
         let cap = o.seed_cap();
+        let sd = session.seed_scatter(stage);
         let preset = session.measure_until(
             kind,
             stage,
@@ -286,7 +287,7 @@ fn confirmations(
             parameter.short(),
             x,
             1.0,
-            |step| seeds_near_target(step, target, tolerance, session.seed_scatter(stage), cap),
+            |step| seeds_near_target(kind, step, target, tolerance, sd, cap),
         )?;
         out.offset = offset_at(&preset, &best, session.seed_scatter(&small_stage));
         out.steps.push(preset.clone());

@@ -603,6 +603,8 @@ fn recheck(
     // fill 1-2 %, against tolerances of 0.5 deg and 1 %): near the target the re-check takes
     // seeds as a stage's point does, so noise alone neither starts a round nor ends the loop.
     let cap = o.seed_cap();
+    // The stage's pooled scatter: recorded once a point ends, so fixed while this one grows.
+    let sd = session.seed_scatter(&name);
     let step = session.measure_until(
         kind,
         &name,
@@ -611,7 +613,7 @@ fn recheck(
         parameter.short(),
         x,
         1.0,
-        |step| seeds_near_target(step, target, tolerance, session.seed_scatter(&name), cap),
+        |step| seeds_near_target(kind, step, target, tolerance, sd, cap),
     )?;
     let met = (step.value - target).abs() <= tolerance;
     let value = step.value;

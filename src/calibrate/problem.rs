@@ -253,6 +253,7 @@ impl<'s, 'a> StageProblem<'s, 'a> {
                 // A flat response: decided on enough seeds, else confirmed with them.
                 Some(_) => MIN_SEEDS_FOR_ERROR.saturating_sub(step.seeds.len()),
                 None => seeds_near_target(
+                    self.kind,
                     step,
                     self.target,
                     self.tolerance,
@@ -270,15 +271,16 @@ impl<'s, 'a> StageProblem<'s, 'a> {
 }
 
 /// How many more seeds `step` needs (0: none): near the target, enough to estimate the seed
-/// error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring the standard
-/// error down to a third of the tolerance, at most `cap` seeds in all. Near is within 3
-/// tolerances; beyond that but within twice the stage's seed scatter `sd`, a point takes
-/// [`MIN_SEEDS_FOR_ERROR`] seeds to tell its side: a single run that far off may lie on the
-/// wrong side of the target (dry sand's chute, seed SD 1.3 deg against a 0.5 deg tolerance: one
+/// error ([`MIN_SEEDS_FOR_ERROR`]), then as many as the measured scatter says bring the point's
+/// error ([`point_error`]) down to a third of the tolerance, at most `cap` seeds in all. Near
+/// is within 3 tolerances; beyond that but within twice the stage's seed scatter `sd`, a point
+/// takes [`MIN_SEEDS_FOR_ERROR`] seeds to tell its side: a single run that far off may lie on
+/// the wrong side of the target (dry sand's chute, seed SD 1.3 deg against a 0.5 deg tolerance: one
 /// bed at steel 0.658 read 31.7 deg, above the 30 deg target, three at 0.654 read 26.9, and the
 /// search spent its points inside that false bracket). The count depends on the values only,
 /// not on the machine.
 pub(super) fn seeds_near_target(
+    kind: TestKind,
     step: &Step,
     target: f64,
     tolerance: f64,
@@ -292,7 +294,12 @@ pub(super) fn seeds_near_target(
         let unsure = off <= 2.0 * sd.unwrap_or(0.0) && n < MIN_SEEDS_FOR_ERROR;
         return if unsure { MIN_SEEDS_FOR_ERROR - n } else { 0 };
     }
-    more_seeds(step.seeds.len(), seed_error(step), tolerance / 3.0, cap)
+    more_seeds(
+        step.seeds.len(),
+        point_error(kind, step, sd),
+        tolerance / 3.0,
+        cap,
+    )
 }
 
 /// How many more runs bring `n` runs with standard error `se` (`None`: not known yet) to
@@ -321,17 +328,33 @@ pub(super) fn seed_error(step: &Step) -> Option<f64> {
         .filter(|_| step.seeds.len() >= MIN_SEEDS_FOR_ERROR)
 }
 
+/// The error a point's seeds certify: their seed error, and for the slide test no less than
+/// the stage's pooled seed scatter `sd` over the square root of the seeds. A chute bed's onset
+/// scatters alike over the frictions a stage explores (slide-bed.md), and three seeds estimate
+/// it only to within a factor of two: the game sand's three beds at steel 0.657 read 29.47 deg
+/// with an SD of 0.23 where the stage's was 1.0, so they passed for a 0.13 deg error and the
+/// search ended on that point, 0.53 deg off (sixteen beds there read 30.62). A heap's scatter
+/// moves with its friction, and its own error stands.
+pub(super) fn point_error(kind: TestKind, step: &Step, sd: Option<f64>) -> Option<f64> {
+    let own = seed_error(step)?;
+    Some(match (kind, sd) {
+        (TestKind::Slide, Some(sd)) => own.max(sd / (step.seeds.len() as f64).sqrt()),
+        _ => own,
+    })
+}
+
 impl super::solver::Uncertain for StageProblem<'_, '_> {
     fn uncertainty(&self, x: f64) -> f64 {
         let steps = match self.steps.lock() {
             Ok(s) => s,
             Err(_) => return f64::NAN,
         };
+        let sd = self.session.seed_scatter(&self.stage);
         steps
             .iter()
             .rev()
             .find(|s| s.parameter == x)
-            .and_then(seed_error)
+            .and_then(|s| point_error(self.kind, s, sd))
             .unwrap_or(f64::NAN)
     }
 }
@@ -385,9 +408,12 @@ mod tests {
         // Dry sand's chute: one bed read 31.7 deg against 30 +- 0.5, beyond 3 tolerances but
         // within twice the stage's seed SD of 1.3 deg: it may lie on the wrong side.
         let step = one_seed(31.7);
-        assert_eq!(seeds_near_target(&step, 30.0, 0.5, None, 16), 0);
         assert_eq!(
-            seeds_near_target(&step, 30.0, 0.5, Some(1.3), 16),
+            seeds_near_target(TestKind::Slide, &step, 30.0, 0.5, None, 16),
+            0
+        );
+        assert_eq!(
+            seeds_near_target(TestKind::Slide, &step, 30.0, 0.5, Some(1.3), 16),
             MIN_SEEDS_FOR_ERROR - 1
         );
         // Three tell the side; the tolerance's error goal is for points near the target.
@@ -395,16 +421,54 @@ mod tests {
         three.seeds = vec![1, 2, 3];
         three.values = vec![31.7, 30.2, 32.9];
         three.scatter = 1.35;
-        assert_eq!(seeds_near_target(&three, 30.0, 0.5, Some(1.3), 16), 0);
+        assert_eq!(
+            seeds_near_target(TestKind::Slide, &three, 30.0, 0.5, Some(1.3), 16),
+            0
+        );
         // Far beyond the scatter too: one run shows the direction.
         assert_eq!(
-            seeds_near_target(&one_seed(35.0), 30.0, 0.5, Some(1.3), 16),
+            seeds_near_target(TestKind::Slide, &one_seed(35.0), 30.0, 0.5, Some(1.3), 16),
             0
         );
         // A quiet stage keeps the 3-tolerance window.
         assert_eq!(
-            seeds_near_target(&one_seed(31.7), 30.0, 0.5, Some(0.3), 16),
+            seeds_near_target(TestKind::Slide, &one_seed(31.7), 30.0, 0.5, Some(0.3), 16),
             0
+        );
+    }
+
+    #[test]
+    fn three_quiet_beds_do_not_pass_for_a_small_error_in_a_scattered_stage() {
+        // The game sand's chute: three beds at steel 0.657 read 29.47 deg with an SD of 0.23
+        // (a 0.13 deg error, under the goal of 0.5 / 3) where the stage's pooled SD was 1.0.
+        let mut three = one_seed(29.47);
+        three.seeds = vec![1, 2, 3];
+        three.values = vec![29.25, 29.47, 29.69];
+        three.scatter = 0.23;
+        let own = seed_error(&three).unwrap();
+        assert!(own < 0.5 / 3.0, "own error {own}");
+        let floored = point_error(TestKind::Slide, &three, Some(1.0)).unwrap();
+        assert!((floored - 1.0 / 3f64.sqrt()).abs() < 1e-12, "{floored}");
+        // So the point takes seeds (doubling), where its own error alone asked for none.
+        assert_eq!(
+            seeds_near_target(TestKind::Slide, &three, 30.0, 0.5, None, 16),
+            0
+        );
+        assert_eq!(
+            seeds_near_target(TestKind::Slide, &three, 30.0, 0.5, Some(1.0), 16),
+            3
+        );
+        // A heap keeps its own error: its scatter moves with the friction.
+        assert_eq!(point_error(TestKind::Repose, &three, Some(1.0)), Some(own));
+        assert_eq!(
+            seeds_near_target(TestKind::Repose, &three, 30.0, 1.0, Some(1.0), 16),
+            0
+        );
+        // A point noisier than its stage keeps its own, larger error.
+        three.scatter = 2.0;
+        assert_eq!(
+            point_error(TestKind::Slide, &three, Some(1.0)),
+            seed_error(&three)
         );
     }
 
